@@ -1,0 +1,137 @@
+"""The ``sculpt`` command: a thin typer layer over :mod:`sculpt_cli`'s Python API.
+
+Results (paths written, or one JSON document with ``--json``) go to stdout; progress and
+errors go to stderr. Exit codes: 0 success, 1 a check failed, 2 usage error, 3 unreadable or
+unusable input / unwritable output, 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from . import __version__
+from .config import BlendConfig, ExportConfig, FitConfig
+from .errors import SculptError
+
+app = typer.Typer(
+    name="sculpt",
+    help="Printable in-between sculptures from two meshes, by learned interpolation.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+err = Console(stderr=True)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"sculpt {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main(
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                 help="Print the version and exit."),
+) -> None:
+    """sculpt: printable in-between sculptures from two meshes."""
+
+
+def _fail(exc: BaseException, debug: bool) -> None:
+    if debug:
+        err.print_exception()
+    if isinstance(exc, KeyboardInterrupt):
+        err.print("[red]interrupted[/red]")
+        raise typer.Exit(130)
+    if isinstance(exc, SculptError):
+        err.print(f"[red]error:[/red] {exc}", highlight=False, markup=True, soft_wrap=True)
+        raise typer.Exit(exc.exit_code)
+    err.print(f"[red]internal error:[/red] {type(exc).__name__}: {exc} (rerun with --debug and report it)",
+              highlight=False, soft_wrap=True)
+    raise typer.Exit(1)
+
+
+@app.command(
+    epilog=(
+        "Examples:\n\n"
+        "  sculpt blend examples/meshes/airplane.obj examples/meshes/chair.obj --steps 8 --out blends/\n\n"
+        "  sculpt blend a.stl b.obj --size 150 --format obj --seed 3 --out run3/ --force"
+    )
+)
+def blend(
+    source: Path = typer.Argument(..., help="Mesh whose faces every frame reuses."),
+    target: Path = typer.Argument(..., help="Mesh the last frame should match."),
+    out: Path = typer.Option(Path("blends"), "--out", "-o", help="Output folder."),
+    steps: int = typer.Option(8, "--steps", "-n", help="Learned steps = frames written."),
+    iterations: int = typer.Option(FitConfig.iterations, help="Most fitting iterations."),
+    seed: int = typer.Option(0, help="Random seed; the same seed gives the same files."),
+    device: str = typer.Option("cpu", help="Torch device: cpu, cuda, cuda:N or auto."),
+    size: float = typer.Option(ExportConfig.size_mm, "--size", help="Longest extent of each part in mm."),
+    faces: int = typer.Option(ExportConfig.faces, "--faces", help="Simplify frames above this many triangles."),
+    fmt: str = typer.Option("stl", "--format", help="stl, obj, ply or 3mf."),
+    max_faces: int = typer.Option(BlendConfig.max_faces, help="Refuse inputs with more triangles."),
+    force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
+    as_json: bool = typer.Option(False, "--json", help="Print the report as JSON on stdout."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress on stderr."),
+    debug: bool = typer.Option(False, "--debug", help="Show tracebacks."),
+) -> None:
+    """Blend SOURCE into TARGET: write one printable mesh per learned step, plus blend.json."""
+    from .pipeline.blend import blend as run_blend
+
+    show = not quiet and err.is_terminal
+    try:
+        config = BlendConfig(
+            fit=FitConfig(steps=steps, iterations=iterations, seed=seed, device=device),
+            export=ExportConfig(size_mm=size, faces=faces, format=fmt, force=force),
+            max_faces=max_faces,
+        )
+        with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
+                      TimeElapsedColumn(), console=err, disable=not show, transient=False) as bar:
+            tasks: dict[str, int] = {}
+
+            def on_progress(stage: str, done: int, total: int, info: dict) -> None:
+                if stage not in tasks:
+                    tasks[stage] = bar.add_task(stage, total=max(total, 1), info="")
+                text = f"loss {info['loss']:.5f}" if "loss" in info else ""
+                bar.update(tasks[stage], completed=done, total=max(total, 1), info=text)
+
+            result = run_blend(source, target, out, config, progress=on_progress)
+            if "fit" in tasks:  # early stop: show the bar as finished
+                bar.update(tasks["fit"], total=result.report["fit"]["iterations"] or 1,
+                           completed=result.report["fit"]["iterations"] or 1)
+    except (SculptError, KeyboardInterrupt, Exception) as exc:  # noqa: BLE001 - CLI boundary
+        _fail(exc, debug)
+        return
+    if as_json:
+        typer.echo(json.dumps(result.report, indent=2))
+    else:
+        for path in result.files:
+            typer.echo(str(path))
+    if show:
+        m = result.report["metrics"]
+        lc = m["learned"]["final_chamfer"]["chamfer"]
+        msg = f"final Chamfer {lc:.4f} (learned)"
+        if m["naive"]:
+            msg += f" vs {m['naive']['final_chamfer']['chamfer']:.4f} (naive)"
+        msg += (f"; max flipped faces {m['learned']['max_flipped']:.2%}"
+                + (f" vs {m['naive']['max_flipped']:.2%}" if m["naive"] else ""))
+        err.print(msg + f"; {result.report['timings_s']['total']:.1f} s", highlight=False)
+    bad = [f["file"] for f in result.report["frames"] if not f["check"]["printable"]]
+    if bad:
+        err.print(f"[yellow]warning:[/yellow] {len(bad)} frame(s) are not printable solids: {', '.join(bad)}")
+
+
+def run() -> None:
+    """Console-script entry point."""
+    app()
+
+
+if __name__ == "__main__":
+    run()

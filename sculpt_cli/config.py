@@ -1,0 +1,179 @@
+"""Every hyperparameter sculpt uses, in dataclasses with one docstring per field.
+
+The resolved configuration is written next to every output (``blend.json``), so any
+result can be reproduced from its folder alone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+
+from .errors import UsageError
+
+
+@dataclass
+class FitConfig:
+    """How the interpolation network is built and fitted to one (source, target) pair."""
+
+    steps: int = 8
+    """T, the number of learned steps; each step's points make one output frame."""
+
+    hidden: int = 64
+    """Width of every MLP (the encoder's and each step's)."""
+
+    layers: int = 2
+    """Hidden layers in each step MLP ``h_t``."""
+
+    code_dim: int = 64
+    """Size of the Deep Sets code ``z = E(X_b)``."""
+
+    iterations: int = 400
+    """Most optimisation iterations; fitting may stop earlier on a plateau."""
+
+    lr: float = 3e-3
+    """Adam learning rate at the start; halved at each plateau."""
+
+    batch_points: int = 512
+    """Source surface points (area-uniform) mapped and matched per iteration. The cost
+    of one iteration depends on this, not on the source's vertex count."""
+
+    batch_edges: int = 256
+    """Source mesh edges (one-ring pairs) drawn per iteration for the neighbourhood term."""
+
+    target_points: int = 1024
+    """Target surface points per iteration: the Chamfer target, and the set ``E`` encodes."""
+
+    target_pool: int = 20_000
+    """Area-uniform samples of the target drawn once; each iteration uses a fresh subset."""
+
+    chamfer_weight: float = 1.0
+    """Weight of the Chamfer distance between the last step's points and the target."""
+
+    neighbourhood_weight: float = 1e-3
+    """Weight of the scale-free neighbourhood (edge-length) term."""
+
+    chamfer_form: str = "l1"
+    """``squared`` (the usual Chamfer distance) or ``l1`` (unsquared nearest distances)."""
+
+    coverage_weight: float = 1.0
+    """Weight of the target-to-source half of the Chamfer distance relative to the other
+    half; above 1 it pulls harder on target parts the source does not reach yet."""
+
+    neighbourhood_on: str = "every_step"
+    """``final``: the paper's term, source edges vs the last step's; ``every_step``: the
+    same term between consecutive steps, averaged, so no single step stretches much."""
+
+    patience: int = 40
+    """Iterations without a 1 % improvement of the smoothed loss that count as a plateau."""
+
+    max_plateaus: int = 3
+    """Stop after this many plateaus (the learning rate is halved at each)."""
+
+    seed: int = 0
+    """Seed for every random draw (torch and numpy); the same seed gives the same files."""
+
+    device: str = "cpu"
+    """Torch device: ``cpu``, ``cuda``, ``cuda:1``, ... or ``auto`` (CUDA when available)."""
+
+    threads: int = 1
+    """CPU threads torch may use. One is fastest for these small layers on 2 cores."""
+
+    def validate(self) -> "FitConfig":
+        """Raise :class:`UsageError` for values that cannot work; return self."""
+        positive = ["steps", "hidden", "layers", "code_dim", "batch_points", "target_points",
+                    "target_pool", "patience", "threads"]
+        for name in positive:
+            if getattr(self, name) < 1:
+                raise UsageError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}")
+        if self.iterations < 0:
+            raise UsageError(f"--iterations must be >= 0, got {self.iterations}")
+        if self.steps > 256:
+            raise UsageError(f"--steps {self.steps}: at most 256 steps are supported")
+        if not self.lr > 0:
+            raise UsageError(f"--lr must be positive, got {self.lr}")
+        if self.batch_edges < 0 or self.neighbourhood_weight < 0 or self.chamfer_weight < 0:
+            raise UsageError("loss weights and batch sizes cannot be negative")
+        if self.chamfer_form not in ("squared", "l1"):
+            raise UsageError(f"chamfer_form {self.chamfer_form!r}: expected 'squared' or 'l1'")
+        if self.neighbourhood_on not in ("final", "every_step"):
+            raise UsageError(f"neighbourhood_on {self.neighbourhood_on!r}: expected 'final' or 'every_step'")
+        if self.target_points > self.target_pool:
+            raise UsageError("target_points cannot exceed target_pool")
+        return self
+
+
+@dataclass
+class ExportConfig:
+    """How each frame becomes a file for a slicer."""
+
+    size_mm: float = 100.0
+    """Longest extent of every written part, in millimetres; parts rest on z = 0."""
+
+    faces: int = 50_000
+    """Simplify frames with more triangles than this (fast-simplification)."""
+
+    format: str = "stl"
+    """Output format: ``stl`` (binary), ``obj``, ``ply`` or ``3mf``."""
+
+    force: bool = False
+    """Overwrite existing output files; without it sculpt refuses."""
+
+    def validate(self) -> "ExportConfig":
+        from .geometry.io import check_format
+
+        if not self.size_mm > 0:
+            raise UsageError(f"--size must be positive millimetres, got {self.size_mm}")
+        if self.faces < 4:
+            raise UsageError(f"--faces must be at least 4, got {self.faces}")
+        self.format = check_format(self.format)
+        return self
+
+
+@dataclass
+class BlendConfig:
+    """Everything ``sculpt blend`` needs besides the two input files."""
+
+    fit: FitConfig = field(default_factory=FitConfig)
+    """The model and its per-pair fit."""
+
+    export: ExportConfig = field(default_factory=ExportConfig)
+    """Size, simplification and file format of the written frames."""
+
+    max_faces: int = 2_000_000
+    """Refuse input meshes with more triangles than this."""
+
+    align_boxes: bool = True
+    """Fit with the source stretched per axis onto the target's bounding box, undoing the
+    stretch gradually over the frames (a head start for the flow; see ``pipeline.blend``)."""
+
+    baseline: bool = True
+    """Also measure naive straight-line interpolation on the same pair, for the report."""
+
+    def validate(self) -> "BlendConfig":
+        self.fit.validate()
+        self.export.validate()
+        if self.max_faces < 1:
+            raise UsageError(f"--max-faces must be at least 1, got {self.max_faces}")
+        return self
+
+    def as_dict(self) -> dict:
+        """Plain nested dict, for ``blend.json``."""
+        return asdict(self)
+
+
+def field_docs(cls) -> dict[str, str]:
+    """``{field: docstring}`` for a config dataclass, read from its source."""
+    import ast
+    import inspect
+    import textwrap
+
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    docs: dict[str, str] = {}
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    for node, nxt in zip(body, body[1:]):
+        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(
+            getattr(nxt, "value", None), ast.Constant
+        ):
+            docs[node.target.id] = " ".join(str(nxt.value.value).split())  # type: ignore[attr-defined]
+    assert set(docs) <= {f.name for f in fields(cls)}
+    return docs

@@ -1,0 +1,135 @@
+"""Turn downloaded triangle soups into indexed, consistently wound meshes.
+
+Real files rarely arrive clean: STL exports repeat every vertex per triangle (often with
+float noise), textured OBJ files split vertices along UV seams, and CAD exporters leave
+degenerate slivers and duplicated faces. :func:`clean_mesh` fixes what can be fixed without
+changing the shape.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import trimesh
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from ..errors import InputError
+
+#: Vertices closer than this fraction of the bounding-box diagonal are merged.
+MERGE_TOLERANCE = 1e-6
+
+
+@dataclass
+class CleanReport:
+    """What :func:`clean_mesh` changed.
+
+    Attributes:
+        merged_vertices: vertices merged into a neighbour within the tolerance.
+        degenerate_faces: faces dropped because two corners coincide or area is zero.
+        duplicate_faces: faces dropped because another face has the same corners.
+        unreferenced_vertices: vertices dropped because no face uses them.
+        flipped_faces: faces whose winding was reversed to agree with their neighbours
+            and point outward.
+        bodies: connected components after cleaning.
+        watertight: every edge is shared by exactly two faces after cleaning.
+    """
+
+    merged_vertices: int = 0
+    degenerate_faces: int = 0
+    duplicate_faces: int = 0
+    unreferenced_vertices: int = 0
+    flipped_faces: int = 0
+    bodies: int = 0
+    watertight: bool = False
+
+    def as_dict(self) -> dict:
+        """Plain-dict form for JSON reports."""
+        return asdict(self)
+
+
+def _merge_close(vertices: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Merge vertices within ``tol`` of each other (transitively).
+
+    Returns ``(new_vertices (V', 3), old_to_new (V,) int64)``; each merged cluster is
+    represented by its lowest-index member, so results do not depend on float summation.
+    """
+    n = len(vertices)
+    pairs = cKDTree(vertices).query_pairs(tol, output_type="ndarray") if tol > 0 else np.empty((0, 2), int)
+    if len(pairs) == 0:
+        # exact duplicates are still merged
+        _, first, inverse = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
+        order = np.argsort(first)
+        remap = np.empty_like(order)
+        remap[order] = np.arange(len(order))
+        return vertices[np.sort(first)], remap[inverse.ravel()].astype(np.int64)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, labels = connected_components(graph, directed=False)
+    # representative = first vertex of each label, in order of first appearance
+    _, first = np.unique(labels, return_index=True)
+    order = np.argsort(first)
+    label_to_new = np.empty(len(first), dtype=np.int64)
+    label_to_new[order] = np.arange(len(first))
+    old_to_new = label_to_new[labels]
+    return vertices[np.sort(first)], old_to_new
+
+
+def clean_mesh(mesh: trimesh.Trimesh, *, name: str = "mesh", tolerance: float = MERGE_TOLERANCE):
+    """Merge close vertices, drop bad faces, and wind every body consistently outward.
+
+    Args:
+        mesh: input mesh; not modified.
+        name: how the mesh is named in error messages.
+        tolerance: merge distance as a fraction of the bounding-box diagonal.
+
+    Returns:
+        ``(cleaned, report)``: a new :class:`trimesh.Trimesh` and a :class:`CleanReport`.
+
+    Raises:
+        InputError: the mesh has no extent (all vertices at one point) or no faces with
+            area survive cleaning.
+    """
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    used = np.unique(f)
+    diag = float(np.linalg.norm(np.ptp(v[used], axis=0)))
+    if not diag > 0:
+        raise InputError(f"{name}: all vertices are at one point; the mesh has no extent")
+    report = CleanReport()
+
+    v_new, remap = _merge_close(v, tolerance * diag)
+    report.merged_vertices = int(len(v) - len(v_new))
+    f = remap[f]
+
+    # degenerate: repeated corner or (numerically) zero area
+    repeated = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
+    cross = np.cross(v_new[f[:, 1]] - v_new[f[:, 0]], v_new[f[:, 2]] - v_new[f[:, 0]])
+    zero_area = np.linalg.norm(cross, axis=1) <= (1e-12 * diag * diag)
+    bad = repeated | zero_area
+    report.degenerate_faces = int(bad.sum())
+    f = f[~bad]
+    if len(f) == 0:
+        raise InputError(f"{name}: no faces with area; the mesh is flat or degenerate")
+
+    # duplicates (same corner set, either winding); keep the first occurrence
+    _, keep = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
+    keep = np.sort(keep)
+    report.duplicate_faces = int(len(f) - len(keep))
+    f = f[keep]
+
+    used = np.unique(f)
+    report.unreferenced_vertices = int(len(v_new) - len(used))
+    compact = np.full(len(v_new), -1, dtype=np.int64)
+    compact[used] = np.arange(len(used))
+    v_new = v_new[used]
+    f = compact[f]
+
+    out = trimesh.Trimesh(vertices=v_new, faces=f, process=False, validate=False)
+    before = out.faces.copy()
+    trimesh.repair.fix_normals(out, multibody=True)
+    report.flipped_faces = int((out.faces != before).any(axis=1).sum())
+    report.bodies = int(trimesh.graph.connected_components(out.face_adjacency, nodes=np.arange(len(out.faces)), min_len=1).__len__())
+    report.watertight = bool(out.is_watertight)
+    return out, report

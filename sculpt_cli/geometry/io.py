@@ -1,0 +1,230 @@
+"""Loading meshes people download, and writing files so that no half-written one is left.
+
+Loading is where the public API meets user files, so everything is checked here and every
+failure becomes an :class:`~sculpt_cli.errors.InputError` that names the file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+import trimesh
+
+from ..errors import InputError, OutputError, UsageError
+from .clean import CleanReport, clean_mesh
+
+#: Extensions sculpt reads (geometry only; textures and materials are ignored).
+SUPPORTED_INPUT = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf", ".3mf")
+
+#: Default limit on input triangles; ``max_faces`` overrides it.
+DEFAULT_MAX_FACES = 2_000_000
+
+
+@dataclass
+class LoadedMesh:
+    """A cleaned input mesh and what was done to it.
+
+    Attributes:
+        path: the file it came from.
+        mesh: the cleaned triangle mesh, ``vertices (V, 3) float64``, ``faces (F, 3) int64``.
+        sha256: hex digest of the file's bytes.
+        raw_vertices: vertex count as read from the file.
+        raw_faces: face count as read from the file.
+        report: what cleaning changed.
+    """
+
+    path: Path
+    mesh: trimesh.Trimesh
+    sha256: str
+    raw_vertices: int
+    raw_faces: int
+    report: CleanReport
+
+    def summary(self) -> dict:
+        """A JSON-ready description for reports."""
+        return {
+            "path": str(self.path),
+            "sha256": self.sha256,
+            "vertices_read": self.raw_vertices,
+            "faces_read": self.raw_faces,
+            "vertices": int(len(self.mesh.vertices)),
+            "faces": int(len(self.mesh.faces)),
+            "cleaning": self.report.as_dict(),
+        }
+
+
+def _looks_like_text_document(head: bytes) -> bool:
+    lowered = head.lstrip().lower()
+    return lowered.startswith((b"<!doctype", b"<html", b"<?xml version")) and b"<html" in lowered[:2048]
+
+
+def _read_trimesh(path: Path, data: bytes) -> trimesh.Trimesh:
+    """Parse ``data`` (the bytes of ``path``) into one concatenated triangle mesh."""
+    ext = path.suffix.lower()
+    if _looks_like_text_document(data[:4096]):
+        raise InputError(f"{path}: an HTML/XML document, not a {ext[1:].upper()} mesh")
+    kwargs = {"skip_materials": True} if ext == ".obj" else {}
+    try:
+        import io
+
+        loaded = trimesh.load(
+            io.BytesIO(data), file_type=ext[1:], force="mesh", process=False, **kwargs
+        )
+    except InputError:
+        raise
+    except Exception as exc:  # parsers raise anything from ValueError to IndexError
+        detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(f"{path}: not a readable {ext[1:].upper()} mesh ({detail[:120]})") from exc
+    if isinstance(loaded, trimesh.Scene):  # an empty scene: nothing with faces inside
+        raise InputError(f"{path}: no faces; a point cloud or empty file cannot be used")
+    if not isinstance(loaded, trimesh.Trimesh):
+        raise InputError(f"{path}: holds a {type(loaded).__name__}, not a triangle mesh")
+    return loaded
+
+
+def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> LoadedMesh:
+    """Read a mesh file, check it, and clean it into a usable triangle mesh.
+
+    Args:
+        path: an OBJ, STL, PLY, OFF, GLB/glTF or 3MF file.
+        max_faces: refuse files with more triangles than this (default 2,000,000).
+
+    Returns:
+        The cleaned mesh with its provenance; see :func:`~sculpt_cli.geometry.clean_mesh`.
+
+    Raises:
+        InputError: the file is missing, unreadable, not a mesh, has no faces, has NaN or
+            infinite coordinates, out-of-range face indices, no extent, or too many faces.
+    """
+    path = Path(path)
+    limit = DEFAULT_MAX_FACES if max_faces is None else int(max_faces)
+    if not path.exists():
+        raise InputError(f"{path}: no such file")
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder, not a mesh file")
+    ext = path.suffix.lower()
+    if ext not in SUPPORTED_INPUT:
+        raise InputError(
+            f"{path}: unknown mesh extension {ext or '(none)'!r}; "
+            f"expected one of {', '.join(SUPPORTED_INPUT)}"
+        )
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"{path}: cannot be read ({exc.strerror or exc})") from exc
+    if not data.strip():
+        raise InputError(f"{path}: empty file")
+    raw = _read_trimesh(path, data)
+    vertices = np.asarray(raw.vertices)
+    faces = np.asarray(raw.faces)
+    if len(faces) == 0:
+        raise InputError(f"{path}: no faces; a point cloud cannot be blended")
+    if len(faces) > limit:
+        raise InputError(
+            f"{path}: {len(faces):,} faces is over the limit of {limit:,}; "
+            "simplify it first or raise --max-faces"
+        )
+    mesh = mesh_from_arrays(vertices, faces, name=str(path))
+    cleaned, report = clean_mesh(mesh, name=str(path))
+    return LoadedMesh(
+        path=path,
+        mesh=cleaned,
+        sha256=hashlib.sha256(data).hexdigest(),
+        raw_vertices=int(len(vertices)),
+        raw_faces=int(len(faces)),
+        report=report,
+    )
+
+
+def mesh_from_arrays(vertices, faces, *, name: str = "mesh") -> trimesh.Trimesh:
+    """Build a mesh from arrays after checking them.
+
+    Args:
+        vertices: ``(V, 3)`` float coordinates, all finite.
+        faces: ``(F, 3)`` integer indices into ``vertices``.
+        name: how the mesh is named in error messages (usually its file).
+
+    Raises:
+        InputError: wrong shapes, non-finite coordinates or out-of-range indices.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise InputError(f"{name}: vertices must be (V, 3), got shape {v.shape}")
+    if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
+        raise InputError(f"{name}: no faces; a point cloud cannot be blended")
+    if not np.issubdtype(f.dtype, np.integer):
+        raise InputError(f"{name}: face indices must be integers, got {f.dtype}")
+    if not np.isfinite(v).all():
+        bad = int((~np.isfinite(v)).any(axis=1).sum())
+        raise InputError(f"{name}: {bad} vertices have NaN or infinite coordinates")
+    if f.min() < 0 or f.max() >= len(v):
+        raise InputError(
+            f"{name}: face indices out of range (0..{len(v) - 1} allowed, "
+            f"found {int(f.min())}..{int(f.max())})"
+        )
+    return trimesh.Trimesh(vertices=v, faces=f.astype(np.int64), process=False, validate=False)
+
+
+@contextmanager
+def write_atomic(path: str | os.PathLike, *, force: bool = True) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; on success rename it onto ``path``.
+
+    A failed or interrupted write removes the temporary file and leaves any existing
+    ``path`` untouched, so no half-written output is ever visible under the final name.
+
+    Raises:
+        OutputError: the folder cannot be created or written, or ``path`` exists and
+            ``force`` is false.
+    """
+    path = Path(path)
+    if path.exists() and not force:
+        raise OutputError(f"{path}: already exists; pass --force to overwrite")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+        os.close(fd)
+    except OSError as exc:
+        raise OutputError(f"{path.parent}: cannot write here ({exc.strerror or exc})") from exc
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.chmod(tmp_path, 0o644)
+        os.replace(tmp_path, path)
+    except BaseException:
+        tmp_path.unlink(missing_ok=True)
+        raise
+
+
+def check_writable_dir(folder: str | os.PathLike) -> Path:
+    """Create ``folder`` if needed and check that files can be written into it.
+
+    Raises:
+        OutputError: it is a file, cannot be created, or is not writable.
+    """
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise OutputError(f"{folder}: exists and is not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".sculpt-write-test.", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise OutputError(f"{folder}: cannot write here ({exc.strerror or exc})") from exc
+    return folder
+
+
+def check_format(fmt: str) -> str:
+    """Normalise an output format name (``stl``, ``obj``, ``ply``, ``3mf``)."""
+    f = fmt.lower().lstrip(".")
+    if f not in ("stl", "obj", "ply", "3mf"):
+        raise UsageError(f"--format {fmt!r}: expected one of stl, obj, ply, 3mf")
+    return f

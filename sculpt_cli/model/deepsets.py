@@ -1,0 +1,39 @@
+"""Deep Sets encoder E(X): one code vector for an unordered point set (Zaheer et al. 2017)."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+def mlp(sizes: list[int], *, final_activation: bool = False) -> nn.Sequential:
+    """A plain MLP with SiLU activations between the ``Linear`` layers of ``sizes``."""
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2 or final_activation:
+            layers.append(nn.SiLU())
+    return nn.Sequential(*layers)
+
+
+class DeepSetsEncoder(nn.Module):
+    """``E(X) = rho(pool_i phi(x_i))`` with ``pool`` = concatenated mean and max.
+
+    Both pools are symmetric, so the code does not depend on the order of the points.
+
+    Args:
+        hidden: width of ``phi`` and ``rho``.
+        code_dim: size of the code ``z``.
+    """
+
+    def __init__(self, hidden: int = 64, code_dim: int = 64):
+        super().__init__()
+        self.phi = mlp([3, hidden, hidden], final_activation=True)
+        self.rho = mlp([2 * hidden, hidden, code_dim])
+        self.code_dim = code_dim
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        """``points (M, 3)`` or ``(B, M, 3)`` to a code ``(code_dim,)`` or ``(B, code_dim)``."""
+        h = self.phi(points)
+        pooled = torch.cat([h.mean(dim=-2), h.amax(dim=-2)], dim=-1)
+        return self.rho(pooled)

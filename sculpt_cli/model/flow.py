@@ -1,0 +1,81 @@
+"""T learned steps ``p_{t+1} = p_t + h_t(p_t, z)`` applied to every point independently."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from .deepsets import DeepSetsEncoder, mlp
+
+
+class StepMLP(nn.Module):
+    """One step network ``h_t(p, z) -> (N, 3)`` displacement: an MLP on ``[p, z]``.
+
+    The first layer is split into a point part and a code part (``W [p; z] = W_p p + W_z
+    z``), and ``W_z z`` is computed once per call instead of once per point: the same
+    function as an MLP on the concatenation, at half the cost. The last layer starts at
+    zero, so an untrained flow is the identity map and fitting starts from the source.
+    """
+
+    def __init__(self, code_dim: int, hidden: int, layers: int = 2):
+        super().__init__()
+        self.point_in = nn.Linear(3, hidden)
+        self.code_in = nn.Linear(code_dim, hidden, bias=False)
+        self.body = mlp([hidden] * layers + [3])
+        last = self.body[-1]
+        nn.init.zeros_(last.weight)
+        nn.init.zeros_(last.bias)
+
+    def forward(self, points: torch.Tensor, code: torch.Tensor) -> torch.Tensor:
+        """``points (N, 3)``, ``code (code_dim,)`` to a displacement ``(N, 3)``."""
+        h = torch.nn.functional.silu(self.point_in(points) + self.code_in(code))
+        return self.body(h)
+
+
+class InterpolationFlow(nn.Module):
+    """The whole model: encoder ``E`` and ``T`` step networks ``h_1 .. h_T``.
+
+    Args:
+        steps: T, the number of learned steps (= frames written).
+        code_dim: size of ``E``'s code.
+        hidden: width of every MLP.
+        layers: hidden layers of each step MLP.
+    """
+
+    def __init__(self, steps: int = 8, code_dim: int = 64, hidden: int = 64, layers: int = 2):
+        super().__init__()
+        self.steps = steps
+        self.encoder = DeepSetsEncoder(hidden=hidden, code_dim=code_dim)
+        self.step_nets = nn.ModuleList(StepMLP(code_dim, hidden, layers) for _ in range(steps))
+
+    def encode(self, target: torch.Tensor) -> torch.Tensor:
+        """``target (M, 3)`` to code ``(code_dim,)``."""
+        return self.encoder(target)
+
+    def trajectory(self, points: torch.Tensor, code: torch.Tensor) -> list[torch.Tensor]:
+        """Positions after each step: a list of ``T`` tensors ``(N, 3)``."""
+        out = []
+        p = points
+        for h in self.step_nets:
+            p = p + h(p, code)
+            out.append(p)
+        return out
+
+    def forward(self, points: torch.Tensor, code: torch.Tensor) -> torch.Tensor:
+        """Positions after the last step, ``(N, 3)``."""
+        return self.trajectory(points, code)[-1]
+
+    @torch.no_grad()
+    def apply_chunked(
+        self, points: torch.Tensor, code: torch.Tensor, chunk: int = 65_536
+    ) -> torch.Tensor:
+        """All frames for many points at once, without autograd: ``(T, N, 3)``.
+
+        Points are processed ``chunk`` at a time so memory stays bounded for large meshes.
+        """
+        frames = torch.empty((self.steps, points.shape[0], 3), dtype=points.dtype, device=points.device)
+        for start in range(0, points.shape[0], chunk):
+            sl = slice(start, start + chunk)
+            for t, p in enumerate(self.trajectory(points[sl], code)):
+                frames[t, sl] = p
+        return frames

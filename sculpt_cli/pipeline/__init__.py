@@ -1,0 +1,1 @@
+"""The stages of a blend: fit the flow, make frames, measure, export."""

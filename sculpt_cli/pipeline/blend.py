@@ -1,0 +1,233 @@
+"""``blend``: two meshes in, T printable in-between sculptures and a report out.
+
+Placement of the outputs: both meshes are centred on their bounding boxes and scaled to
+unit diagonal (the common frame). With ``align_boxes`` the fit additionally stretches the
+source per axis so both boxes coincide, and frame t undoes the fraction ``1 - t/T`` of that
+stretch (geometrically), so frame 0 would be the source's proportions and frame T the
+target's. Every written part is then scaled so its longest extent is ``--size`` mm, centred
+on x = y = 0 and resting on z = 0.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..config import BlendConfig
+from ..errors import InputError
+from ..geometry import (
+    area_change_fraction,
+    edge_distortion,
+    flipped_face_fraction,
+    load_mesh,
+    normalize_frame,
+    surface_chamfer,
+)
+from ..geometry.io import check_writable_dir, write_atomic
+from ..geometry.metrics import unique_edges
+from ..printable import check_solid, place_on_bed, simplify_solid, write_mesh
+from .fit import fit_flow
+from .naive import naive_frames, naive_pairing
+
+#: ``progress(stage, done, total, info)``: stage is ``load``, ``fit``, ``frames``, ``export``.
+ProgressFn = Callable[[str, int, int, dict], None]
+
+
+@dataclass
+class BlendResult:
+    """What :func:`blend` wrote.
+
+    Attributes:
+        out_dir: the output folder.
+        files: the frame files, in order (frame 1 .. T).
+        report_path: ``out_dir/blend.json``.
+        report: the same report as a dict.
+    """
+
+    out_dir: Path
+    files: list[Path]
+    report_path: Path
+    report: dict = field(default_factory=dict)
+
+
+def _versions() -> dict:
+    import fast_simplification
+    import manifold3d
+    import scipy
+    import torch
+    import trimesh
+
+    from .. import __version__
+
+    return {
+        "sculpt": __version__,
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "trimesh": trimesh.__version__,
+        "manifold3d": getattr(manifold3d, "__version__", "unknown"),
+        "fast_simplification": getattr(fast_simplification, "__version__", "unknown"),
+    }
+
+
+def box_stretch(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Per-axis factors ``(3,)`` taking the source's box extents to the target's.
+
+    Axes where either shape is flat are left alone; factors are kept within [1/8, 8].
+    """
+    es, et = np.ptp(source, axis=0), np.ptp(target, axis=0)
+    big = max(es.max(), et.max())
+    ok = (es > 1e-3 * big) & (et > 1e-3 * big)
+    s = np.where(ok, et / np.where(ok, es, 1.0), 1.0)
+    return np.clip(s, 1 / 8, 8)
+
+
+def frame_metrics(source: np.ndarray, frames: np.ndarray, faces: np.ndarray) -> dict:
+    """Per-frame distortion of ``frames (T, V, 3)`` relative to ``source (V, 3)``.
+
+    ``flipped``: faces reversed since the previous frame; ``area_10x``: faces whose area
+    share changed over 10x since the source; ``edge_distortion``: mean ``|l/l0 - 1|``.
+    """
+    edges = unique_edges(faces)
+    flipped, area, dist = [], [], []
+    prev = source
+    for f in frames:
+        flipped.append(flipped_face_fraction(prev, f, faces))
+        area.append(area_change_fraction(source, f, faces))
+        dist.append(edge_distortion(source, f, edges))
+        prev = f
+    return {
+        "flipped": [round(x, 6) for x in flipped],
+        "area_10x": [round(x, 6) for x in area],
+        "edge_distortion": [round(x, 6) for x in dist],
+        "max_flipped": round(max(flipped), 6),
+        "max_area_10x": round(max(area), 6),
+    }
+
+
+def blend(
+    source: str | os.PathLike,
+    target: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    config: BlendConfig | None = None,
+    *,
+    progress: ProgressFn | None = None,
+) -> BlendResult:
+    """Fit the learned interpolation from ``source`` to ``target`` and write every frame.
+
+    Args:
+        source: mesh whose vertices flow and whose faces every frame reuses.
+        target: mesh the last frame should match.
+        out_dir: folder for ``frame_01.stl`` .. ``frame_TT.stl`` and ``blend.json``;
+            created if needed.
+        config: hyperparameters (defaults if omitted); validated here.
+        progress: optional callback, see :data:`ProgressFn`.
+
+    Returns:
+        The files written and the report.
+
+    Raises:
+        SculptError: unusable inputs, options or output folder; nothing is written then.
+    """
+    config = (config or BlendConfig()).validate()
+    notify = progress or (lambda *a: None)
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    out_dir = check_writable_dir(out_dir)
+    steps = config.fit.steps
+    ext = config.export.format
+    names = [f"frame_{t:0{max(2, len(str(steps)))}d}.{ext}" for t in range(1, steps + 1)]
+    if not config.export.force:
+        existing = [n for n in names + ["blend.json"] if (out_dir / n).exists()]
+        if existing:
+            from ..errors import OutputError
+
+            raise OutputError(f"{out_dir / existing[0]}: already exists; pass --force to overwrite")
+
+    notify("load", 0, 2, {})
+    src = load_mesh(source, max_faces=config.max_faces)
+    tgt = load_mesh(target, max_faces=config.max_faces)
+    src_check = check_solid(src.mesh.vertices, src.mesh.faces)
+    if not src_check.watertight:
+        # Issue: closed-solid rebuild of open sources lands with the repair stage.
+        pass
+    notify("load", 2, 2, {})
+    timings["load"] = time.perf_counter() - t0
+
+    faces = np.asarray(src.mesh.faces, dtype=np.int64)
+    sv = normalize_frame(src.mesh.vertices).to_normalized(src.mesh.vertices)
+    tv = normalize_frame(tgt.mesh.vertices).to_normalized(tgt.mesh.vertices)
+    stretch = box_stretch(sv, tv) if config.align_boxes else np.ones(3)
+
+    t1 = time.perf_counter()
+    fit = fit_flow(sv * stretch, faces, tv, tgt.mesh.faces, config.fit,
+                   progress=lambda i, n, loss: notify("fit", i, n, {"loss": loss}))
+    timings["fit"] = time.perf_counter() - t1
+
+    t2 = time.perf_counter()
+    raw = fit.frames(sv * stretch)  # (T, V, 3) in the fit frame
+    undo = np.stack([stretch ** -(1.0 - t / steps) for t in range(1, steps + 1)])  # (T, 3)
+    frames = raw * undo[:, None, :]
+    learned = frame_metrics(sv, frames, faces)
+    learned["final_chamfer"] = surface_chamfer(frames[-1], faces, tv, tgt.mesh.faces, seed=config.fit.seed)
+    timings["frames"] = time.perf_counter() - t2
+
+    baseline = None
+    if config.baseline:
+        t3 = time.perf_counter()
+        partners = naive_pairing(sv, tv, tgt.mesh.faces, seed=config.fit.seed)
+        nf = naive_frames(sv, partners, steps)
+        baseline = frame_metrics(sv, nf, faces)
+        baseline["final_chamfer"] = surface_chamfer(nf[-1], faces, tv, tgt.mesh.faces, seed=config.fit.seed)
+        baseline["pairing"] = "nearest"
+        timings["baseline"] = time.perf_counter() - t3
+
+    t4 = time.perf_counter()
+    files, frame_records = [], []
+    for t, name in enumerate(names):
+        notify("export", t, steps, {})
+        v_mm = place_on_bed(frames[t], config.export.size_mm)
+        v_out, f_out, simp = simplify_solid(v_mm, faces, config.export.faces)
+        check = check_solid(v_out, f_out)
+        path = write_mesh(out_dir / name, v_out, f_out, ext, force=True)
+        files.append(path)
+        frame_records.append({
+            "file": name,
+            "step": t + 1,
+            "faces": int(len(f_out)),
+            "volume_mm3": round(check.volume, 3),
+            "simplify": simp,
+            "check": check.as_dict(),
+        })
+    notify("export", steps, steps, {})
+    timings["export"] = time.perf_counter() - t4
+    timings["total"] = time.perf_counter() - t0
+
+    report = {
+        "sculpt": "blend",
+        "inputs": {"source": src.summary(), "target": tgt.summary(),
+                   "source_check": src_check.as_dict()},
+        "config": config.as_dict(),
+        "seed": config.fit.seed,
+        "device": str(fit.device),
+        "versions": _versions(),
+        "fit": {"iterations": fit.iterations, "seconds": round(fit.seconds, 3),
+                "stopped_early": fit.stopped_early,
+                "final_loss": fit.history["loss"][-1] if fit.history["loss"] else None,
+                "box_stretch": [round(float(s), 6) for s in stretch]},
+        "frames": frame_records,
+        "metrics": {"learned": learned, "naive": baseline},
+        "timings_s": {k: round(v, 3) for k, v in timings.items()},
+    }
+    report_path = out_dir / "blend.json"
+    with write_atomic(report_path) as tmp:
+        tmp.write_text(json.dumps(report, indent=2) + "\n")
+    return BlendResult(out_dir, files, report_path, report)

@@ -1,0 +1,113 @@
+"""Is a triangle mesh a printable solid? And simplification that keeps it one.
+
+manifold3d decides whether a mesh is a closed oriented 2-manifold; note that it accepts
+self-intersecting and inside-out meshes (status NoError), so volume signs are checked here
+as well.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import fast_simplification
+import manifold3d
+import numpy as np
+
+
+@dataclass
+class SolidCheck:
+    """What :func:`check_solid` found.
+
+    Attributes:
+        status: manifold3d's status name (``NoError`` when it accepts the mesh).
+        watertight: manifold3d built a non-empty closed manifold from it.
+        volume: enclosed volume in the mesh's units cubed (signed; > 0 when outward).
+        bodies: connected bodies.
+        min_body_volume: smallest volume of any body.
+        genus: manifold3d's genus of the whole solid.
+        faces: triangle count.
+    """
+
+    status: str
+    watertight: bool
+    volume: float
+    bodies: int
+    min_body_volume: float
+    genus: int
+    faces: int
+
+    @property
+    def printable(self) -> bool:
+        """Closed, oriented, every body with positive volume."""
+        return self.watertight and self.volume > 0 and self.min_body_volume > 0
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["printable"] = self.printable
+        return d
+
+
+def to_manifold(vertices: np.ndarray, faces: np.ndarray) -> manifold3d.Manifold:
+    """A manifold3d solid from ``vertices (V, 3)`` and ``faces (F, 3)`` (may be errored)."""
+    mesh = manifold3d.Mesh(
+        vert_properties=np.ascontiguousarray(vertices, dtype=np.float32),
+        tri_verts=np.ascontiguousarray(faces, dtype=np.uint32),
+    )
+    return manifold3d.Manifold(mesh)
+
+
+def _signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
+    v = np.asarray(vertices, dtype=np.float64)
+    a, b, c = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+def check_solid(vertices: np.ndarray, faces: np.ndarray) -> SolidCheck:
+    """Check a mesh with manifold3d and signed volumes (of the whole and of each body)."""
+    m = to_manifold(vertices, faces)
+    status = m.status().name
+    ok = status == "NoError" and not m.is_empty()
+    volume = _signed_volume(vertices, faces)
+    if ok:
+        parts = m.decompose()
+        # manifold3d normalises orientation; the mesh's own signed volume says if it was inside-out
+        body_volumes = [p.volume() for p in parts]
+        bodies = len(parts)
+        genus = int(m.genus())
+        min_body = float(min(body_volumes)) if volume > 0 else -abs(volume)
+    else:
+        bodies, genus, min_body = 0, 0, 0.0
+    return SolidCheck(status, ok, volume, bodies, min_body, genus, int(len(faces)))
+
+
+def simplify_solid(
+    vertices: np.ndarray, faces: np.ndarray, target_faces: int
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Reduce to about ``target_faces`` triangles with fast-simplification, keeping a solid.
+
+    The result goes through a manifold3d round trip, which removes the opposite duplicate
+    faces quadric decimation can leave. If the result is not a printable solid, gentler
+    reductions are tried; if none works the input is returned unchanged.
+
+    Returns:
+        ``(vertices (V', 3), faces (F', 3) int64, record)`` with what was done.
+    """
+    n = len(faces)
+    if n <= target_faces:
+        return vertices, faces, {"simplified": False}
+    reduction = 1.0 - target_faces / n
+    for attempt in range(4):
+        v2, f2 = fast_simplification.simplify(
+            np.asarray(vertices, dtype=np.float32), np.asarray(faces, dtype=np.int32),
+            target_reduction=reduction,
+        )
+        m = to_manifold(v2, f2)
+        if m.status().name == "NoError" and not m.is_empty():
+            out = m.to_mesh()
+            v3 = np.asarray(out.vert_properties[:, :3], dtype=np.float64)
+            f3 = np.asarray(out.tri_verts, dtype=np.int64)
+            if check_solid(v3, f3).printable:
+                return v3, f3, {"simplified": True, "from_faces": n, "to_faces": int(len(f3)),
+                                "reduction": round(reduction, 4), "attempts": attempt + 1}
+        reduction *= 0.5
+    return vertices, faces, {"simplified": False, "reason": "every simplification broke the solid"}
