@@ -24,6 +24,10 @@ class FitConfig:
     layers: int = 2
     """Hidden layers in each step MLP ``h_t``."""
 
+    input_scale: float = 10.0
+    """Factor on the (unit-diagonal) coordinates entering each step MLP. Larger values let
+    the small MLPs bend more sharply (less spectral bias) at the risk of wrinkles."""
+
     code_dim: int = 64
     """Size of the Deep Sets code ``z = E(X_b)``."""
 
@@ -49,7 +53,7 @@ class FitConfig:
     chamfer_weight: float = 1.0
     """Weight of the Chamfer distance between the last step's points and the target."""
 
-    neighbourhood_weight: float = 1e-3
+    neighbourhood_weight: float = 3e-3
     """Weight of the scale-free neighbourhood (edge-length) term."""
 
     chamfer_form: str = "l1"
@@ -63,7 +67,7 @@ class FitConfig:
     """``final``: the paper's term, source edges vs the last step's; ``every_step``: the
     same term between consecutive steps, averaged, so no single step stretches much."""
 
-    patience: int = 40
+    patience: int = 60
     """Iterations without a 1 % improvement of the smoothed loss that count as a plateau."""
 
     max_plateaus: int = 3

@@ -17,8 +17,9 @@ class StepMLP(nn.Module):
     zero, so an untrained flow is the identity map and fitting starts from the source.
     """
 
-    def __init__(self, code_dim: int, hidden: int, layers: int = 2):
+    def __init__(self, code_dim: int, hidden: int, layers: int = 2, input_scale: float = 1.0):
         super().__init__()
+        self.input_scale = input_scale
         self.point_in = nn.Linear(3, hidden)
         self.code_in = nn.Linear(code_dim, hidden, bias=False)
         self.body = mlp([hidden] * layers + [3])
@@ -28,7 +29,7 @@ class StepMLP(nn.Module):
 
     def forward(self, points: torch.Tensor, code: torch.Tensor) -> torch.Tensor:
         """``points (N, 3)``, ``code (code_dim,)`` to a displacement ``(N, 3)``."""
-        h = torch.nn.functional.silu(self.point_in(points) + self.code_in(code))
+        h = torch.nn.functional.silu(self.point_in(points * self.input_scale) + self.code_in(code))
         return self.body(h)
 
 
@@ -40,13 +41,17 @@ class InterpolationFlow(nn.Module):
         code_dim: size of ``E``'s code.
         hidden: width of every MLP.
         layers: hidden layers of each step MLP.
+        input_scale: factor on point coordinates before each step MLP's first layer.
     """
 
-    def __init__(self, steps: int = 8, code_dim: int = 64, hidden: int = 64, layers: int = 2):
+    def __init__(self, steps: int = 8, code_dim: int = 64, hidden: int = 64, layers: int = 2,
+                 input_scale: float = 1.0):
         super().__init__()
         self.steps = steps
         self.encoder = DeepSetsEncoder(hidden=hidden, code_dim=code_dim)
-        self.step_nets = nn.ModuleList(StepMLP(code_dim, hidden, layers) for _ in range(steps))
+        self.step_nets = nn.ModuleList(
+            StepMLP(code_dim, hidden, layers, input_scale) for _ in range(steps)
+        )
 
     def encode(self, target: torch.Tensor) -> torch.Tensor:
         """``target (M, 3)`` to code ``(code_dim,)``."""

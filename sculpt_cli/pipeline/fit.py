@@ -95,7 +95,8 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress) -> FitResult:
     sv_t = torch.as_tensor(sv, dtype=torch.float32, device=device)
     pool_t = torch.as_tensor(target_pool, dtype=torch.float32, device=device)
 
-    model = InterpolationFlow(config.steps, config.code_dim, config.hidden, config.layers).to(device)
+    model = InterpolationFlow(config.steps, config.code_dim, config.hidden, config.layers,
+                              config.input_scale).to(device)
     opt = Adam(model.parameters(), lr=config.lr)
     k, ne = config.batch_points, min(config.batch_edges, len(edges))
     history: dict[str, list[float]] = {"loss": [], "chamfer": [], "neighbourhood": []}

@@ -1,0 +1,69 @@
+"""Headless contact sheets of frames (matplotlib, Agg backend: no display, no GPU)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .geometry.io import write_atomic
+
+
+def _shade(vertices: np.ndarray, faces: np.ndarray, light: np.ndarray) -> np.ndarray:
+    tri = vertices[faces]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    lam = np.clip(n @ light, 0.0, 1.0)
+    base = np.array([0.80, 0.62, 0.42])
+    return np.clip(0.25 + 0.75 * lam[:, None] * base[None, :] + 0.15 * lam[:, None] ** 8, 0, 1)
+
+
+def contact_sheet(meshes: Sequence[tuple[np.ndarray, np.ndarray]], out: str | Path,
+                  labels: Sequence[str] | None = None, *, columns: int = 4,
+                  elev: float = 20.0, azim: float = -60.0, max_faces: int = 20_000) -> Path:
+    """Render ``(vertices (V, 3), faces (F, 3))`` pairs side by side into one PNG.
+
+    Every panel uses the same camera and the same scale (the largest part's extent), so
+    frames can be compared. Larger meshes are drawn with a random subset of at most
+    ``max_faces`` faces, back to front.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    n = len(meshes)
+    cols = min(columns, n)
+    rows = (n + cols - 1) // cols
+    fig = plt.figure(figsize=(3.2 * cols, 3.4 * rows), dpi=110)
+    half = max(float(np.ptp(v, axis=0).max()) for v, _ in meshes) / 2.0
+    el, az = np.radians(elev), np.radians(azim)
+    view = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    light = view + np.array([0.3, -0.2, 0.6])
+    light /= np.linalg.norm(light)
+    rng = np.random.default_rng(0)
+    for i, (v, f) in enumerate(meshes):
+        ax = fig.add_subplot(rows, cols, i + 1, projection="3d")
+        f = np.asarray(f)
+        if len(f) > max_faces:
+            f = f[rng.choice(len(f), max_faces, replace=False)]
+        c = (v.min(axis=0) + v.max(axis=0)) / 2.0
+        depth = (v[f].mean(axis=1) - c) @ view
+        f = f[np.argsort(depth)]
+        poly = Poly3DCollection(v[f], facecolors=_shade(v, f, light), edgecolors="none", linewidths=0)
+        ax.add_collection3d(poly)
+        for setter, k in ((ax.set_xlim, 0), (ax.set_ylim, 1), (ax.set_zlim, 2)):
+            setter(c[k] - half, c[k] + half)
+        ax.set_box_aspect((1, 1, 1))
+        ax.view_init(elev, azim)
+        ax.set_axis_off()
+        if labels:
+            ax.set_title(labels[i], fontsize=10, y=-0.02)
+    fig.subplots_adjust(left=0, right=1, top=1, bottom=0.02, wspace=0, hspace=0.05)
+    out = Path(out)
+    with write_atomic(out) as tmp:
+        fig.savefig(tmp, format="png", facecolor="white")
+    plt.close(fig)
+    return out

@@ -1,0 +1,97 @@
+"""End to end: a blend meets the quality bounds, beats naive interpolation, reproduces."""
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from sculpt_cli import BlendConfig, FitConfig, blend
+from sculpt_cli.errors import InputError, OutputError
+from sculpt_cli.printable import check_solid
+
+
+@pytest.fixture(scope="module")
+def sphere_to_box(tmp_path_factory):
+    from .conftest import write_obj
+
+    d = tmp_path_factory.mktemp("pair")
+    s = trimesh.creation.icosphere(subdivisions=3)
+    v = s.vertices / np.linalg.norm(s.vertices, ord=6, axis=1, keepdims=True) * np.array([1.4, 0.8, 0.6])
+    src = write_obj(d / "sphere.obj", s.vertices, s.faces)
+    tgt = write_obj(d / "box.obj", v, s.faces)
+    cfg = BlendConfig(fit=FitConfig(steps=6, seed=1))
+    result = blend(src, tgt, d / "out", cfg)
+    return src, tgt, d, result
+
+
+def test_blend_meets_quality_bounds(sphere_to_box):
+    _, _, _, result = sphere_to_box
+    learned = result.report["metrics"]["learned"]
+    naive = result.report["metrics"]["naive"]
+    assert learned["final_chamfer"]["chamfer"] <= 0.01
+    assert learned["max_flipped"] < 0.01
+    assert learned["max_area_10x"] < 0.01
+    # and clearly better than straight lines on the same pair
+    assert learned["max_flipped"] < naive["max_flipped"]
+
+
+def test_blend_writes_t_printable_frames_reusing_source_faces(sphere_to_box):
+    src, _, d, result = sphere_to_box
+    assert [p.name for p in result.files] == [f"frame_{i:02d}.stl" for i in range(1, 7)]
+    source_faces = len(trimesh.load(src).faces)
+    for p in result.files:
+        m = trimesh.load(p)
+        assert len(m.faces) == source_faces  # no remeshing: the source's own triangles
+        c = check_solid(m.vertices, m.faces)
+        assert c.printable and c.volume > 0 and c.genus == 0
+        assert np.ptp(m.vertices, axis=0).max() == pytest.approx(100.0, rel=1e-5)
+        assert m.vertices[:, 2].min() == pytest.approx(0.0, abs=1e-4)
+
+
+def test_blend_json_records_config_inputs_and_frames(sphere_to_box):
+    _, _, d, result = sphere_to_box
+    report = json.loads(result.report_path.read_text())
+    assert report["config"]["fit"]["steps"] == 6
+    assert report["config"]["fit"]["seed"] == 1
+    assert len(report["inputs"]["source"]["sha256"]) == 64
+    assert len(report["frames"]) == 6
+    assert all(f["check"]["printable"] for f in report["frames"])
+    assert report["versions"]["torch"]
+
+
+def test_same_seed_gives_identical_files(sphere_to_box, tmp_path):
+    src, tgt, d, first = sphere_to_box
+    again = blend(src, tgt, tmp_path / "again", BlendConfig(fit=FitConfig(steps=6, seed=1)))
+    for a, b in zip(first.files, again.files):
+        assert hashlib.sha256(a.read_bytes()).digest() == hashlib.sha256(b.read_bytes()).digest()
+
+
+def test_refuses_to_overwrite_without_force(sphere_to_box):
+    src, tgt, d, _ = sphere_to_box
+    before = {p: p.stat().st_mtime_ns for p in (d / "out").iterdir()}
+    with pytest.raises(OutputError, match="--force"):
+        blend(src, tgt, d / "out", BlendConfig(fit=FitConfig(steps=6, iterations=5)))
+    assert before == {p: p.stat().st_mtime_ns for p in (d / "out").iterdir()}
+
+
+def test_bad_input_writes_nothing(tmp_path, sphere_obj):
+    bad = tmp_path / "bad.obj"
+    bad.write_text("v 0 0 0\n")
+    with pytest.raises(InputError, match="bad.obj"):
+        blend(sphere_obj, bad, tmp_path / "out")
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+def test_small_source_large_target(tmp_path):
+    """A 162-vertex source and a 40,962-vertex target: any counts on either side."""
+    from .conftest import write_obj
+
+    small = trimesh.creation.icosphere(subdivisions=2)
+    big = trimesh.creation.icosphere(subdivisions=6)
+    src = write_obj(tmp_path / "small.obj", small.vertices, small.faces)
+    tgt = write_obj(tmp_path / "big.obj", big.vertices * [1.0, 1.0, 0.5], big.faces)
+    r = blend(src, tgt, tmp_path / "out", BlendConfig(fit=FitConfig(steps=3, iterations=150), baseline=False))
+    assert r.report["metrics"]["learned"]["final_chamfer"]["chamfer"] < 0.02
+    assert len(r.files) == 3

@@ -1,0 +1,107 @@
+"""Geometry on meshes with known answers: areas, volumes, cleaning, metrics."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from sculpt_cli.geometry import (
+    area_change_fraction,
+    clean_mesh,
+    flipped_face_fraction,
+    normalize_frame,
+    sample_surface,
+    surface_chamfer,
+)
+from sculpt_cli.printable import check_solid, place_on_bed, simplify_solid
+
+
+def test_sampling_is_area_uniform():
+    # two triangles, the second with 3x the area of the first
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [10, 0, 0], [13, 0, 0], [10, 1, 0]], float)
+    f = np.array([[0, 1, 2], [3, 4, 5]])
+    p = sample_surface(v, f, 40_000, seed=0)
+    share = np.mean(p[:, 0] >= 10)
+    assert abs(share - 0.75) < 0.01
+    assert np.all(p[:, 2] == 0)
+
+
+def test_sampling_is_seeded(sphere):
+    a = sample_surface(sphere.vertices, sphere.faces, 100, seed=5)
+    b = sample_surface(sphere.vertices, sphere.faces, 100, seed=5)
+    c = sample_surface(sphere.vertices, sphere.faces, 100, seed=6)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_surface_chamfer_known_offset(sphere):
+    # a unit sphere vs. one of radius 1.1: every nearest-surface distance is 0.1
+    big = sphere.vertices * 1.1
+    r = surface_chamfer(sphere.vertices, sphere.faces, big, sphere.faces)
+    diag = np.linalg.norm(np.ptp(big, axis=0))
+    assert r["chamfer"] == pytest.approx(0.1 / diag, rel=0.08)
+    same = surface_chamfer(sphere.vertices, sphere.faces, sphere.vertices, sphere.faces)
+    assert same["chamfer"] < 0.002  # the estimator's noise floor
+
+
+def test_clean_mesh_welds_noisy_soup_and_fixes_winding(sphere):
+    rng = np.random.default_rng(0)
+    soup_v = sphere.vertices[sphere.faces].reshape(-1, 3) + rng.normal(0, 1e-9, (len(sphere.faces) * 3, 3))
+    soup_f = np.arange(len(soup_v)).reshape(-1, 3)
+    soup_f[::7] = soup_f[::7, ::-1]  # flip every 7th face
+    soup_f = np.vstack([soup_f, soup_f[:5]])  # and duplicate a few
+    mesh = trimesh.Trimesh(soup_v, soup_f, process=False)
+    cleaned, report = clean_mesh(mesh)
+    assert len(cleaned.vertices) == len(sphere.vertices)
+    assert report.duplicate_faces == 5
+    assert report.watertight and cleaned.is_winding_consistent
+    assert cleaned.volume == pytest.approx(sphere.volume, rel=1e-6)
+    assert report.bodies == 1
+
+
+def test_check_solid_known_volume_and_genus(sphere):
+    c = check_solid(sphere.vertices, sphere.faces)
+    assert c.printable and c.genus == 0 and c.bodies == 1
+    assert c.volume == pytest.approx(4 / 3 * np.pi, rel=0.02)
+    torus = trimesh.creation.torus(major_radius=1.0, minor_radius=0.3)
+    t = check_solid(torus.vertices, torus.faces)
+    assert t.printable and t.genus == 1
+    inside_out = check_solid(sphere.vertices, sphere.faces[:, ::-1])
+    assert not inside_out.printable
+    holed = check_solid(sphere.vertices, sphere.faces[1:])
+    assert not holed.watertight and not holed.printable
+
+
+def test_simplify_keeps_a_solid_and_its_volume():
+    s = trimesh.creation.icosphere(subdivisions=5)
+    v, f, rec = simplify_solid(s.vertices, s.faces, 2000)
+    assert rec["simplified"] and len(f) <= 2100
+    c = check_solid(v, f)
+    assert c.printable
+    assert c.volume == pytest.approx(s.volume, rel=0.02)
+
+
+def test_place_on_bed_sets_size_and_rests_on_z0(sphere):
+    v = place_on_bed(sphere.vertices * 3 + 7, 100.0)
+    assert np.ptp(v, axis=0).max() == pytest.approx(100.0)
+    assert v[:, 2].min() == pytest.approx(0.0)
+    assert abs(v[:, 0].max() + v[:, 0].min()) < 1e-9
+
+
+def test_flip_and_area_metrics(sphere):
+    v, f = sphere.vertices, sphere.faces
+    assert flipped_face_fraction(v, v * 2.0, f) == 0.0
+    # a flat sheet in the xy plane, mirrored in x: every triangle turns over
+    g = np.stack(np.meshgrid(np.arange(4.0), np.arange(4.0), indexing="ij"), -1).reshape(-1, 2)
+    sv = np.hstack([g, np.zeros((16, 1))])
+    sf = np.array([[i * 4 + j, (i + 1) * 4 + j, i * 4 + j + 1] for i in range(3) for j in range(3)])
+    assert flipped_face_fraction(sv, sv * np.array([-1, 1, 1]), sf) == 1.0
+    assert area_change_fraction(v, v * 5.0, f) == 0.0  # uniform scale is no change
+    squashed = v.copy()
+    squashed[v[:, 2] > 0.5, :2] *= 0.01
+    assert area_change_fraction(v, squashed, f) > 0.05
+
+
+def test_normalize_frame_roundtrip(sphere):
+    fr = normalize_frame(sphere.vertices * 4 + 2)
+    n = fr.to_normalized(sphere.vertices * 4 + 2)
+    assert np.linalg.norm(np.ptp(n, axis=0)) == pytest.approx(1.0)
+    assert np.allclose(fr.to_original(n), sphere.vertices * 4 + 2)

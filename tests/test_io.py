@@ -1,0 +1,153 @@
+"""Bad input gets one clear error naming the file; nothing half-written is left."""
+
+import os
+import struct
+
+import numpy as np
+import pytest
+
+from sculpt_cli.errors import InputError, OutputError
+from sculpt_cli.geometry import load_mesh, write_atomic
+from sculpt_cli.geometry.io import check_writable_dir
+
+from .conftest import write_obj
+
+
+def _expect(path, pattern, **kw):
+    with pytest.raises(InputError, match=pattern) as info:
+        load_mesh(path, **kw)
+    assert str(path) in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_missing_file(tmp_path):
+    _expect(tmp_path / "nope.obj", "no such file")
+
+
+def test_folder(tmp_path):
+    d = tmp_path / "dir.obj"
+    d.mkdir()
+    _expect(d, "is a folder")
+
+
+def test_empty_file(tmp_path):
+    p = tmp_path / "empty.stl"
+    p.write_bytes(b"")
+    _expect(p, "empty file")
+
+
+@pytest.mark.parametrize("name", ["noise.obj", "noise.stl", "noise.ply", "noise.off"])
+def test_random_bytes(tmp_path, name):
+    p = tmp_path / name
+    p.write_bytes(np.random.default_rng(0).integers(0, 256, 3000, dtype=np.uint8).tobytes())
+    with pytest.raises(InputError) as info:
+        load_mesh(p)
+    assert str(p) in str(info.value)
+
+
+def test_text_that_is_not_a_mesh(tmp_path):
+    p = tmp_path / "notes.obj"
+    p.write_text("shopping list\neggs\nmilk\n")
+    _expect(p, "no faces")
+
+
+def test_html_saved_as_obj(tmp_path):
+    p = tmp_path / "page.obj"
+    p.write_text("<!DOCTYPE html><html><head><title>404</title></head><body>Not found</body></html>")
+    _expect(p, "HTML")
+
+
+def test_truncated_binary_stl(tmp_path, sphere):
+    p = tmp_path / "cut.stl"
+    sphere.export(p)
+    data = p.read_bytes()
+    p.write_bytes(data[: len(data) // 2])
+    with pytest.raises(InputError) as info:
+        load_mesh(p)
+    assert str(p) in str(info.value)
+
+
+def test_nan_coordinates(tmp_path, sphere):
+    v = sphere.vertices.copy()
+    v[3] = np.nan
+    _expect(write_obj(tmp_path / "nan.obj", v, sphere.faces), "NaN or infinite")
+
+
+def test_face_index_out_of_range(tmp_path):
+    p = tmp_path / "bad.off"
+    p.write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n")
+    with pytest.raises(InputError) as info:
+        load_mesh(p)
+    assert str(p) in str(info.value)
+
+
+def test_vertices_without_faces(tmp_path):
+    p = tmp_path / "cloud.obj"
+    p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n")
+    _expect(p, "no faces")
+
+
+def test_all_vertices_at_one_point(tmp_path):
+    p = write_obj(tmp_path / "dot.obj", np.zeros((3, 3)), [[0, 1, 2]])
+    _expect(p, "one point")
+
+
+def test_unknown_extension(tmp_path):
+    p = tmp_path / "model.xyz"
+    p.write_text("1 2 3\n")
+    _expect(p, "unknown mesh extension")
+
+
+def test_too_many_faces(tmp_path, sphere_obj):
+    _expect(sphere_obj, "over the limit", max_faces=100)
+
+
+def test_textured_obj_with_seams_loads_as_one_closed_mesh(tmp_path, sphere):
+    # every face gets its own UVs (worst-case seams) and a material library that is missing
+    lines = ["mtllib missing.mtl", "usemtl skin"]
+    lines += [f"v {x} {y} {z}" for x, y, z in sphere.vertices]
+    lines += [f"vt {i / 3000:.5f} 0.5" for i in range(len(sphere.faces) * 3)]
+    for k, (a, b, c) in enumerate(sphere.faces):
+        lines.append(f"f {a + 1}/{3 * k + 1} {b + 1}/{3 * k + 2} {c + 1}/{3 * k + 3}")
+    p = tmp_path / "textured.obj"
+    p.write_text("\n".join(lines) + "\n")
+    m = load_mesh(p)
+    assert len(m.mesh.vertices) == len(sphere.vertices)
+    assert m.report.watertight
+
+
+def test_write_atomic_leaves_nothing_on_failure(tmp_path):
+    target = tmp_path / "out.stl"
+    target.write_bytes(b"good")
+    with pytest.raises(RuntimeError):
+        with write_atomic(target) as tmp:
+            tmp.write_bytes(b"half")
+            raise RuntimeError("boom")
+    assert target.read_bytes() == b"good"
+    assert os.listdir(tmp_path) == ["out.stl"]
+
+
+def test_write_atomic_refuses_existing_without_force(tmp_path):
+    target = tmp_path / "out.stl"
+    target.write_bytes(b"good")
+    with pytest.raises(OutputError, match="--force"):
+        with write_atomic(target, force=False):
+            pass
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root can write anywhere")
+def test_unwritable_folder_non_root(tmp_path):
+    d = tmp_path / "ro"
+    d.mkdir()
+    d.chmod(0o500)
+    with pytest.raises(OutputError, match="cannot write"):
+        check_writable_dir(d)
+
+
+def test_output_folder_that_is_a_file(tmp_path):
+    f = tmp_path / "file"
+    f.write_text("x")
+    with pytest.raises(OutputError, match="not a folder"):
+        check_writable_dir(f)
+    with pytest.raises(OutputError, match="cannot write"):
+        check_writable_dir(f / "sub")

@@ -1,0 +1,78 @@
+"""Each loss against a brute-force reference on tiny inputs: values and gradients."""
+
+import numpy as np
+import pytest
+import torch
+
+from sculpt_cli.losses import chamfer_distance, chamfer_distance_bruteforce, neighbourhood_loss
+
+
+@pytest.mark.parametrize("form", ["squared", "l1"])
+@pytest.mark.parametrize("coverage", [1.0, 2.5])
+def test_chamfer_matches_bruteforce_value_and_gradient(form, coverage):
+    g = torch.Generator().manual_seed(1)
+    pred = torch.randn(17, 3, generator=g, dtype=torch.float64, requires_grad=True)
+    target = torch.randn(23, 3, generator=g, dtype=torch.float64, requires_grad=True)
+    fast = chamfer_distance(pred, target, form=form, coverage_weight=coverage)
+    d = (pred[:, None] - target[None]).pow(2).sum(-1)
+    red = (lambda x: x.mean()) if form == "squared" else (lambda x: x.sqrt().mean())
+    ref = red(d.min(1).values) + coverage * red(d.min(0).values)
+    assert torch.allclose(fast, ref, rtol=1e-9, atol=1e-9)
+    g_fast = torch.autograd.grad(fast, (pred, target))
+    g_ref = torch.autograd.grad(ref, (pred, target))
+    for a, b in zip(g_fast, g_ref):
+        assert torch.allclose(a, b, rtol=1e-6, atol=1e-9)
+    if coverage == 1.0:
+        assert torch.allclose(fast, chamfer_distance_bruteforce(pred, target, form=form))
+
+
+@pytest.mark.parametrize("form", ["squared", "l1"])
+def test_chamfer_gradcheck(form):
+    g = torch.Generator().manual_seed(2)
+    pred = torch.randn(9, 3, generator=g, dtype=torch.float64, requires_grad=True)
+    target = torch.randn(11, 3, generator=g, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda p, t: chamfer_distance(p, t, form=form), (pred, target))
+
+
+def test_chamfer_is_zero_on_identical_sets_and_uses_prebuilt_tree():
+    from scipy.spatial import cKDTree
+
+    x = torch.rand(50, 3, dtype=torch.float64)
+    assert float(chamfer_distance(x, x.clone())) == 0.0
+    y = x + torch.tensor([0.1, 0.0, 0.0], dtype=torch.float64)
+    tree = cKDTree(y.numpy())
+    assert torch.allclose(chamfer_distance(x, y, target_tree=tree), chamfer_distance(x, y))
+
+
+def _bruteforce_neighbourhood(si, sj, oi, oj):
+    num, scale = 0.0, 0.0
+    for a, b, c, d in zip(si, sj, oi, oj):
+        d0 = float(((a - b) ** 2).sum())
+        d1 = float(((c - d) ** 2).sum())
+        num += (d0 - d1) ** 2
+        scale += d0
+    n = len(si)
+    return (num / n) / (scale / n) ** 2
+
+
+def test_neighbourhood_loss_matches_loop_and_gradcheck():
+    g = torch.Generator().manual_seed(3)
+    si, sj = (torch.randn(7, 3, generator=g, dtype=torch.float64) for _ in range(2))
+    oi = torch.randn(7, 3, generator=g, dtype=torch.float64, requires_grad=True)
+    oj = torch.randn(7, 3, generator=g, dtype=torch.float64, requires_grad=True)
+    value = neighbourhood_loss(si, sj, oi, oj)
+    assert abs(float(value.detach()) - _bruteforce_neighbourhood(si, sj, oi.detach(), oj.detach())) < 1e-12
+    assert torch.autograd.gradcheck(lambda a, b: neighbourhood_loss(si, sj, a, b), (oi, oj))
+
+
+def test_neighbourhood_loss_is_zero_for_rigid_motion_and_scale_free():
+    g = torch.Generator().manual_seed(4)
+    si, sj = (torch.randn(30, 3, generator=g, dtype=torch.float64) for _ in range(2))
+    q, _ = torch.linalg.qr(torch.randn(3, 3, generator=g, dtype=torch.float64))
+    shift = torch.tensor([1.0, -2.0, 0.5], dtype=torch.float64)
+    assert float(neighbourhood_loss(si, sj, si @ q.T + shift, sj @ q.T + shift)) < 1e-20
+    oi, oj = si * 1.3 + 0.1 * torch.randn(30, 3, generator=g, dtype=torch.float64), sj * 0.9
+    a = neighbourhood_loss(si, sj, oi, oj)
+    b = neighbourhood_loss(si * 7.0, sj * 7.0, oi * 7.0, oj * 7.0)
+    assert torch.allclose(a, b)
+    assert float(a) > 0

@@ -1,0 +1,70 @@
+"""The network: Deep Sets invariance, identity start, chunked application, our Adam."""
+
+import numpy as np
+import torch
+
+from sculpt_cli.model import DeepSetsEncoder, InterpolationFlow
+from sculpt_cli.model.optim import Adam
+
+
+def test_deepsets_is_permutation_invariant():
+    torch.manual_seed(0)
+    enc = DeepSetsEncoder(hidden=16, code_dim=8).double()
+    x = torch.randn(40, 3, dtype=torch.float64)
+    perm = torch.randperm(40)
+    assert torch.allclose(enc(x), enc(x[perm]), atol=1e-12)
+    assert not torch.allclose(enc(x), enc(x * 2.0))  # but it does see the shape
+
+
+def test_untrained_flow_is_identity_and_trajectory_has_t_steps():
+    torch.manual_seed(0)
+    flow = InterpolationFlow(steps=5, code_dim=8, hidden=16)
+    x = torch.randn(100, 3)
+    code = flow.encode(torch.randn(50, 3))
+    traj = flow.trajectory(x, code)
+    assert len(traj) == 5
+    for p in traj:
+        assert torch.equal(p, x)
+
+
+def test_apply_chunked_equals_trajectory():
+    torch.manual_seed(1)
+    flow = InterpolationFlow(steps=3, code_dim=8, hidden=16)
+    for p in flow.parameters():  # move away from the identity start
+        p.data.normal_(0, 0.3)
+    x = torch.randn(1000, 3)
+    code = flow.encode(torch.randn(50, 3))
+    full = torch.stack(flow.trajectory(x, code))
+    chunked = flow.apply_chunked(x, code, chunk=97)
+    assert torch.allclose(full, chunked, atol=1e-6)
+
+
+def test_step_mlp_split_layer_equals_mlp_on_concatenation():
+    torch.manual_seed(2)
+    flow = InterpolationFlow(steps=1, code_dim=4, hidden=8)
+    step = flow.step_nets[0]
+    for p in step.parameters():
+        p.data.normal_()
+    x, z = torch.randn(20, 3), torch.randn(4)
+    w = torch.cat([step.point_in.weight, step.code_in.weight], dim=1)
+    h = torch.nn.functional.silu(torch.cat([x, z.expand(20, 4)], 1) @ w.T + step.point_in.bias)
+    assert torch.allclose(step(x, z), step.body(h), atol=1e-6)
+
+
+def test_adam_matches_torch_optim_adam():
+    torch.manual_seed(3)
+    a, b = torch.nn.Linear(5, 4), torch.nn.Linear(5, 4)
+    b.load_state_dict(a.state_dict())
+    ours, ref = Adam(a.parameters(), lr=1e-2), torch.optim.Adam(b.parameters(), lr=1e-2)
+    x = torch.randn(16, 5)
+    for i in range(30):
+        for net, opt in ((a, ours), (b, ref)):
+            opt.zero_grad()
+            (net(x).sin() ** 2).sum().backward()
+            opt.step()
+        if i == 15:
+            ours.lr *= 0.5
+            for g in ref.param_groups:
+                g["lr"] *= 0.5
+    assert torch.allclose(a.weight, b.weight, atol=1e-6)
+    assert torch.allclose(a.bias, b.bias, atol=1e-6)
