@@ -53,7 +53,7 @@ class FitConfig:
     chamfer_weight: float = 1.0
     """Weight of the Chamfer distance between the last step's points and the target."""
 
-    neighbourhood_weight: float = 3e-3
+    neighbourhood_weight: float = 1e-2
     """Weight of the scale-free neighbourhood (edge-length) term."""
 
     chamfer_form: str = "l1"

@@ -32,7 +32,7 @@ from ..geometry import (
 )
 from ..geometry.io import check_writable_dir, write_atomic
 from ..geometry.metrics import unique_edges
-from ..printable import check_solid, place_on_bed, simplify_solid, write_mesh
+from ..printable import check_solid, make_printable, place_on_bed, write_mesh
 from .fit import fit_flow
 from .naive import naive_frames, naive_pairing
 
@@ -155,15 +155,22 @@ def blend(
     notify("load", 0, 2, {})
     src = load_mesh(source, max_faces=config.max_faces)
     tgt = load_mesh(target, max_faces=config.max_faces)
-    src_check = check_solid(src.mesh.vertices, src.mesh.faces)
-    if not src_check.watertight:
-        # Issue: closed-solid rebuild of open sources lands with the repair stage.
-        pass
+    src_vertices, src_faces = np.asarray(src.mesh.vertices), np.asarray(src.mesh.faces, dtype=np.int64)
+    src_check = check_solid(src_vertices, src_faces)
+    source_rebuilt = None
+    if not src_check.printable:
+        # rebuilt once, before fitting, so every frame inherits clean connectivity
+        src_vertices, src_faces, rec = make_printable(
+            src_vertices, src_faces, min(config.export.faces, max(len(src_faces), 20_000)))
+        source_rebuilt = rec.as_dict()
+        if not rec.after.printable:
+            raise InputError(f"{src.path}: could not be rebuilt as a closed solid "
+                             f"({rec.after.status}); is it a flat sheet or a line?")
     notify("load", 2, 2, {})
     timings["load"] = time.perf_counter() - t0
 
-    faces = np.asarray(src.mesh.faces, dtype=np.int64)
-    sv = normalize_frame(src.mesh.vertices).to_normalized(src.mesh.vertices)
+    faces = src_faces
+    sv = normalize_frame(src_vertices).to_normalized(src_vertices)
     tv = normalize_frame(tgt.mesh.vertices).to_normalized(tgt.mesh.vertices)
     stretch = box_stretch(sv, tv) if config.align_boxes else np.ones(3)
 
@@ -195,17 +202,19 @@ def blend(
     for t, name in enumerate(names):
         notify("export", t, steps, {})
         v_mm = place_on_bed(frames[t], config.export.size_mm)
-        v_out, f_out, simp = simplify_solid(v_mm, faces, config.export.faces)
-        check = check_solid(v_out, f_out)
+        budget = min(config.export.faces, max(2 * len(faces), 10_000))
+        v_out, f_out, rec = make_printable(v_mm, faces, budget)
         path = write_mesh(out_dir / name, v_out, f_out, ext, force=True)
         files.append(path)
         frame_records.append({
             "file": name,
             "step": t + 1,
             "faces": int(len(f_out)),
-            "volume_mm3": round(check.volume, 3),
-            "simplify": simp,
-            "check": check.as_dict(),
+            "volume_mm3": round(rec.after.volume, 3),
+            "source_faces_kept": not any(a.startswith("remeshed") for a in rec.actions),
+            "repair": rec.actions,
+            "check_before_repair": rec.before.as_dict(),
+            "check": rec.after.as_dict(),
         })
     notify("export", steps, steps, {})
     timings["export"] = time.perf_counter() - t4
@@ -214,7 +223,7 @@ def blend(
     report = {
         "sculpt": "blend",
         "inputs": {"source": src.summary(), "target": tgt.summary(),
-                   "source_check": src_check.as_dict()},
+                   "source_check": src_check.as_dict(), "source_rebuilt": source_rebuilt},
         "config": config.as_dict(),
         "seed": config.fit.seed,
         "device": str(fit.device),

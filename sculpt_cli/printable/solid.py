@@ -13,6 +13,8 @@ import fast_simplification
 import manifold3d
 import numpy as np
 
+from .intersect import self_intersections
+
 
 @dataclass
 class SolidCheck:
@@ -26,6 +28,7 @@ class SolidCheck:
         min_body_volume: smallest volume of any body.
         genus: manifold3d's genus of the whole solid.
         faces: triangle count.
+        self_intersections: pairs of non-adjacent triangles that cross each other.
     """
 
     status: str
@@ -35,11 +38,13 @@ class SolidCheck:
     min_body_volume: float
     genus: int
     faces: int
+    self_intersections: int = 0
 
     @property
     def printable(self) -> bool:
-        """Closed, oriented, every body with positive volume."""
-        return self.watertight and self.volume > 0 and self.min_body_volume > 0
+        """Closed, oriented, every body with positive volume, no crossing triangles."""
+        return (self.watertight and self.volume > 0 and self.min_body_volume > 0
+                and self.self_intersections == 0)
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -62,8 +67,9 @@ def _signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
     return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
 
 
-def check_solid(vertices: np.ndarray, faces: np.ndarray) -> SolidCheck:
-    """Check a mesh with manifold3d and signed volumes (of the whole and of each body)."""
+def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool = True) -> SolidCheck:
+    """Check a mesh: manifold3d status, signed volumes (whole and per body), and crossing
+    triangle pairs (skipped with ``intersections=False``)."""
     m = to_manifold(vertices, faces)
     status = m.status().name
     ok = status == "NoError" and not m.is_empty()
@@ -77,7 +83,8 @@ def check_solid(vertices: np.ndarray, faces: np.ndarray) -> SolidCheck:
         min_body = float(min(body_volumes)) if volume > 0 else -abs(volume)
     else:
         bodies, genus, min_body = 0, 0, 0.0
-    return SolidCheck(status, ok, volume, bodies, min_body, genus, int(len(faces)))
+    crossing = len(self_intersections(vertices, faces)) if intersections else 0
+    return SolidCheck(status, ok, volume, bodies, min_body, genus, int(len(faces)), int(crossing))
 
 
 def simplify_solid(

@@ -1,0 +1,134 @@
+"""Self-intersecting triangle pairs: a vectorised grid broad phase and exact segment tests.
+
+manifold3d accepts self-intersecting meshes without complaint, so printability needs its
+own check. Two triangles that share a vertex are neighbours and are not tested (a fold at a
+shared vertex is caught by the flipped-face metric instead).
+
+Narrow phase: two non-coplanar triangles intersect iff an edge of one crosses the other
+(the intersection segment's ends lie on edges). Each candidate pair is thus six
+segment-triangle tests (Moller-Trumbore), all vectorised. Coplanar overlaps, and crossings
+that fall exactly on edges or vertices of both triangles (a measure-zero, symmetric
+coincidence), are not reported.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Relative tolerance: contacts closer than this (in barycentric / segment units) do not count.
+EPS = 1e-9
+
+
+def _segment_hits_triangle(s0, s1, a, b, c) -> np.ndarray:
+    """``(K,) bool``: segment ``s0 -> s1`` crosses the interior of triangle ``abc``; all ``(K, 3)``."""
+    d = s1 - s0
+    e1, e2 = b - a, c - a
+    p = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, p)
+    scale = np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1) * np.linalg.norm(d, axis=1)
+    ok = np.abs(det) > 1e-12 * np.maximum(scale, 1e-300)
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    tv = s0 - a
+    u = np.einsum("ij,ij->i", tv, p) * inv
+    q = np.cross(tv, e1)
+    v = np.einsum("ij,ij->i", d, q) * inv
+    t = np.einsum("ij,ij->i", e2, q) * inv
+    return ok & (u > EPS) & (v > EPS) & (u + v < 1 - EPS) & (t > EPS) & (t < 1 - EPS)
+
+
+def triangles_intersect(tri_a: np.ndarray, tri_b: np.ndarray) -> np.ndarray:
+    """``(K,) bool`` for pairs of triangles ``tri_a (K, 3, 3)`` and ``tri_b (K, 3, 3)``."""
+    hit = np.zeros(len(tri_a), dtype=bool)
+    for s, t in ((tri_a, tri_b), (tri_b, tri_a)):
+        for i, j in ((0, 1), (1, 2), (2, 0)):
+            hit |= _segment_hits_triangle(s[:, i], s[:, j], t[:, 0], t[:, 1], t[:, 2])
+    return hit
+
+
+def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, cell: float, max_pairs: int) -> np.ndarray:
+    """Unique ``(P, 2)`` pairs of boxes whose AABBs overlap, via a uniform grid.
+
+    Each box is entered in every cell it touches; a pair is kept only in the cell that
+    holds the low corner of the two boxes' overlap, so no pair is produced twice.
+    """
+    origin = lo.min(axis=0)
+    clo = np.floor((lo - origin) / cell).astype(np.int64)
+    chi = np.floor((hi - origin) / cell).astype(np.int64)
+    dims = chi.max(axis=0) + 1
+
+    def cell_key(c):
+        return (c[..., 0] * dims[1] + c[..., 1]) * dims[2] + c[..., 2]
+
+    span = chi - clo + 1
+    count = span.prod(axis=1)
+    if count.sum() > max_pairs:
+        raise MemoryError("too many grid entries")
+    owner = np.repeat(np.arange(len(lo)), count)
+    start = np.repeat(np.cumsum(count) - count, count)
+    local = np.arange(len(owner)) - start
+    sx, sy = span[owner, 0], span[owner, 1]
+    cells = clo[owner] + np.stack([local % sx, (local // sx) % sy, local // (sx * sy)], axis=1)
+    key = cell_key(cells)
+    order = np.argsort(key, kind="stable")
+    key, owner = key[order], owner[order]
+    starts = np.concatenate([[0], np.flatnonzero(np.diff(key)) + 1])
+    sizes = np.diff(np.concatenate([starts, [len(key)]]))
+    pairs = []
+    total = 0
+    for size in np.unique(sizes[sizes > 1]):
+        groups = starts[sizes == size]
+        iu, ju = np.triu_indices(size, k=1)
+        members = owner[groups[:, None] + np.arange(size)[None, :]]
+        a, b = members[:, iu].ravel(), members[:, ju].ravel()
+        here = np.repeat(key[groups], len(iu))
+        overlap = np.all((lo[a] <= hi[b]) & (lo[b] <= hi[a]), axis=1)
+        corner = np.floor((np.maximum(lo[a], lo[b]) - origin) / cell).astype(np.int64)
+        keep = overlap & (cell_key(corner) == here)
+        total += int(keep.sum())
+        if total > max_pairs:
+            raise MemoryError("too many candidate pairs")
+        pairs.append(np.stack([np.minimum(a, b)[keep], np.maximum(a, b)[keep]], axis=1))
+    if not pairs:
+        return np.empty((0, 2), dtype=np.int64)
+    return np.concatenate(pairs)
+
+
+def self_intersections(vertices: np.ndarray, faces: np.ndarray, *, max_pairs: int = 50_000_000) -> np.ndarray:
+    """Pairs of faces that cross each other: ``(K, 2) int64``, each row sorted.
+
+    Args:
+        vertices: ``(V, 3)`` coordinates.
+        faces: ``(F, 3)`` indices.
+        max_pairs: give up (``MemoryError``) past this many broad-phase candidates.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    tri = v[f]
+    lo, hi = tri.min(axis=1), tri.max(axis=1)
+    ext = hi - lo
+    cell = float(np.median(ext.max(axis=1))) * 1.5
+    if not cell > 0:
+        cell = float(np.ptp(v, axis=0).max()) / 100.0 or 1.0
+    pairs = _candidate_pairs(lo, hi, cell, max_pairs)
+    if len(pairs) == 0:
+        return pairs
+    fa, fb = f[pairs[:, 0]], f[pairs[:, 1]]
+    shares = (fa[:, :, None] == fb[:, None, :]).any(axis=(1, 2))
+    pairs = pairs[~shares]
+    out = []
+    for start in range(0, len(pairs), 200_000):
+        chunk = pairs[start:start + 200_000]
+        hit = triangles_intersect(tri[chunk[:, 0]], tri[chunk[:, 1]])
+        out.append(chunk[hit])
+    return np.concatenate(out) if out else np.empty((0, 2), dtype=np.int64)
+
+
+def self_intersections_bruteforce(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Reference: every pair of non-adjacent faces through the same narrow phase (tests)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    i, j = np.triu_indices(len(f), k=1)
+    shares = (f[i][:, :, None] == f[j][:, None, :]).any(axis=(1, 2))
+    i, j = i[~shares], j[~shares]
+    hit = triangles_intersect(v[f[i]], v[f[j]])
+    return np.stack([i[hit], j[hit]], axis=1)

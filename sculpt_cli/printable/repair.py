@@ -1,0 +1,187 @@
+"""Turn any triangle mesh into a printable solid.
+
+Meshes that already are closed, outward, non-self-intersecting solids keep their own
+triangles. Anything else is rebuilt as the level set (manifold3d ``Manifold.level_set``,
+marching tetrahedra) of a generalised winding-number inside test (point-cloud-utils' fast
+winding number), which is robust to holes, flipped or duplicated faces, internal sheets and
+overlapping bodies: inside is where the surface winds around a point at least half a turn.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import manifold3d
+import numpy as np
+
+from ..geometry.sampling import face_areas
+from .solid import SolidCheck, check_solid, simplify_solid
+
+#: Triangles per (area / edge^2) that manifold3d's level set produces (measured on spheres).
+_TRIANGLES_PER_AREA_OVER_EDGE2 = 5.2
+
+
+@dataclass
+class RepairRecord:
+    """What :func:`make_printable` did.
+
+    Attributes:
+        actions: in order, e.g. ``["remeshed (winding-number level set, edge 0.91)", ...]``.
+        before: the check of the input.
+        after: the check of the result.
+        simplify: what simplification did.
+    """
+
+    actions: list[str] = field(default_factory=list)
+    before: SolidCheck | None = None
+    after: SolidCheck | None = None
+    simplify: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return {
+            "actions": list(self.actions),
+            "before": self.before.as_dict() if self.before else None,
+            "after": self.after.as_dict() if self.after else None,
+            "simplify": self.simplify,
+        }
+
+
+def winding_number(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``(N,) float64`` generalised winding numbers of ``points (N, 3)`` w.r.t. the mesh."""
+    import point_cloud_utils as pcu
+
+    return np.asarray(
+        pcu.triangle_soup_fast_winding_number(
+            np.ascontiguousarray(vertices, dtype=np.float64),
+            np.ascontiguousarray(faces, dtype=np.int64),
+            np.ascontiguousarray(points, dtype=np.float64),
+        ),
+        dtype=np.float64,
+    )
+
+
+def winding_remesh(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    target_faces: int,
+    *,
+    max_grid_points: int = 3_000_000,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Rebuild a mesh as the closed surface ``winding number = 1/2``.
+
+    The grid spacing is chosen so the result has about ``target_faces`` triangles, but
+    never more than ``max_grid_points`` grid points.
+
+    Returns:
+        ``(vertices (V', 3) float64, faces (F', 3) int64, edge_length)``.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    area = float(face_areas(v, f).sum())
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    ext = hi - lo
+    edge = math.sqrt(_TRIANGLES_PER_AREA_OVER_EDGE2 * area / max(target_faces, 100))
+    pad0 = 0.05 * float(ext.max())
+    box = float(np.prod(ext + 2 * pad0))
+    edge = max(edge, (2.0 * box / max_grid_points) ** (1.0 / 3.0), 1e-6 * float(ext.max()))
+    pad = max(pad0, 2.0 * edge)
+    bounds = [*(lo - pad), *(hi + pad)]
+
+    # pass 1: learn which grid points manifold3d evaluates; pass 2: answer from a table
+    seen: list[tuple[float, float, float]] = []
+
+    def record(x: float, y: float, z: float) -> float:
+        seen.append((x, y, z))
+        return -1.0
+
+    manifold3d.Manifold.level_set(record, bounds, edge)
+    pts = np.array(seen, dtype=np.float64).reshape(-1, 3)
+    values = winding_number(v, f, pts) - 0.5 if len(pts) else np.empty(0)
+    table = dict(zip(seen, values.tolist()))
+
+    def sdf(x: float, y: float, z: float) -> float:
+        w = table.get((x, y, z))
+        if w is None:
+            w = float(winding_number(v, f, np.array([[x, y, z]]))[0]) - 0.5
+        return w
+
+    solid = manifold3d.Manifold.level_set(sdf, bounds, edge)
+    mesh = solid.to_mesh()
+    out_v = np.asarray(mesh.vert_properties[:, :3], dtype=np.float64)
+    out_f = np.asarray(mesh.tri_verts, dtype=np.int64)
+    out_v, out_f = _drop_slivers(out_v, out_f, tol=1e-7 * float(ext.max()))
+    return out_v, out_f, edge
+
+
+def _drop_slivers(v: np.ndarray, f: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Merge coincident vertices and drop the zero-area triangles level sets leave at folds,
+    then let manifold3d rebuild a valid solid from what is left."""
+    import trimesh
+
+    from ..geometry.clean import clean_mesh
+
+    if len(f) == 0:
+        return v, f
+    try:
+        cleaned, _ = clean_mesh(trimesh.Trimesh(v, f, process=False), tolerance=tol / max(np.ptp(v, axis=0).max(), 1e-300))
+    except Exception:  # noqa: BLE001 - nothing left to clean
+        return v, f
+    m = manifold3d.Manifold(manifold3d.Mesh(
+        vert_properties=np.ascontiguousarray(cleaned.vertices, dtype=np.float32),
+        tri_verts=np.ascontiguousarray(cleaned.faces, dtype=np.uint32)))
+    if m.status().name != "NoError" or m.is_empty():
+        return v, f
+    out = m.to_mesh()
+    return np.asarray(out.vert_properties[:, :3], np.float64), np.asarray(out.tri_verts, np.int64)
+
+
+#: Bodies smaller than this fraction of the total volume are specks left by folds.
+SPECK_FRACTION = 1e-3
+
+
+def drop_specks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Remove bodies under :data:`SPECK_FRACTION` of the total volume; return the count."""
+    m = manifold3d.Manifold(manifold3d.Mesh(
+        vert_properties=np.ascontiguousarray(vertices, dtype=np.float32),
+        tri_verts=np.ascontiguousarray(faces, dtype=np.uint32)))
+    if m.status().name != "NoError" or m.is_empty():
+        return vertices, faces, 0
+    parts = m.decompose()
+    if len(parts) < 2:
+        return vertices, faces, 0
+    total = sum(p.volume() for p in parts)
+    keep = [p for p in parts if p.volume() >= SPECK_FRACTION * total]
+    if len(keep) == len(parts) or not keep:
+        return vertices, faces, 0
+    out = manifold3d.Manifold.compose(keep).to_mesh()
+    return (np.asarray(out.vert_properties[:, :3], np.float64), np.asarray(out.tri_verts, np.int64),
+            len(parts) - len(keep))
+
+
+def make_printable(
+    vertices: np.ndarray, faces: np.ndarray, target_faces: int = 50_000, *, keep_if_valid: bool = True
+) -> tuple[np.ndarray, np.ndarray, RepairRecord]:
+    """A printable solid from any mesh, at most about ``target_faces`` triangles.
+
+    A mesh that is already a printable solid keeps its triangles (only simplified if over
+    budget); any other is rebuilt by :func:`winding_remesh` first.
+
+    Returns:
+        ``(vertices, faces, record)``; ``record.after.printable`` tells whether it worked.
+    """
+    rec = RepairRecord()
+    v, f = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
+    rec.before = check_solid(v, f)
+    if not (keep_if_valid and rec.before.printable):
+        v, f, edge = winding_remesh(v, f, target_faces)
+        rec.actions.append(f"remeshed (winding-number level set, edge {edge:.4g})")
+        v, f, dropped = drop_specks(v, f)
+        if dropped:
+            rec.actions.append(f"dropped {dropped} speck bod{'y' if dropped == 1 else 'ies'} under "
+                               f"{SPECK_FRACTION:.1%} of the volume")
+    v, f, rec.simplify = simplify_solid(v, f, target_faces)
+    if rec.simplify.get("simplified"):
+        rec.actions.append(f"simplified to {len(f)} faces")
+    rec.after = check_solid(v, f)
+    return v, f, rec

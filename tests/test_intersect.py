@@ -1,0 +1,65 @@
+"""Self-intersection detection: hand-made cases and the broad phase against brute force."""
+
+import numpy as np
+import trimesh
+
+from sculpt_cli.printable.intersect import (
+    self_intersections,
+    self_intersections_bruteforce,
+    triangles_intersect,
+)
+
+
+def test_narrow_phase_cases():
+    base = np.array([[[0, 0, 0], [2, 0, 0], [0, 2, 0]]], float)
+    piercing = np.array([[[0.5, 0.5, -1], [0.5, 0.5, 1], [1.5, 0.5, 1]]], float)
+    above = base + [0, 0, 1.0]
+    touching_edge = np.array([[[0, 0, 0], [2, 0, 0], [0, 0, 2]]], float)  # shares an edge line
+    beside = base + [5, 0, 0.0]
+    assert triangles_intersect(base, piercing)[0]
+    assert not triangles_intersect(base, above)[0]
+    assert not triangles_intersect(base, beside)[0]
+    assert not triangles_intersect(base, touching_edge)[0]
+    # order does not matter
+    assert triangles_intersect(piercing, base)[0]
+
+
+def test_clean_solids_have_none(sphere):
+    assert len(self_intersections(sphere.vertices, sphere.faces)) == 0
+    torus = trimesh.creation.torus(1.0, 0.3)
+    assert len(self_intersections(torus.vertices, torus.faces)) == 0
+
+
+def test_two_overlapping_spheres_match_bruteforce():
+    a = trimesh.creation.icosphere(subdivisions=2)
+    b = a.copy()
+    b.apply_translation([0.9, 0.1, 0.05])
+    m = trimesh.util.concatenate([a, b])
+    fast = self_intersections(m.vertices, m.faces)
+    ref = self_intersections_bruteforce(m.vertices, m.faces)
+    assert len(ref) > 0
+    assert np.array_equal(np.unique(fast, axis=0), np.unique(ref, axis=0))
+
+
+def test_self_intersecting_deformation_matches_bruteforce():
+    s = trimesh.creation.icosphere(subdivisions=2)
+    v = s.vertices.copy()
+    # push the top cap down through the bottom
+    top = v[:, 2] > 0.3
+    v[top, 2] -= 1.6
+    v[top, 0] += 0.03  # off the mirror symmetry, where crossings would fall exactly on edges
+    fast = self_intersections(v, s.faces)
+    ref = self_intersections_bruteforce(v, s.faces)
+    assert len(ref) > 0
+    assert np.array_equal(np.unique(fast, axis=0), np.unique(ref, axis=0))
+
+
+def test_random_triangle_soup_matches_bruteforce():
+    rng = np.random.default_rng(0)
+    centers = rng.random((150, 3))
+    v = (centers[:, None, :] + rng.normal(0, 0.08, (150, 3, 3))).reshape(-1, 3)
+    f = np.arange(450).reshape(-1, 3)
+    fast = self_intersections(v, f)
+    ref = self_intersections_bruteforce(v, f)
+    assert len(ref) > 0
+    assert np.array_equal(np.unique(fast, axis=0), np.unique(ref, axis=0))
