@@ -128,6 +128,79 @@ def blend(
         err.print(f"[yellow]warning:[/yellow] {len(bad)} frame(s) are not printable solids: {', '.join(bad)}")
 
 
+@app.command(
+    epilog=(
+        "Examples:\n\n"
+        "  sculpt check blends/*.stl\n\n"
+        "  sculpt check part.obj --json | jq .[0].thinnest_wall_mm"
+    )
+)
+def check(
+    files: list[Path] = typer.Argument(..., help="Mesh files to check (units taken as mm)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the reports as one JSON list."),
+    max_faces: int = typer.Option(BlendConfig.max_faces, help="Refuse inputs with more triangles."),
+    debug: bool = typer.Option(False, "--debug", help="Show tracebacks."),
+) -> None:
+    """Printability report per file. Exit 0 only if every file is printable, 1 otherwise."""
+    from rich.table import Table
+
+    from .pipeline.solidify import check_file
+
+    reports = []
+    try:
+        for f in files:
+            reports.append(check_file(f, max_faces=max_faces))
+    except (SculptError, KeyboardInterrupt, Exception) as exc:  # noqa: BLE001 - CLI boundary
+        _fail(exc, debug)
+        return
+    if as_json:
+        typer.echo(json.dumps(reports, indent=2))
+    else:
+        table = Table(title="sculpt check")
+        for col in ("file", "printable", "watertight", "status", "self-int.", "bodies", "genus",
+                    "volume mm3", "bbox mm", "thinnest wall mm"):
+            table.add_column(col)
+        for r in reports:
+            table.add_row(
+                r["file"], "[green]yes[/green]" if r["printable"] else "[red]no[/red]",
+                str(r["watertight"]), r["manifold_status"], str(r["self_intersections"]),
+                str(r["bodies"]), str(r["genus"]), f"{r['volume_mm3']:.1f}",
+                " x ".join(f"{x:.1f}" for x in r["bbox_mm"]), str(r["thinnest_wall_mm"]),
+            )
+        Console().print(table)
+    if not all(r["printable"] for r in reports):
+        raise typer.Exit(1)
+
+
+@app.command(
+    epilog=(
+        "Examples:\n\n"
+        "  sculpt repair scan.stl --out scan_fixed.stl\n\n"
+        "  sculpt repair model.obj --out model.3mf --faces 20000 --size 80"
+    )
+)
+def repair(
+    source: Path = typer.Argument(..., help="Any mesh file."),
+    out: Path = typer.Option(..., "--out", "-o", help="Output file (.stl, .obj, .ply, .3mf)."),
+    faces: int = typer.Option(ExportConfig.faces, "--faces", help="Triangle budget."),
+    size: float = typer.Option(ExportConfig.size_mm, "--size", help="Longest extent in mm; 0 keeps the units."),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing output."),
+    as_json: bool = typer.Option(False, "--json", help="Print what was done as JSON."),
+    max_faces: int = typer.Option(BlendConfig.max_faces, help="Refuse inputs with more triangles."),
+    debug: bool = typer.Option(False, "--debug", help="Show tracebacks."),
+) -> None:
+    """Turn any mesh into a printable solid: clean, rebuild if needed, simplify, scale."""
+    from .pipeline.solidify import repair_file
+
+    try:
+        result = repair_file(source, out, faces=faces, size_mm=size or None, force=force,
+                             max_faces=max_faces)
+    except (SculptError, KeyboardInterrupt, Exception) as exc:  # noqa: BLE001 - CLI boundary
+        _fail(exc, debug)
+        return
+    typer.echo(json.dumps(result, indent=2) if as_json else result["output"])
+
+
 def run() -> None:
     """Console-script entry point."""
     app()

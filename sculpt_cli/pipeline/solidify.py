@@ -1,0 +1,125 @@
+"""``check`` and ``repair`` for whole files: the printability report and the repair command."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UsageError
+from ..geometry import load_mesh
+from ..geometry.sampling import SurfaceSampler
+from ..geometry.io import check_format
+from ..printable import check_solid, make_printable, place_on_bed, write_mesh
+from ..printable.solid import to_manifold
+
+
+def thinnest_wall(vertices: np.ndarray, faces: np.ndarray, samples: int = 256, seed: int = 0) -> float | None:
+    """Estimate the thinnest wall: from surface samples, cast a ray inward along the
+    normal and measure the distance to the next surface; return the 2nd percentile.
+
+    ``None`` when the mesh is not a valid solid.
+    """
+    m = to_manifold(vertices, faces)
+    if m.status().name != "NoError" or m.is_empty():
+        return None
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    sampler = SurfaceSampler(v, f)
+    face, w = sampler.barycentric(samples, np.random.default_rng(seed))
+    tri = v[f[face]]
+    pts = np.einsum("nk,nkd->nd", w, tri)
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    size = float(np.ptp(v, axis=0).max())
+    eps = 1e-6 * size
+    out = []
+    for p, d in zip(pts, n):
+        hits = m.ray_cast((p - eps * d).tolist(), (p - 2.0 * size * d).tolist())
+        if hits:  # RayHit.distance is a fraction of the segment; use the position
+            out.append(float(np.linalg.norm(np.asarray(hits[0].position) - p)))
+    return float(np.percentile(out, 2)) if out else None
+
+
+def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict:
+    """Printability report of one mesh file (its units are taken as millimetres).
+
+    Raises:
+        InputError: unreadable or unusable file.
+    """
+    loaded = load_mesh(path, max_faces=max_faces)
+    v, f = np.asarray(loaded.mesh.vertices), np.asarray(loaded.mesh.faces)
+    c = check_solid(v, f)
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    body_volumes = []
+    m = to_manifold(v, f)
+    if c.watertight:
+        body_volumes = sorted((round(p.volume(), 6) for p in m.decompose()), reverse=True)
+    return {
+        "file": str(loaded.path),
+        "printable": c.printable,
+        "watertight": c.watertight,
+        "winding_consistent": bool(loaded.mesh.is_winding_consistent),
+        "manifold_status": c.status,
+        "volume_mm3": round(c.volume, 6),
+        "body_volumes_mm3": body_volumes,
+        "bodies": int(loaded.report.bodies),
+        "genus": c.genus if c.watertight else None,
+        "self_intersections": c.self_intersections,
+        "faces": int(len(f)),
+        "bbox_mm": [round(float(x), 4) for x in (hi - lo)],
+        "thinnest_wall_mm": (round(t, 4) if (t := thinnest_wall(v, f)) is not None else None),
+        "cleaning": loaded.report.as_dict(),
+    }
+
+
+def repair_file(
+    source: str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    faces: int = 50_000,
+    size_mm: float | None = 100.0,
+    fmt: str | None = None,
+    force: bool = False,
+    max_faces: int | None = None,
+) -> dict:
+    """Any mesh file to a printable solid file; returns what was done.
+
+    Args:
+        source: input mesh.
+        out: output path; its extension picks the format unless ``fmt`` is given.
+        faces: triangle budget.
+        size_mm: scale the longest extent to this and rest on z = 0 (``None``: keep units).
+        fmt: ``stl``, ``obj``, ``ply`` or ``3mf``.
+        force: overwrite ``out`` if it exists.
+
+    Raises:
+        SculptError: bad input, bad options, unwritable output, or a mesh that cannot be
+            made printable (nothing is written then).
+    """
+    out = Path(out)
+    fmt = check_format(fmt or out.suffix.lstrip(".") or "stl")
+    if out.exists() and not force:
+        from ..errors import OutputError
+
+        raise OutputError(f"{out}: already exists; pass --force to overwrite")
+    if size_mm is not None and not size_mm > 0:
+        raise UsageError(f"--size must be positive millimetres, got {size_mm}")
+    if faces < 4:
+        raise UsageError(f"--faces must be at least 4, got {faces}")
+    loaded = load_mesh(source, max_faces=max_faces)
+    v, f = np.asarray(loaded.mesh.vertices), np.asarray(loaded.mesh.faces)
+    if size_mm is not None:
+        v = place_on_bed(v, size_mm)  # scale first, so tolerances are in mm
+    v2, f2, rec = make_printable(v, f, faces)
+    if not rec.after.printable:
+        from ..errors import InputError
+
+        raise InputError(f"{loaded.path}: could not be made a printable solid "
+                         f"(status {rec.after.status}, volume {rec.after.volume:.3g})")
+    if size_mm is not None:
+        v2 = place_on_bed(v2, size_mm)
+    write_mesh(out, v2, f2, fmt, force=True)
+    return {"input": loaded.summary(), "output": str(out), "format": fmt,
+            "faces": int(len(f2)), "repair": rec.as_dict()}

@@ -1,0 +1,116 @@
+"""Every file repair writes passes check, on deliberately broken inputs built here."""
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+from typer.testing import CliRunner
+
+from sculpt_cli.cli import app
+from sculpt_cli.pipeline.solidify import check_file, repair_file
+from sculpt_cli.printable import check_solid, make_printable
+
+from .conftest import write_obj
+
+runner = CliRunner()
+
+
+def _sphere(sub=3, r=1.0, at=(0, 0, 0)):
+    s = trimesh.creation.icosphere(subdivisions=sub, radius=r)
+    s.apply_translation(at)
+    return s
+
+
+def _cat(*meshes):
+    return trimesh.util.concatenate(list(meshes))
+
+
+def broken_cases():
+    s = _sphere()
+    rng = np.random.default_rng(0)
+    soup_v = s.vertices[s.faces].reshape(-1, 3) + rng.normal(0, 1e-7, (len(s.faces) * 3, 3))
+    soup = (soup_v, np.arange(len(soup_v)).reshape(-1, 3))
+    hole = (s.vertices, s.faces[12:])
+    flipped_f = s.faces.copy()
+    flipped_f[::5] = flipped_f[::5, ::-1]
+    inner = _sphere(2, 0.3, (2.5, 0, 0))
+    inside_out = _cat(s, trimesh.Trimesh(inner.vertices, inner.faces[:, ::-1], process=False))
+    sheet = trimesh.Trimesh([[-0.5, -0.5, 0], [0.5, -0.5, 0], [0.5, 0.5, 0], [-0.5, 0.5, 0]],
+                            [[0, 1, 2], [0, 2, 3]], process=False)
+    internal_sheet = _cat(s, sheet)
+    floating = _cat(s, _sphere(2, 0.2, (3, 0, 0)))
+    overlapping = _cat(s, _sphere(3, 0.8, (0.9, 0, 0)))
+    deformed = s.vertices.copy()
+    top = deformed[:, 2] > 0.3
+    deformed[top, 2] -= 1.6
+    deformed[top, 0] += 0.03
+    return {
+        "soup_1e-7_noise": soup,
+        "hole": hole,
+        "flipped_faces": (s.vertices, flipped_f),
+        "inside_out_part": (inside_out.vertices, inside_out.faces),
+        "internal_sheet": (internal_sheet.vertices, internal_sheet.faces),
+        "floating_part": (floating.vertices, floating.faces),
+        "overlapping_bodies": (overlapping.vertices, overlapping.faces),
+        "self_intersecting_deformation": (deformed, s.faces),
+    }
+
+
+@pytest.mark.parametrize("name", list(broken_cases()))
+def test_repair_writes_a_file_that_passes_check(tmp_path, name):
+    v, f = broken_cases()[name]
+    src = write_obj(tmp_path / f"{name}.obj", v, f)
+    out = tmp_path / f"{name}_fixed.stl"
+    result = repair_file(src, out, faces=20_000, size_mm=50.0)
+    report = check_file(out)
+    assert report["printable"], (name, result["repair"]["actions"], report)
+    assert report["self_intersections"] == 0
+    assert report["volume_mm3"] > 0
+    assert max(report["bbox_mm"]) == pytest.approx(50.0, rel=1e-3)
+    # and the CLI agrees, with exit code 0
+    r = runner.invoke(app, ["check", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)[0]["printable"]
+
+
+def test_broken_inputs_fail_check_before_repair(tmp_path):
+    v, f = broken_cases()["hole"]
+    src = write_obj(tmp_path / "hole.obj", v, f)
+    r = runner.invoke(app, ["check", str(src)])
+    assert r.exit_code == 1
+
+
+def test_clean_solid_keeps_its_triangles_and_volume():
+    s = _sphere(4)
+    v, f, rec = make_printable(s.vertices, s.faces, 50_000)
+    assert rec.actions == []
+    assert np.array_equal(f, s.faces)
+    assert check_solid(v, f).volume == pytest.approx(s.volume, rel=1e-6)
+
+
+def test_remeshed_solid_keeps_its_volume_within_one_percent():
+    s = _sphere(4)
+    # force the rebuild path on a clean solid: the level set must keep the volume
+    v, f, rec = make_printable(s.vertices, s.faces, 40_000, keep_if_valid=False)
+    assert rec.after.printable
+    assert rec.after.volume == pytest.approx(s.volume, rel=0.01)
+
+
+def test_torus_genus_survives_repair():
+    t = trimesh.creation.torus(1.0, 0.35)
+    holed = t.faces[10:]
+    v, f, rec = make_printable(t.vertices, holed, 20_000)
+    assert rec.after.printable and rec.after.genus == 1
+
+
+def test_repair_cli_refuses_overwrite_and_reports_bad_input(tmp_path, sphere_obj):
+    out = tmp_path / "o.stl"
+    assert runner.invoke(app, ["repair", str(sphere_obj), "--out", str(out)]).exit_code == 0
+    r = runner.invoke(app, ["repair", str(sphere_obj), "--out", str(out)])
+    assert r.exit_code == 3 and "--force" in r.output
+    bad = tmp_path / "bad.stl"
+    bad.write_bytes(b"\x00" * 10)
+    r = runner.invoke(app, ["repair", str(bad), "--out", str(tmp_path / "x.stl")])
+    assert r.exit_code == 3 and "bad.stl" in r.output
+    assert not (tmp_path / "x.stl").exists()
