@@ -67,8 +67,16 @@ class FitConfig:
     """``final``: the paper's term, source edges vs the last step's; ``every_step``: the
     same term between consecutive steps, averaged, so no single step stretches much."""
 
-    patience: int = 60
-    """Iterations without a 1 % improvement of the smoothed loss that count as a plateau."""
+    lr_schedule: str = "cosine"
+    """``plateau``: halve the rate when the loss stops improving, stop after
+    ``max_plateaus``; ``cosine``: decay from ``lr`` to ``lr * lr_floor`` over ``iterations``."""
+
+    lr_floor: float = 0.02
+    """Final learning rate of the cosine schedule, as a fraction of ``lr``."""
+
+    patience: int = 80
+    """Iterations without a 1 % improvement of the smoothed loss that count as a plateau.
+    With the cosine schedule a plateau ends the fit; with ``plateau`` it halves the rate."""
 
     max_plateaus: int = 3
     """Stop after this many plateaus (the learning rate is halved at each)."""
@@ -79,16 +87,19 @@ class FitConfig:
     device: str = "cpu"
     """Torch device: ``cpu``, ``cuda``, ``cuda:1``, ... or ``auto`` (CUDA when available)."""
 
-    threads: int = 1
-    """CPU threads torch may use. One is fastest for these small layers on 2 cores."""
+    threads: int = 0
+    """CPU threads torch may use; 0 = as many as the machine has, at most 4. Measured on
+    2 cores: 2 threads take 11 ms per forward+backward of 1024 points where 1 takes 15."""
 
     def validate(self) -> "FitConfig":
         """Raise :class:`UsageError` for values that cannot work; return self."""
         positive = ["steps", "hidden", "layers", "code_dim", "batch_points", "target_points",
-                    "target_pool", "patience", "threads"]
+                    "target_pool", "patience"]
         for name in positive:
             if getattr(self, name) < 1:
                 raise UsageError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}")
+        if self.threads < 0:
+            raise UsageError(f"--threads must be >= 0, got {self.threads}")
         if self.iterations < 0:
             raise UsageError(f"--iterations must be >= 0, got {self.iterations}")
         if self.steps > 256:
@@ -97,6 +108,8 @@ class FitConfig:
             raise UsageError(f"--lr must be positive, got {self.lr}")
         if self.batch_edges < 0 or self.neighbourhood_weight < 0 or self.chamfer_weight < 0:
             raise UsageError("loss weights and batch sizes cannot be negative")
+        if self.lr_schedule not in ("plateau", "cosine"):
+            raise UsageError(f"lr_schedule {self.lr_schedule!r}: expected 'plateau' or 'cosine'")
         if self.chamfer_form not in ("squared", "l1"):
             raise UsageError(f"chamfer_form {self.chamfer_form!r}: expected 'squared' or 'l1'")
         if self.neighbourhood_on not in ("final", "every_step"):

@@ -113,6 +113,28 @@ def frame_metrics(source: np.ndarray, frames: np.ndarray, faces: np.ndarray) -> 
     }
 
 
+def learned_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_faces: np.ndarray,
+                   config: BlendConfig, progress=None):
+    """Fit the flow on normalised meshes and return every frame.
+
+    Args:
+        sv: ``(V, 3)`` source vertices in the common frame; ``faces (F, 3)``.
+        tv: ``(V', 3)`` target vertices in the common frame; ``target_faces (F', 3)``.
+
+    Returns:
+        ``(frames (T, V, 3) float64, fit, stretch (3,))``; ``fit.apply_seconds`` is the time
+        spent applying the flow to all vertices.
+    """
+    stretch = box_stretch(sv, tv) if config.align_boxes else np.ones(3)
+    fit = fit_flow(sv * stretch, faces, tv, target_faces, config.fit, progress=progress)
+    t = time.perf_counter()
+    raw = fit.frames(sv * stretch)  # (T, V, 3) in the fit frame
+    steps = config.fit.steps
+    undo = np.stack([stretch ** -(1.0 - k / steps) for k in range(1, steps + 1)])  # (T, 3)
+    fit.apply_seconds = time.perf_counter() - t
+    return raw * undo[:, None, :], fit, stretch
+
+
 def blend(
     source: str | os.PathLike,
     target: str | os.PathLike,
@@ -172,20 +194,16 @@ def blend(
     faces = src_faces
     sv = normalize_frame(src_vertices).to_normalized(src_vertices)
     tv = normalize_frame(tgt.mesh.vertices).to_normalized(tgt.mesh.vertices)
-    stretch = box_stretch(sv, tv) if config.align_boxes else np.ones(3)
 
     t1 = time.perf_counter()
-    fit = fit_flow(sv * stretch, faces, tv, tgt.mesh.faces, config.fit,
-                   progress=lambda i, n, loss: notify("fit", i, n, {"loss": loss}))
-    timings["fit"] = time.perf_counter() - t1
-
+    frames, fit, stretch = learned_frames(
+        sv, faces, tv, tgt.mesh.faces, config,
+        progress=lambda i, n, loss: notify("fit", i, n, {"loss": loss}))
+    timings["fit"] = time.perf_counter() - t1 - fit.apply_seconds
     t2 = time.perf_counter()
-    raw = fit.frames(sv * stretch)  # (T, V, 3) in the fit frame
-    undo = np.stack([stretch ** -(1.0 - t / steps) for t in range(1, steps + 1)])  # (T, 3)
-    frames = raw * undo[:, None, :]
     learned = frame_metrics(sv, frames, faces)
     learned["final_chamfer"] = surface_chamfer(frames[-1], faces, tv, tgt.mesh.faces, seed=config.fit.seed)
-    timings["frames"] = time.perf_counter() - t2
+    timings["frames"] = time.perf_counter() - t2 + fit.apply_seconds
 
     baseline = None
     if config.baseline:

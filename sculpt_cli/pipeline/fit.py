@@ -48,6 +48,7 @@ class FitResult:
     seconds: float
     history: dict = field(default_factory=dict)
     stopped_early: bool = False
+    apply_seconds: float = 0.0
 
     @torch.no_grad()
     def frames(self, vertices: np.ndarray) -> np.ndarray:
@@ -80,7 +81,9 @@ def fit_flow(
     config.validate()
     device = resolve_device(config.device)
     previous_threads = torch.get_num_threads()
-    torch.set_num_threads(config.threads)
+    import os
+
+    torch.set_num_threads(config.threads or min(4, os.cpu_count() or 1))
     try:
         return _fit(source_vertices, source_faces, target_vertices, target_faces, config, device, progress)
     finally:
@@ -107,7 +110,12 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress) -> FitResult:
     it = 0
     stopped_early = False
     model.train()
+    import math
+
     for it in range(1, config.iterations + 1):
+        if config.lr_schedule == "cosine":
+            frac = (it - 1) / max(config.iterations - 1, 1)
+            opt.lr = config.lr * (config.lr_floor + (1 - config.lr_floor) * 0.5 * (1 + math.cos(math.pi * frac)))
         pts = torch.as_tensor(src_sampler.sample(k, rng), dtype=torch.float32, device=device)
         sel = rng.choice(config.target_pool, config.target_points, replace=False)
         target = pool_t[torch.as_tensor(sel, device=device)]
@@ -150,7 +158,7 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress) -> FitResult:
         if since_best >= config.patience:
             plateaus += 1
             since_best = 0
-            if plateaus >= config.max_plateaus:
+            if config.lr_schedule == "cosine" or plateaus >= config.max_plateaus:
                 stopped_early = it < config.iterations
                 break
             opt.lr *= 0.5

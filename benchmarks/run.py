@@ -1,0 +1,224 @@
+"""sculpt's benchmark: speed, quality and scale, beside what users would pick instead.
+
+    python benchmarks/run.py --quick          # CI-sized: 2 pairs, 3 methods, 2 scales
+    python benchmarks/run.py                  # everything; writes benchmarks/RESULTS.md
+
+Every method runs on the same pairs in the same process. See RESULTS.md for the tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from sculpt_cli.geometry import load_mesh, normalize_frame, surface_chamfer  # noqa: E402
+from sculpt_cli.pipeline.blend import frame_metrics  # noqa: E402
+from sculpt_cli.printable import make_printable, place_on_bed, self_intersections  # noqa: E402
+
+EX = ROOT / "examples" / "meshes"
+PAIRS = [
+    ("airplane", "chair"), ("chair", "airplane"), ("vase", "mug"), ("mug", "vase"),
+    ("torus_knot", "mug"), ("mug", "torus_knot"), ("airplane", "vase"), ("vase", "chair"),
+    ("chair", "torus_knot"), ("torus_knot", "airplane"), ("vase_50k", "airplane"), ("airplane_1k", "mug"),
+]
+QUICK_PAIRS = [("airplane", "chair"), ("vase", "mug")]
+
+
+def _mesh(name: str):
+    if name.endswith("_50k") or name.endswith("_1k"):
+        import manifold3d
+        base, size = name.rsplit("_", 1)
+        m = load_mesh(EX / f"{base}.obj").mesh
+        man = manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.asarray(m.vertices, np.float32),
+                                                  tri_verts=np.asarray(m.faces, np.uint32)))
+        if size == "50k":
+            man = man.refine(3)
+        else:
+            man = man.simplify(0.004 * float(np.ptp(m.vertices, axis=0).max()))
+        out = man.to_mesh()
+        return np.asarray(out.vert_properties[:, :3], np.float64), np.asarray(out.tri_verts, np.int64)
+    m = load_mesh(EX / f"{name}.obj").mesh
+    return np.asarray(m.vertices), np.asarray(m.faces)
+
+
+def _normalised(name):
+    v, f = _mesh(name)
+    return normalize_frame(v).to_normalized(v), f
+
+
+def evaluate(method: str, fn, sname: str, tname: str, steps: int, repair: bool) -> dict:
+    sv, sf = _normalised(sname)
+    tv, tf = _normalised(tname)
+    t0 = time.perf_counter()
+    frames, info = fn(sv, sf, tv, tf, steps)
+    seconds = time.perf_counter() - t0
+    ch = surface_chamfer(frames[-1], sf, tv, tf)
+    m = frame_metrics(sv, frames, sf)
+    si = [int(len(self_intersections(f, sf))) for f in frames]
+    row = {
+        "method": method, "pair": f"{sname} -> {tname}", "source_vertices": int(len(sv)),
+        "seconds": round(seconds, 2), "chamfer": ch["chamfer"], "hausdorff95": ch["hausdorff95"],
+        "edge_distortion": float(np.mean(m["edge_distortion"])), "max_flipped": m["max_flipped"],
+        "max_area_10x": m["max_area_10x"], "self_intersections_max": max(si),
+        "frames_self_intersecting": int(sum(1 for x in si if x)), **info,
+    }
+    if repair:
+        t1 = time.perf_counter()
+        ok = 0
+        for f in frames:
+            v_mm = place_on_bed(f, 100.0)
+            _, _, rec = make_printable(v_mm, sf, min(50_000, max(2 * len(sf), 10_000)))
+            ok += bool(rec.after.printable)
+        row["printable_after_repair"] = ok / len(frames)
+        row["repair_seconds"] = round(time.perf_counter() - t1, 2)
+    return row
+
+
+def noise_floor() -> float:
+    tv, tf = _normalised("chair")
+    return surface_chamfer(tv, tf, tv, tf, seed=11)["chamfer"]
+
+
+def scale_child(vertices: int) -> dict:
+    """Run in a fresh process: one blend of a ``vertices``-vertex sphere-like source."""
+    import tempfile
+
+    import trimesh
+
+    from sculpt_cli import BlendConfig, FitConfig, blend
+
+    sub = {1_000: 3, 10_000: 5, 50_000: 6, 160_000: 7}[vertices]
+    s = trimesh.creation.icosphere(subdivisions=sub)
+    s.vertices *= [1.0, 0.7, 0.5]
+    with tempfile.TemporaryDirectory() as d:
+        src = Path(d) / "src.stl"
+        s.export(src)
+        cfg = BlendConfig(fit=FitConfig(steps=8, iterations=200, patience=10_000), baseline=False)
+        t0 = time.perf_counter()
+        r = blend(src, EX / "chair.obj", Path(d) / "out", cfg)
+        total = time.perf_counter() - t0
+    return {
+        "source_vertices": int(len(s.vertices)),
+        "iterations": r.report["fit"]["iterations"],
+        "ms_per_iteration": round(1000 * r.report["fit"]["seconds"] / r.report["fit"]["iterations"], 2),
+        "fit_s": r.report["timings_s"]["fit"], "frames_s": r.report["timings_s"]["frames"],
+        "export_s": r.report["timings_s"]["export"], "total_s": round(total, 2),
+        "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+    }
+
+
+def _table(rows: list[dict], cols: list[str]) -> str:
+    def fmt(x):
+        if isinstance(x, float):
+            return f"{x:.4f}" if abs(x) < 10 else f"{x:.1f}"
+        return str(x)
+
+    out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    out += ["| " + " | ".join(fmt(r.get(c, "")) for c in cols) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="CI-sized run")
+    ap.add_argument("--steps", type=int, default=8)
+    ap.add_argument("--methods", default=None, help="comma-separated subset")
+    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "RESULTS.md"))
+    ap.add_argument("--json", default=None, help="also write the raw rows here")
+    ap.add_argument("--scale-child", type=int, default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.scale_child:
+        print(json.dumps(scale_child(args.scale_child)))
+        return 0
+    from methods import METHODS
+
+    names = args.methods.split(",") if args.methods else (
+        ["sculpt", "naive-nearest", "offsets-500"] if args.quick else list(METHODS))
+    pairs = QUICK_PAIRS if args.quick else PAIRS
+    rows = []
+    for s, t in pairs:
+        for name in names:
+            row = evaluate(name, METHODS[name], s, t, args.steps, repair=True)
+            rows.append(row)
+            print(json.dumps(row), file=sys.stderr, flush=True)
+    scales = [1_000, 10_000] if args.quick else [1_000, 10_000, 50_000, 160_000]
+    scale_rows = []
+    for n in scales:
+        out = subprocess.run([sys.executable, __file__, "--scale-child", str(n)], capture_output=True,
+                             text=True, check=True)
+        scale_rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
+        print(json.dumps(scale_rows[-1]), file=sys.stderr, flush=True)
+
+    import torch
+
+    summary = []
+    for name in names:
+        rs = [r for r in rows if r["method"] == name]
+        summary.append({
+            "method": name,
+            "mean_seconds": float(np.mean([r["seconds"] for r in rs])),
+            "mean_chamfer": float(np.mean([r["chamfer"] for r in rs])),
+            "mean_hausdorff95": float(np.mean([r["hausdorff95"] for r in rs])),
+            "mean_max_flipped": float(np.mean([r["max_flipped"] for r in rs])),
+            "mean_max_area_10x": float(np.mean([r["max_area_10x"] for r in rs])),
+            "frames_self_intersecting": int(sum(r["frames_self_intersecting"] for r in rs)),
+            "printable_after_repair": float(np.mean([r["printable_after_repair"] for r in rs])),
+        })
+    cpu = platform.processor() or platform.machine()
+    try:
+        cpu = next(l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    text = f"""# sculpt benchmark results
+
+Generated by `python benchmarks/run.py{' --quick' if args.quick else ''}` on {dt.date.today().isoformat()}.
+Machine: {os.cpu_count()} cores ({cpu}), Python {platform.python_version()}, torch {torch.__version__},
+numpy {np.__version__}; CPU only. Frames per blend: {args.steps}.
+
+Chamfer: symmetric surface Chamfer of the final frame (mean of the two one-way mean
+nearest-surface distances, 10k samples each way against 200k reference samples), over the
+target's bounding-box diagonal; Hausdorff-95 likewise. Estimator noise floor (the chair
+against a second sampling of itself): {noise_floor():.4f}. Intermediate-frame metrics are the
+worst frame: flipped = faces turned > 90 degrees since the previous frame, area 10x = faces
+whose area share changed > 10x since the source; edge distortion = mean |l/l0 - 1| over
+frames. Self-intersections are counted before repair; "printable" is the fraction of frames
+that pass `check` after sculpt's repair stage (100 mm parts). Methods other than sculpt and
+naive produce only a final shape; their frames are straight lines from the source to it.
+
+## Summary (mean over pairs)
+
+{_table(summary, list(summary[0]))}
+
+## Per pair
+
+{_table(rows, ["pair", "method", "source_vertices", "seconds", "chamfer", "hausdorff95", "edge_distortion",
+               "max_flipped", "max_area_10x", "self_intersections_max", "frames_self_intersecting",
+               "printable_after_repair", "repair_seconds"])}
+
+## Scale (sphere-like source -> chair, 200 iterations, 8 frames, own process each)
+
+{_table(scale_rows, list(scale_rows[0]))}
+"""
+    Path(args.out).write_text(text)
+    if args.json:
+        Path(args.json).write_text(json.dumps({"rows": rows, "scale": scale_rows}, indent=2))
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
