@@ -76,3 +76,11 @@ def test_neighbourhood_loss_is_zero_for_rigid_motion_and_scale_free():
     b = neighbourhood_loss(si * 7.0, sj * 7.0, oi * 7.0, oj * 7.0)
     assert torch.allclose(a, b)
     assert float(a) > 0
+
+
+def test_neighbourhood_loss_batched_over_steps_is_the_mean_of_each():
+    g = torch.Generator().manual_seed(5)
+    si, sj, oi, oj = (torch.randn(4, 9, 3, generator=g, dtype=torch.float64) for _ in range(4))
+    batched = neighbourhood_loss(si, sj, oi, oj)
+    each = torch.stack([neighbourhood_loss(si[s], sj[s], oi[s], oj[s]) for s in range(4)]).mean()
+    assert torch.allclose(batched, each)

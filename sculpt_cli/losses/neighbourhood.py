@@ -21,13 +21,15 @@ def neighbourhood_loss(
     """Scale-free squared edge-length change.
 
     Args:
-        src_i, src_j: ``(E, 3)`` source positions of each edge's two ends.
-        out_i, out_j: ``(E, 3)`` mapped positions of the same ends.
+        src_i, src_j: ``(..., E, 3)`` source positions of each edge's two ends.
+        out_i, out_j: ``(..., E, 3)`` mapped positions of the same ends.
+
+    Leading dimensions (e.g. steps ``S``) are independent problems; their losses are averaged.
 
     Returns:
         A scalar tensor, 0 when every edge keeps its length.
     """
     d0 = (src_i - src_j).pow(2).sum(-1)
     d1 = (out_i - out_j).pow(2).sum(-1)
-    scale = d0.mean().detach().clamp_min(1e-30)
-    return ((d0 - d1) ** 2).mean() / (scale * scale)
+    scale = d0.mean(-1).detach().clamp_min(1e-30)
+    return (((d0 - d1) ** 2).mean(-1) / (scale * scale)).mean()

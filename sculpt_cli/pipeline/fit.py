@@ -130,11 +130,9 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress) -> FitResult:
         cd = chamfer_distance(out[:k], target, target_tree=cKDTree(target_pool[sel]), form=config.chamfer_form,
                               coverage_weight=config.coverage_weight)
         if ne and config.neighbourhood_on == "every_step":
-            prev = [batch] + traj[:-1]
-            nb = sum(
-                neighbourhood_loss(a[k:k + ne], a[k + ne:], b[k:k + ne], b[k + ne:])
-                for a, b in zip(prev, traj)
-            ) / len(traj)
+            ends = torch.stack([batch[k:]] + [p[k:] for p in traj])  # (T + 1, 2 ne, 3)
+            a, b = ends[:-1], ends[1:]
+            nb = neighbourhood_loss(a[:, :ne], a[:, ne:], b[:, :ne], b[:, ne:])
         elif ne:
             nb = neighbourhood_loss(batch[k:k + ne], batch[k + ne:], out[k:k + ne], out[k + ne:])
         else:
