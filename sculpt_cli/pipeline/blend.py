@@ -160,6 +160,18 @@ def blend(
         SculptError: unusable inputs, options or output folder; nothing is written then.
     """
     config = (config or BlendConfig()).validate()
+    out_dir = Path(out_dir)
+    created = not out_dir.exists()
+    try:
+        return _blend(source, target, out_dir, config, progress)
+    except BaseException:
+        # a failed run leaves no empty folder behind (files are only ever renamed into place)
+        if created and out_dir.is_dir() and not any(out_dir.iterdir()):
+            out_dir.rmdir()
+        raise
+
+
+def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> BlendResult:
     notify = progress or (lambda *a: None)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -186,8 +198,8 @@ def blend(
             src_vertices, src_faces, min(config.export.faces, max(len(src_faces), 20_000)))
         source_rebuilt = rec.as_dict()
         if not rec.after.printable:
-            raise InputError(f"{src.path}: could not be rebuilt as a closed solid "
-                             f"({rec.after.status}); is it a flat sheet or a line?")
+            raise InputError(f"{src.path}: not a closed solid and could not be rebuilt as one "
+                             f"({rec.after.status}); a flat sheet or open surface encloses no volume")
     notify("load", 2, 2, {})
     timings["load"] = time.perf_counter() - t0
 

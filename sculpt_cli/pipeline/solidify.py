@@ -116,6 +116,9 @@ def repair_file(
     if not rec.after.printable:
         from ..errors import InputError
 
+        if rec.after.status == "NoVolume":
+            raise InputError(f"{loaded.path}: encloses no volume (a flat sheet or open surface "
+                             "with nothing inside); cannot be made a solid")
         raise InputError(f"{loaded.path}: could not be made a printable solid "
                          f"(status {rec.after.status}, volume {rec.after.volume:.3g})")
     if size_mm is not None:

@@ -108,8 +108,10 @@ def winding_remesh(
 
     solid = manifold3d.Manifold.level_set(sdf, bounds, edge)
     mesh = solid.to_mesh()
-    out_v = np.asarray(mesh.vert_properties[:, :3], dtype=np.float64)
-    out_f = np.asarray(mesh.tri_verts, dtype=np.int64)
+    out_v = np.asarray(mesh.vert_properties[:, :3], dtype=np.float64).reshape(-1, 3)
+    out_f = np.asarray(mesh.tri_verts, dtype=np.int64).reshape(-1, 3)
+    if len(out_f) == 0:
+        return out_v, out_f, edge
     out_v, out_f = _drop_slivers(out_v, out_f, tol=1e-7 * float(ext.max()))
     return out_v, out_f, edge
 
@@ -176,6 +178,9 @@ def make_printable(
     if not (keep_if_valid and rec.before.printable):
         v, f, edge = winding_remesh(v, f, target_faces)
         rec.actions.append(f"remeshed (winding-number level set, edge {edge:.4g})")
+        if len(f) == 0:  # nothing encloses any volume: a flat sheet, a line, ...
+            rec.after = SolidCheck("NoVolume", False, 0.0, 0, 0.0, 0, 0, 0)
+            return v, f, rec
         v, f, dropped = drop_specks(v, f)
         if dropped:
             rec.actions.append(f"dropped {dropped} speck bod{'y' if dropped == 1 else 'ies'} under "
