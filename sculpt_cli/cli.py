@@ -79,6 +79,7 @@ def blend(
     max_faces: int = typer.Option(BlendConfig.max_faces, help="Refuse inputs with more triangles."),
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON on stdout."),
+    preview: bool = typer.Option(False, "--preview", help="Also write OUT/sheet.png of the frames."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress on stderr."),
     debug: bool = typer.Option(False, "--debug", help="Show tracebacks."),
 ) -> None:
@@ -103,6 +104,10 @@ def blend(
                 bar.update(tasks[stage], completed=done, total=max(total, 1), info=text)
 
             result = run_blend(source, target, out, config, progress=on_progress)
+            if preview:
+                from .pipeline.preview import preview_files
+
+                result.files.append(preview_files(result.files, out / "sheet.png", force=True)[0])
             if "fit" in tasks:  # early stop: show the bar as finished
                 bar.update(tasks["fit"], total=result.report["fit"]["iterations"] or 1,
                            completed=result.report["fit"]["iterations"] or 1)
@@ -199,6 +204,33 @@ def repair(
         _fail(exc, debug)
         return
     typer.echo(json.dumps(result, indent=2) if as_json else result["output"])
+
+
+@app.command(
+    epilog=(
+        "Examples:\n\n"
+        "  sculpt preview blends/ --out blends/sheet.png\n\n"
+        "  sculpt preview blends/frame_*.stl --out sheet.png --gif blend.gif"
+    )
+)
+def preview(
+    inputs: list[Path] = typer.Argument(..., help="A blend folder, or mesh files."),
+    out: Path = typer.Option(Path("sheet.png"), "--out", "-o", help="Contact sheet PNG."),
+    gif: Optional[Path] = typer.Option(None, "--gif", help="Also write a frame-by-frame GIF."),
+    columns: int = typer.Option(4, help="Panels per row."),
+    force: bool = typer.Option(False, "--force", help="Overwrite existing pictures."),
+    debug: bool = typer.Option(False, "--debug", help="Show tracebacks."),
+) -> None:
+    """Render frames side by side (headless: no display or GPU needed)."""
+    from .pipeline.preview import preview_files
+
+    try:
+        written = preview_files(inputs, out, gif=gif, columns=columns, force=force)
+    except (SculptError, KeyboardInterrupt, Exception) as exc:  # noqa: BLE001 - CLI boundary
+        _fail(exc, debug)
+        return
+    for p in written:
+        typer.echo(str(p))
 
 
 def run() -> None:

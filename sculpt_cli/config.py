@@ -129,6 +129,10 @@ class ExportConfig:
     faces: int = 50_000
     """Simplify frames with more triangles than this (fast-simplification)."""
 
+    min_wall_mm: float = 1.0
+    """Frames that must be rebuilt (self-intersecting folds) are pushed out by half this, so
+    folds thinner than it print as walls this thick instead of vanishing."""
+
     format: str = "stl"
     """Output format: ``stl`` (binary), ``obj``, ``ply`` or ``3mf``."""
 
@@ -140,6 +144,8 @@ class ExportConfig:
 
         if not self.size_mm > 0:
             raise UsageError(f"--size must be positive millimetres, got {self.size_mm}")
+        if self.min_wall_mm < 0:
+            raise UsageError(f"--min-wall must be >= 0 mm, got {self.min_wall_mm}")
         if self.faces < 4:
             raise UsageError(f"--faces must be at least 4, got {self.faces}")
         self.format = check_format(self.format)

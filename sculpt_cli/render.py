@@ -21,7 +21,8 @@ def _shade(vertices: np.ndarray, faces: np.ndarray, light: np.ndarray) -> np.nda
 
 def contact_sheet(meshes: Sequence[tuple[np.ndarray, np.ndarray]], out: str | Path,
                   labels: Sequence[str] | None = None, *, columns: int = 4,
-                  elev: float = 20.0, azim: float = -60.0, max_faces: int = 20_000) -> Path:
+                  elev: float = 20.0, azim: float = -60.0, max_faces: int = 20_000,
+                  half_extent: float | None = None, panel_px: int = 352) -> Path:
     """Render ``(vertices (V, 3), faces (F, 3))`` pairs side by side into one PNG.
 
     Every panel uses the same camera and the same scale (the largest part's extent), so
@@ -37,8 +38,8 @@ def contact_sheet(meshes: Sequence[tuple[np.ndarray, np.ndarray]], out: str | Pa
     n = len(meshes)
     cols = min(columns, n)
     rows = (n + cols - 1) // cols
-    fig = plt.figure(figsize=(3.2 * cols, 3.4 * rows), dpi=110)
-    half = max(float(np.ptp(v, axis=0).max()) for v, _ in meshes) / 2.0
+    fig = plt.figure(figsize=(3.2 * cols, 3.4 * rows), dpi=panel_px / 3.2)
+    half = half_extent or max(float(np.ptp(v, axis=0).max()) for v, _ in meshes) / 2.0
     el, az = np.radians(elev), np.radians(azim)
     view = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
     light = view + np.array([0.3, -0.2, 0.6])
@@ -66,4 +67,26 @@ def contact_sheet(meshes: Sequence[tuple[np.ndarray, np.ndarray]], out: str | Pa
     with write_atomic(out) as tmp:
         fig.savefig(tmp, format="png", facecolor="white")
     plt.close(fig)
+    return out
+
+
+def animation(meshes: Sequence[tuple[np.ndarray, np.ndarray]], out: str | Path,
+              labels: Sequence[str] | None = None, *, ms_per_frame: int = 350) -> Path:
+    """A frame-by-frame GIF (there and back) with one fixed camera and scale."""
+    import io
+    import tempfile
+
+    from PIL import Image
+
+    half = max(float(np.ptp(v, axis=0).max()) for v, _ in meshes) / 2.0
+    images = []
+    with tempfile.TemporaryDirectory() as d:
+        for i, m in enumerate(meshes):
+            p = Path(d) / f"{i}.png"
+            contact_sheet([m], p, [labels[i]] if labels else None, columns=1, half_extent=half)
+            images.append(Image.open(io.BytesIO(p.read_bytes())).convert("P", palette=Image.ADAPTIVE))
+    seq = images + images[-2:0:-1]
+    out = Path(out)
+    with write_atomic(out) as tmp:
+        seq[0].save(tmp, format="GIF", save_all=True, append_images=seq[1:], duration=ms_per_frame, loop=0)
     return out

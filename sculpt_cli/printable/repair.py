@@ -61,14 +61,33 @@ def winding_number(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) 
     )
 
 
+def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Distance to the surface, positive inside (winding number > 1/2)."""
+    import point_cloud_utils as pcu
+
+    d, _, _ = pcu.closest_points_on_mesh(np.ascontiguousarray(points, dtype=np.float64),
+                                          np.ascontiguousarray(v, dtype=np.float64),
+                                          np.ascontiguousarray(f, dtype=np.int64))
+    inside = winding_number(v, f, points) > 0.5
+    return np.where(inside, d, -d)
+
+
 def winding_remesh(
     vertices: np.ndarray,
     faces: np.ndarray,
     target_faces: int,
     *,
+    thicken: float = 0.0,
     max_grid_points: int = 3_000_000,
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """Rebuild a mesh as the closed surface ``winding number = 1/2``.
+    """Rebuild a mesh as a closed surface around its winding-number interior.
+
+    The field handed to the level set is a signed distance: the distance to the nearest
+    surface point, positive where the generalised winding number exceeds 1/2. A distance
+    (unlike the winding number itself, a near step function) gives a smooth surface
+    without stair steps. With ``thicken > 0`` the surface is pushed out by that distance,
+    which also turns sheets thinner than ``2 * thicken`` (collapsed folds, open panels)
+    into solid slabs instead of losing them between grid points.
 
     The grid spacing is chosen so the result has about ``target_faces`` triangles, but
     never more than ``max_grid_points`` grid points.
@@ -85,7 +104,7 @@ def winding_remesh(
     pad0 = 0.05 * float(ext.max())
     box = float(np.prod(ext + 2 * pad0))
     edge = max(edge, (2.0 * box / max_grid_points) ** (1.0 / 3.0), 1e-6 * float(ext.max()))
-    pad = max(pad0, 2.0 * edge)
+    pad = max(pad0, 2.0 * edge) + thicken
     bounds = [*(lo - pad), *(hi + pad)]
 
     # pass 1: learn which grid points manifold3d evaluates; pass 2: answer from a table
@@ -97,23 +116,58 @@ def winding_remesh(
 
     manifold3d.Manifold.level_set(record, bounds, edge)
     pts = np.array(seen, dtype=np.float64).reshape(-1, 3)
-    values = winding_number(v, f, pts) - 0.5 if len(pts) else np.empty(0)
+    values = _signed_distance(v, f, pts) if len(pts) else np.empty(0)
     table = dict(zip(seen, values.tolist()))
 
     def sdf(x: float, y: float, z: float) -> float:
-        w = table.get((x, y, z))
-        if w is None:
-            w = float(winding_number(v, f, np.array([[x, y, z]]))[0]) - 0.5
-        return w
+        d = table.get((x, y, z))
+        if d is None:
+            d = float(_signed_distance(v, f, np.array([[x, y, z]]))[0])
+        return d
 
-    solid = manifold3d.Manifold.level_set(sdf, bounds, edge)
+    solid = manifold3d.Manifold.level_set(sdf, bounds, edge, level=-thicken)
     mesh = solid.to_mesh()
     out_v = np.asarray(mesh.vert_properties[:, :3], dtype=np.float64).reshape(-1, 3)
     out_f = np.asarray(mesh.tri_verts, dtype=np.int64).reshape(-1, 3)
     if len(out_f) == 0:
         return out_v, out_f, edge
     out_v, out_f = _drop_slivers(out_v, out_f, tol=1e-7 * float(ext.max()))
+    out_v, _ = untangle(out_v, out_f)
     return out_v, out_f, edge
+
+
+def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 30) -> tuple[np.ndarray, int]:
+    """Smooth away small local folds: while triangles cross, move the vertices around each
+    crossing pair (and their neighbours) halfway to their neighbours' mean.
+
+    Level sets leave such folds where two surfaces pass within a grid cell. Only the few
+    vertices involved move. Returns ``(vertices, crossing pairs left)``.
+    """
+    from ..geometry.metrics import unique_edges
+    from .intersect import self_intersections
+
+    v = np.array(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    edges = unique_edges(f)
+    both = np.concatenate([edges, edges[:, ::-1]])
+    order = np.argsort(both[:, 0], kind="stable")
+    src, dst = both[order, 0], both[order, 1]
+    deg = np.bincount(src, minlength=len(v)).astype(np.float64)
+    pairs = self_intersections(v, f)
+    for _ in range(rounds):
+        if len(pairs) == 0:
+            break
+        hot = np.zeros(len(v), dtype=bool)
+        hot[f[pairs].ravel()] = True
+        ring = np.zeros(len(v), dtype=bool)
+        ring[dst[hot[src]]] = True
+        hot |= ring
+        mean = np.zeros_like(v)
+        np.add.at(mean, src, v[dst])
+        mean /= np.maximum(deg, 1)[:, None]
+        v[hot] = 0.5 * v[hot] + 0.5 * mean[hot]
+        pairs = self_intersections(v, f)
+    return v, int(len(pairs))
 
 
 def _drop_slivers(v: np.ndarray, f: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
@@ -162,7 +216,8 @@ def drop_specks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np
 
 
 def make_printable(
-    vertices: np.ndarray, faces: np.ndarray, target_faces: int = 50_000, *, keep_if_valid: bool = True
+    vertices: np.ndarray, faces: np.ndarray, target_faces: int = 50_000, *, keep_if_valid: bool = True,
+    thicken: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, RepairRecord]:
     """A printable solid from any mesh, at most about ``target_faces`` triangles.
 
@@ -176,7 +231,7 @@ def make_printable(
     v, f = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
     rec.before = check_solid(v, f)
     if not (keep_if_valid and rec.before.printable):
-        v, f, edge = winding_remesh(v, f, target_faces)
+        v, f, edge = winding_remesh(v, f, target_faces, thicken=thicken)
         rec.actions.append(f"remeshed (winding-number level set, edge {edge:.4g})")
         if len(f) == 0:  # nothing encloses any volume: a flat sheet, a line, ...
             rec.after = SolidCheck("NoVolume", False, 0.0, 0, 0.0, 0, 0, 0)
