@@ -105,3 +105,19 @@ def test_normalize_frame_roundtrip(sphere):
     n = fr.to_normalized(sphere.vertices * 4 + 2)
     assert np.linalg.norm(np.ptp(n, axis=0)) == pytest.approx(1.0)
     assert np.allclose(fr.to_original(n), sphere.vertices * 4 + 2)
+
+
+def test_clean_mesh_drops_both_faces_of_a_fin(sphere):
+    f = np.vstack([sphere.faces, [[0, 1, 2], [2, 1, 0]]])  # a back-to-back pair glued on
+    cleaned, report = clean_mesh(trimesh.Trimesh(sphere.vertices, f, process=False))
+    assert report.duplicate_faces == 2
+    assert len(cleaned.faces) == len(sphere.faces)
+    assert report.watertight
+
+
+def test_check_solid_sees_coincident_vertices_as_a_reader_would(sphere):
+    # a copy of one face on duplicated (coincident) vertices: manifold3d alone accepts it
+    v = np.vstack([sphere.vertices, sphere.vertices[sphere.faces[0]]])
+    n = len(sphere.vertices)
+    f = np.vstack([sphere.faces, [[n, n + 2, n + 1]]])
+    assert not check_solid(v, f).printable

@@ -76,6 +76,30 @@ def _merge_close(vertices: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarr
     return vertices[np.sort(first)], old_to_new
 
 
+def weld(vertices: np.ndarray, faces: np.ndarray, tolerance: float = MERGE_TOLERANCE):
+    """Faces re-indexed onto merged vertices, as a reader of the written file would see them.
+
+    Coordinates are rounded to float32 (what STL stores) and vertices within
+    ``tolerance`` of the bounding-box diagonal are merged. Returns
+    ``(vertices (V', 3) float64, faces (F, 3) int64)``; no face is removed.
+    """
+    v = np.asarray(vertices, dtype=np.float32).astype(np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    if len(v) == 0:
+        return v, f
+    diag = float(np.linalg.norm(np.ptp(v, axis=0)))
+    v_new, remap = _merge_close(v, tolerance * diag)
+    return v_new, remap[f]
+
+
+def _cyclic_parity(f: np.ndarray) -> np.ndarray:
+    """+1 for faces whose corners are an even rotation of their sorted order, -1 if odd."""
+    order = np.argsort(f, axis=1)
+    # the parity of a permutation of 3: even iff it is a rotation of (0, 1, 2)
+    even = ((order[:, 1] - order[:, 0]) % 3 == 1) & ((order[:, 2] - order[:, 1]) % 3 == 1)
+    return np.where(even, 1.0, -1.0)
+
+
 def clean_mesh(mesh: trimesh.Trimesh, *, name: str = "mesh", tolerance: float = MERGE_TOLERANCE):
     """Merge close vertices, drop bad faces, and wind every body consistently outward.
 
@@ -113,11 +137,22 @@ def clean_mesh(mesh: trimesh.Trimesh, *, name: str = "mesh", tolerance: float = 
     if len(f) == 0:
         raise InputError(f"{name}: no faces with area; the mesh is flat or degenerate")
 
-    # duplicates (same corner set, either winding); keep the first occurrence
-    _, keep = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
-    keep = np.sort(keep)
-    report.duplicate_faces = int(len(f) - len(keep))
+    # duplicates: same corner set. Same winding: keep the first. Opposite winding (a
+    # back-to-back "fin" with no volume): drop both.
+    key = np.sort(f, axis=1)
+    _, first, inverse, counts = np.unique(key, axis=0, return_index=True, return_inverse=True,
+                                          return_counts=True)
+    inverse = inverse.ravel()
+    parity = _cyclic_parity(f)
+    parity_sum = np.bincount(inverse, weights=parity, minlength=len(first))
+    fin = (counts[inverse] > 1) & (np.abs(parity_sum[inverse]) < counts[inverse])
+    keep = np.zeros(len(f), dtype=bool)
+    keep[first] = True
+    keep &= ~fin
+    report.duplicate_faces = int(len(f) - keep.sum())
     f = f[keep]
+    if len(f) == 0:
+        raise InputError(f"{name}: no faces left after removing duplicates")
 
     used = np.unique(f)
     report.unreferenced_vertices = int(len(v_new) - len(used))

@@ -244,4 +244,32 @@ def make_printable(
     if rec.simplify.get("simplified"):
         rec.actions.append(f"simplified to {len(f)} faces")
     rec.after = check_solid(v, f)
+    if not rec.after.printable and rec.actions:
+        v2, f2, fixed = weld_fins(v, f)
+        if fixed:
+            after = check_solid(v2, f2)
+            if after.printable:
+                v, f, rec.after = v2, f2, after
+                rec.actions.append(f"welded coincident vertices, removed {fixed} fin face(s)")
     return v, f, rec
+
+
+def weld_fins(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Weld coincident vertices, then remove collapsed faces and both faces of every
+    duplicated pair (back-to-back "fins"), and let manifold3d rebuild the solid."""
+    from ..geometry.clean import weld
+
+    v, f = weld(vertices, faces)
+    ok = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
+    key = np.sort(f, axis=1)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    ok &= counts[inverse.ravel()] == 1
+    removed = int((~ok).sum())
+    if removed == 0:
+        return vertices, faces, 0
+    m = manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.ascontiguousarray(v, np.float32),
+                                            tri_verts=np.ascontiguousarray(f[ok], np.uint32)))
+    if m.status().name != "NoError" or m.is_empty():
+        return vertices, faces, 0
+    out = m.to_mesh()
+    return (np.asarray(out.vert_properties[:, :3], np.float64), np.asarray(out.tri_verts, np.int64), removed)

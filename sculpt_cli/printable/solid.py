@@ -69,9 +69,24 @@ def _signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
 
 def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool = True) -> SolidCheck:
     """Check a mesh: manifold3d status, signed volumes (whole and per body), and crossing
-    triangle pairs (skipped with ``intersections=False``)."""
-    m = to_manifold(vertices, faces)
+    triangle pairs (skipped with ``intersections=False``).
+
+    The mesh is judged as a reader of the written file sees it: float32 coordinates with
+    coincident vertices welded (:func:`~sculpt_cli.geometry.clean.weld`), so two sheets that
+    touch only through distinct but coincident vertices do not pass as a manifold.
+    """
+    from ..geometry.clean import weld
+
+    if len(faces) == 0:
+        return SolidCheck("Empty", False, 0.0, 0, 0.0, 0, 0, 0)
+    wv, wf = weld(vertices, faces)
+    m = to_manifold(wv, wf)
     status = m.status().name
+    collapsed = (wf[:, 0] == wf[:, 1]) | (wf[:, 1] == wf[:, 2]) | (wf[:, 0] == wf[:, 2])
+    if status == "NoError" and collapsed.any():
+        status = "CollapsedFaces"
+    elif status == "NoError" and len(np.unique(np.sort(wf, axis=1), axis=0)) < len(wf):
+        status = "DuplicateFaces"
     ok = status == "NoError" and not m.is_empty()
     volume = _signed_volume(vertices, faces)
     if ok:
