@@ -18,7 +18,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from . import __version__
 from .config import BlendConfig, ExportConfig, FitConfig
-from .errors import SculptError
+from .errors import InputError, SculptError, UsageError
 
 app = typer.Typer(
     name="sculpt",
@@ -231,6 +231,89 @@ def preview(
         return
     for p in written:
         typer.echo(str(p))
+
+
+@app.command(
+    epilog=(
+        "Examples:\n\n"
+        "  sculpt batch pairs.csv --out prints/ --workers 2\n\n"
+        "  sculpt batch examples/meshes --all-pairs --out all/ --steps 4\n\n"
+        "  cat pairs.jsonl | sculpt batch - --out prints/ --resume --json"
+    )
+)
+def batch(
+    pairs: str = typer.Argument(..., help="CSV or JSON Lines of source,target[,steps,size,faces,seed,name,format]; "
+                                          "'-' reads stdin; a folder with --all-pairs."),
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder; one sub-folder per row."),
+    all_pairs_: bool = typer.Option(False, "--all-pairs", help="PAIRS is a folder: blend every ordered pair."),
+    workers: int = typer.Option(0, "--workers", "-j", help="Parallel processes (0: one per two cores)."),
+    resume: bool = typer.Option(False, "--resume", help="Skip rows whose outputs and report are complete."),
+    dask: Optional[str] = typer.Option(None, "--dask", help="Run rows on this Dask scheduler address instead."),
+    steps: int = typer.Option(8, "--steps", "-n", help="Default steps per blend."),
+    iterations: int = typer.Option(FitConfig.iterations, help="Most fitting iterations per blend."),
+    seed: int = typer.Option(0, help="Default seed."),
+    device: str = typer.Option("cpu", help="Torch device."),
+    size: float = typer.Option(ExportConfig.size_mm, "--size", help="Default longest extent in mm."),
+    faces: int = typer.Option(ExportConfig.faces, "--faces", help="Default triangle budget."),
+    fmt: str = typer.Option("stl", "--format", help="Default format: stl, obj, ply or 3mf."),
+    as_json: bool = typer.Option(False, "--json", help="Print batch.json on stdout."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress on stderr."),
+    debug: bool = typer.Option(False, "--debug", help="Show tracebacks."),
+) -> None:
+    """Blend many pairs for a print run. Exit 1 if any row failed."""
+    from rich.table import Table
+
+    from .pipeline.batch import all_pairs, read_pairs, run_batch
+
+    show = not quiet and err.is_terminal
+    try:
+        if all_pairs_:
+            folder = Path(pairs)
+            if not folder.is_dir():
+                raise UsageError(f"{pairs}: --all-pairs needs a folder of meshes")
+            rows = all_pairs(folder)
+        elif pairs == "-":
+            rows = read_pairs(sys.stdin.read(), "<stdin>", Path.cwd())
+        else:
+            p = Path(pairs)
+            if not p.is_file():
+                raise InputError(f"{p}: no such pairs file" if not p.exists() else f"{p}: not a file")
+            rows = read_pairs(p.read_text(errors="replace"), str(p), p.parent)
+        defaults = BlendConfig(
+            fit=FitConfig(steps=steps, iterations=iterations, seed=seed, device=device),
+            export=ExportConfig(size_mm=size, faces=faces, format=fmt),
+        )
+        with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                      TimeElapsedColumn(), console=err, disable=not show) as bar:
+            task = bar.add_task("batch", total=len(rows))
+
+            def on_row(res: dict) -> None:
+                bar.advance(task)
+                if res["status"] == "failed":
+                    err.print(f"[red]failed:[/red] {res['name']}: {res['error']}", highlight=False, soft_wrap=True)
+
+            report = run_batch(rows, out, defaults, workers=workers or None, resume=resume,
+                               dask_address=dask, on_row=on_row)
+    except (SculptError, KeyboardInterrupt, Exception) as exc:  # noqa: BLE001 - CLI boundary
+        _fail(exc, debug)
+        return
+    if as_json:
+        typer.echo(json.dumps(report, indent=2))
+    else:
+        for r in report["rows"]:
+            for f in r.get("files", []):
+                typer.echo(f)
+    if not quiet:
+        table = Table(title=f"sculpt batch: {report['counts']['ok']} ok, {report['counts']['failed']} failed, "
+                            f"{report['counts']['skipped']} skipped")
+        for col in ("name", "status", "Chamfer", "seconds", "error"):
+            table.add_column(col)
+        for r in report["rows"]:
+            table.add_row(r["name"], r["status"], f"{r['chamfer']:.4f}" if "chamfer" in r else "",
+                          f"{r.get('seconds', 0):.1f}", r.get("error", ""))
+        err.print(table)
+    if report["counts"]["failed"]:
+        raise typer.Exit(1)
 
 
 def run() -> None:

@@ -84,3 +84,20 @@ def test_neighbourhood_loss_batched_over_steps_is_the_mean_of_each():
     batched = neighbourhood_loss(si, sj, oi, oj)
     each = torch.stack([neighbourhood_loss(si[s], sj[s], oi[s], oj[s]) for s in range(4)]).mean()
     assert torch.allclose(batched, each)
+
+
+def test_chamfer_coverage_subset_matches_bruteforce():
+    from scipy.spatial import cKDTree
+
+    g = torch.Generator().manual_seed(6)
+    pred = torch.randn(13, 3, generator=g, dtype=torch.float64, requires_grad=True)
+    target = torch.randn(40, 3, generator=g, dtype=torch.float64)
+    subset = torch.tensor([0, 3, 5, 7, 11, 39])
+    fast = chamfer_distance(pred, target, target_tree=cKDTree(target.numpy()), form="l1",
+                            coverage_subset=subset)
+    d = (pred[:, None] - target[None]).pow(2).sum(-1)
+    ref = d.min(1).values.sqrt().mean() + d[:, subset].min(0).values.sqrt().mean()
+    assert torch.allclose(fast, ref)
+    ga, = torch.autograd.grad(fast, pred)
+    gb, = torch.autograd.grad(ref, pred)
+    assert torch.allclose(ga, gb)

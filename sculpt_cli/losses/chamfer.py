@@ -25,6 +25,7 @@ def chamfer_distance(
     target_tree: cKDTree | None = None,
     form: str = "squared",
     coverage_weight: float = 1.0,
+    coverage_subset: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Symmetric Chamfer distance between ``pred (N, 3)`` and ``target (M, 3)``.
 
@@ -39,6 +40,10 @@ def chamfer_distance(
         form: ``squared`` or ``l1``, see above.
         coverage_weight: weight of the target-to-prediction half (how well the target is
             covered); 1 is the symmetric Chamfer distance.
+        coverage_subset: ``(S,)`` indices of the target points used in the
+            target-to-prediction half (default: all). Lets a large target with a prebuilt
+            tree serve the prediction-to-target half exactly while the other half uses a
+            fresh sample each call.
 
     Returns:
         A scalar tensor.
@@ -46,9 +51,11 @@ def chamfer_distance(
     p_np = pred.detach().cpu().numpy()
     t_np = target.detach().cpu().numpy()
     idx_pt = torch.as_tensor(_nearest(t_np, p_np, target_tree), device=pred.device)
-    idx_tp = torch.as_tensor(_nearest(p_np, t_np, None), device=pred.device)
+    cover = target if coverage_subset is None else target[coverage_subset]
+    c_np = t_np if coverage_subset is None else cover.detach().cpu().numpy()
+    idx_tp = torch.as_tensor(_nearest(p_np, c_np, None), device=pred.device)
     d_pt = (pred - target[idx_pt]).pow(2).sum(-1)
-    d_tp = (target - pred[idx_tp]).pow(2).sum(-1)
+    d_tp = (cover - pred[idx_tp]).pow(2).sum(-1)
     return _reduce(d_pt, form) + coverage_weight * _reduce(d_tp, form)
 
 

@@ -97,6 +97,7 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress) -> FitResult:
     edges = unique_edges(sf)
     sv_t = torch.as_tensor(sv, dtype=torch.float32, device=device)
     pool_t = torch.as_tensor(target_pool, dtype=torch.float32, device=device)
+    pool_tree = cKDTree(target_pool)
 
     model = InterpolationFlow(config.steps, config.code_dim, config.hidden, config.layers,
                               config.input_scale).to(device)
@@ -117,8 +118,7 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress) -> FitResult:
             frac = (it - 1) / max(config.iterations - 1, 1)
             opt.lr = config.lr * (config.lr_floor + (1 - config.lr_floor) * 0.5 * (1 + math.cos(math.pi * frac)))
         pts = torch.as_tensor(src_sampler.sample(k, rng), dtype=torch.float32, device=device)
-        sel = rng.choice(config.target_pool, config.target_points, replace=False)
-        target = pool_t[torch.as_tensor(sel, device=device)]
+        sel = torch.as_tensor(rng.choice(config.target_pool, config.target_points, replace=False), device=device)
         code = model.encode(pool_t[encode_idx])
         if ne:
             e = torch.as_tensor(edges[rng.integers(0, len(edges), ne)], device=device)
@@ -127,8 +127,8 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress) -> FitResult:
             batch = pts
         traj = model.trajectory(batch, code)
         out = traj[-1]
-        cd = chamfer_distance(out[:k], target, target_tree=cKDTree(target_pool[sel]), form=config.chamfer_form,
-                              coverage_weight=config.coverage_weight)
+        cd = chamfer_distance(out[:k], pool_t, target_tree=pool_tree, form=config.chamfer_form,
+                              coverage_weight=config.coverage_weight, coverage_subset=sel)
         if ne and config.neighbourhood_on == "every_step":
             ends = torch.stack([batch[k:]] + [p[k:] for p in traj])  # (T + 1, 2 ne, 3)
             a, b = ends[:-1], ends[1:]

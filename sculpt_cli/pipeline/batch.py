@@ -1,0 +1,242 @@
+"""``batch``: many blends from a table of pairs, in parallel, resumable.
+
+A pairs table is CSV (header row) or JSON Lines with columns ``source,target`` and optional
+``steps,size,faces,seed,name,format``. Relative paths are relative to the table's folder
+(or the working directory when the table comes from stdin).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable
+
+from ..config import BlendConfig, ExportConfig, FitConfig
+from ..errors import InputError, SculptError, UsageError
+from ..geometry.io import SUPPORTED_INPUT, check_writable_dir, write_atomic
+
+OPTIONAL = {"steps": int, "size": float, "faces": int, "seed": int, "name": str, "format": str}
+
+
+@dataclass
+class BatchRow:
+    """One blend of a batch.
+
+    Attributes:
+        source, target: mesh paths.
+        name: output sub-folder (default ``<source stem>__<target stem>``).
+        steps, size, faces, seed, format: per-row overrides (``None``: the batch defaults).
+    """
+
+    source: str
+    target: str
+    name: str
+    steps: int | None = None
+    size: float | None = None
+    faces: int | None = None
+    seed: int | None = None
+    format: str | None = None
+
+
+def _row(raw: dict, where: str, base: Path) -> BatchRow:
+    raw = {str(k).strip().lower(): (v.strip() if isinstance(v, str) else v) for k, v in raw.items() if k}
+    for key in ("source", "target"):
+        if not raw.get(key):
+            raise InputError(f"{where}: missing '{key}'")
+    values = {}
+    for key, kind in OPTIONAL.items():
+        v = raw.get(key)
+        if v in (None, ""):
+            continue
+        try:
+            values[key] = kind(v)
+        except (TypeError, ValueError):
+            raise InputError(f"{where}: {key}={v!r} is not a valid {kind.__name__}") from None
+    src, tgt = (str((base / raw[k]) if not Path(raw[k]).is_absolute() else Path(raw[k])) for k in ("source", "target"))
+    name = values.pop("name", None) or f"{Path(src).stem}__{Path(tgt).stem}"
+    return BatchRow(source=src, target=tgt, name=name, **values)
+
+
+def read_pairs(text: str, origin: str, base: Path) -> list[BatchRow]:
+    """Parse a CSV or JSON Lines pairs table.
+
+    Raises:
+        InputError: a row without source/target, a bad value, duplicate names, no rows.
+    """
+    stripped = text.lstrip()
+    rows: list[BatchRow] = []
+    if stripped.startswith("{"):
+        for n, line in enumerate(text.splitlines(), 1):
+            if not line.strip():
+                continue
+            try:
+                obj = json.loads(line)
+            except json.JSONDecodeError as exc:
+                raise InputError(f"{origin}:{n}: not a JSON object ({exc.msg})") from None
+            if not isinstance(obj, dict):
+                raise InputError(f"{origin}:{n}: not a JSON object")
+            rows.append(_row(obj, f"{origin}:{n}", base))
+    else:
+        reader = csv.DictReader(io.StringIO(text))
+        if not reader.fieldnames or "source" not in [f.strip().lower() for f in reader.fieldnames]:
+            raise InputError(f"{origin}: expected a CSV header with 'source,target' or JSON Lines")
+        for n, raw in enumerate(reader, 2):
+            rows.append(_row(raw, f"{origin}:{n}", base))
+    if not rows:
+        raise InputError(f"{origin}: no pairs")
+    names = [r.name for r in rows]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        raise InputError(f"{origin}: duplicate output names {sorted(dup)}; add a 'name' column")
+    return rows
+
+
+def all_pairs(folder: Path) -> list[BatchRow]:
+    """Every ordered pair of the mesh files in ``folder``."""
+    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in SUPPORTED_INPUT)
+    if len(files) < 2:
+        raise InputError(f"{folder}: --all-pairs needs at least two mesh files, found {len(files)}")
+    return [BatchRow(str(a), str(b), f"{a.stem}__{b.stem}") for a in files for b in files if a != b]
+
+
+def _config(row: BatchRow, defaults: BlendConfig, threads: int) -> BlendConfig:
+    fit = FitConfig(**{**asdict(defaults.fit), "threads": threads})
+    exp = ExportConfig(**asdict(defaults.export))
+    if row.steps is not None:
+        fit.steps = row.steps
+    if row.seed is not None:
+        fit.seed = row.seed
+    if row.size is not None:
+        exp.size_mm = row.size
+    if row.faces is not None:
+        exp.faces = row.faces
+    if row.format is not None:
+        exp.format = row.format
+    exp.force = True  # resume decides what to skip; a row that runs owns its folder
+    return BlendConfig(fit=fit, export=exp, max_faces=defaults.max_faces, align_boxes=defaults.align_boxes,
+                       baseline=defaults.baseline)
+
+
+def is_complete(row_dir: Path) -> bool:
+    """A row is complete when its blend.json exists and names only files that exist."""
+    report = row_dir / "blend.json"
+    if not report.is_file():
+        return False
+    try:
+        frames = json.loads(report.read_text())["frames"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    return bool(frames) and all((row_dir / f["file"]).is_file() for f in frames)
+
+
+def run_row(row: BatchRow, out_dir: str, defaults: BlendConfig, threads: int = 1) -> dict:
+    """Blend one row; never raises for a bad row (the error goes in the result)."""
+    from .blend import blend
+
+    t0 = time.perf_counter()
+    result = {"name": row.name, "source": row.source, "target": row.target}
+    try:
+        r = blend(row.source, row.target, Path(out_dir) / row.name, _config(row, defaults, threads))
+        result.update(status="ok", files=[str(p) for p in r.files], report=str(r.report_path),
+                      chamfer=r.report["metrics"]["learned"]["final_chamfer"]["chamfer"],
+                      timings_s=r.report["timings_s"])
+    except SculptError as exc:
+        result.update(status="failed", error=str(exc))
+    except Exception as exc:  # noqa: BLE001 - one bad row must not stop the batch
+        result.update(status="failed", error=f"internal error: {type(exc).__name__}: {exc}")
+    result["seconds"] = round(time.perf_counter() - t0, 3)
+    return result
+
+
+def default_workers() -> int:
+    """One worker per two cores (each blend uses two torch threads), at least one."""
+    return max(1, (os.cpu_count() or 1) // 2)
+
+
+def run_batch(
+    rows: list[BatchRow],
+    out_dir: str | os.PathLike,
+    defaults: BlendConfig | None = None,
+    *,
+    workers: int | None = None,
+    resume: bool = False,
+    dask_address: str | None = None,
+    on_row: Callable[[dict], None] | None = None,
+) -> dict:
+    """Run every row; write ``out_dir/batch.json``; return its content.
+
+    Rows run in ``workers`` processes (or on the Dask cluster at ``dask_address``). With
+    ``resume``, rows whose folder is complete are skipped. A failing row is recorded and the
+    others go on. ``batch.json`` is rewritten after every row, so an interrupted batch
+    leaves an accurate record.
+    """
+    defaults = (defaults or BlendConfig()).validate()
+    out = check_writable_dir(out_dir)
+    workers = workers or default_workers()
+    if workers < 1:
+        raise UsageError(f"--workers must be at least 1, got {workers}")
+    threads = max(1, min(4, (os.cpu_count() or 1) // workers))
+    results: dict[str, dict] = {}
+    todo = []
+    for row in rows:
+        if resume and is_complete(out / row.name):
+            frames = json.loads((out / row.name / "blend.json").read_text())["frames"]
+            results[row.name] = {"name": row.name, "source": row.source, "target": row.target,
+                                 "status": "skipped", "report": str(out / row.name / "blend.json"),
+                                 "files": [str(out / row.name / f["file"]) for f in frames]}
+        else:
+            todo.append(row)
+    t0 = time.perf_counter()
+
+    def record(res: dict) -> None:
+        results[res["name"]] = res
+        _write_report(out, rows, results, defaults, time.perf_counter() - t0)
+        if on_row:
+            on_row(res)
+
+    for res in list(results.values()):
+        if on_row:
+            on_row(res)
+    if dask_address:
+        from distributed import Client, as_completed as dask_completed
+
+        with Client(dask_address) as client:
+            futures = [client.submit(run_row, r, str(out), defaults, threads, pure=False) for r in todo]
+            for fut in dask_completed(futures):
+                record(fut.result())
+    elif workers == 1 or len(todo) <= 1:
+        for r in todo:
+            record(run_row(r, str(out), defaults, threads))
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        ctx = mp.get_context("spawn")  # torch and fork do not mix
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = [pool.submit(run_row, r, str(out), defaults, threads) for r in todo]
+            try:
+                for fut in as_completed(futures):
+                    record(fut.result())
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise
+    return _write_report(out, rows, results, defaults, time.perf_counter() - t0)
+
+
+def _write_report(out: Path, rows, results: dict, defaults: BlendConfig, seconds: float) -> dict:
+    from .. import __version__
+
+    ordered = [results.get(r.name, {"name": r.name, "source": r.source, "target": r.target,
+                                    "status": "pending"}) for r in rows]
+    counts = {s: sum(1 for r in ordered if r["status"] == s) for s in ("ok", "failed", "skipped", "pending")}
+    report = {"sculpt": "batch", "version": __version__, "config": defaults.as_dict(),
+              "counts": counts, "seconds": round(seconds, 3), "rows": ordered}
+    with write_atomic(out / "batch.json") as tmp:
+        tmp.write_text(json.dumps(report, indent=2) + "\n")
+    return report

@@ -1,0 +1,101 @@
+"""sculpt batch: tables, stdin, all pairs, failures, resume, processes and Dask."""
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from sculpt_cli.cli import app
+from sculpt_cli.config import BlendConfig, FitConfig
+from sculpt_cli.errors import InputError
+from sculpt_cli.pipeline.batch import read_pairs, run_batch
+
+runner = CliRunner()
+FAST = ["--iterations", "20", "--steps", "2", "--faces", "5000"]
+
+
+@pytest.fixture
+def meshes(tmp_path, sphere_obj, box_obj):
+    return tmp_path, sphere_obj, box_obj
+
+
+def test_read_pairs_csv_and_jsonl(tmp_path):
+    rows = read_pairs("source,target,steps,name\na.obj,b.obj,3,x\nb.obj,a.obj,,\n", "p.csv", tmp_path)
+    assert [r.name for r in rows] == ["x", "b__a"]
+    assert rows[0].steps == 3 and rows[1].steps is None
+    assert rows[0].source == str(tmp_path / "a.obj")
+    rows = read_pairs('{"source": "a.obj", "target": "b.obj", "seed": 4}\n\n', "p.jsonl", tmp_path)
+    assert rows[0].seed == 4
+
+
+@pytest.mark.parametrize("text,msg", [
+    ("source,target\na.obj,\n", "missing 'target'"),
+    ("source,target,steps\na.obj,b.obj,many\n", "steps='many'"),
+    ("just some words\n", "CSV header"),
+    ('{"source": "a.obj"\n', "not a JSON object"),
+    ("source,target\na.obj,b.obj\na.obj,b.obj\n", "duplicate output names"),
+    ("source,target\n", "no pairs"),
+])
+def test_read_pairs_errors_name_the_row(tmp_path, text, msg):
+    with pytest.raises(InputError, match=msg):
+        read_pairs(text, "pairs.csv", tmp_path)
+
+
+def test_batch_failing_row_does_not_stop_others_and_resume_skips(meshes):
+    d, a, b = meshes
+    table = d / "pairs.csv"
+    table.write_text(f"source,target,name\n{a},{b},good\n{a},{d / 'missing.obj'},bad\n")
+    out = d / "out"
+    r = runner.invoke(app, ["batch", str(table), "--out", str(out), "-j", "1", *FAST])
+    assert r.exit_code == 1
+    report = json.loads((out / "batch.json").read_text())
+    status = {row["name"]: row["status"] for row in report["rows"]}
+    assert status == {"good": "ok", "bad": "failed"}
+    assert "missing.obj: no such file" in report["rows"][1]["error"]
+    assert (out / "good" / "frame_02.stl").exists()
+    before = (out / "good" / "frame_01.stl").stat().st_mtime_ns
+    r2 = runner.invoke(app, ["batch", str(table), "--out", str(out), "--resume", "-j", "1", *FAST])
+    assert r2.exit_code == 1
+    report = json.loads((out / "batch.json").read_text())
+    assert report["rows"][0]["status"] == "skipped"
+    assert (out / "good" / "frame_01.stl").stat().st_mtime_ns == before
+    assert str(out / "good" / "frame_01.stl") in r2.stdout
+
+
+def test_batch_from_stdin_jsonl(meshes):
+    d, a, b = meshes
+    lines = json.dumps({"source": str(a), "target": str(b), "name": "s2b", "steps": 3}) + "\n"
+    r = runner.invoke(app, ["batch", "-", "--out", str(d / "o"), "-j", "1", "--json", *FAST], input=lines)
+    assert r.exit_code == 0, r.output
+    report = json.loads(r.stdout)
+    assert report["counts"]["ok"] == 1
+    assert len(report["rows"][0]["files"]) == 3  # the row's own steps win
+
+
+def test_batch_all_pairs_in_two_processes(tmp_path, sphere, box_obj):
+    folder = tmp_path / "meshes"
+    folder.mkdir()
+    sphere.export(folder / "ball.stl")
+    (folder / "box.obj").write_bytes(box_obj.read_bytes())
+    r = runner.invoke(app, ["batch", str(folder), "--all-pairs", "--out", str(tmp_path / "o"), "-j", "2", *FAST])
+    assert r.exit_code == 0, r.output
+    report = json.loads((tmp_path / "o" / "batch.json").read_text())
+    assert sorted(row["name"] for row in report["rows"]) == ["ball__box", "box__ball"]
+    assert all(row["status"] == "ok" for row in report["rows"])
+
+
+def test_batch_on_a_dask_local_cluster(meshes):
+    distributed = pytest.importorskip("distributed")
+    d, a, b = meshes
+    rows = read_pairs(f"source,target\n{a},{b}\n{b},{a}\n", "p.csv", d)
+    cfg = BlendConfig(fit=FitConfig(steps=2, iterations=20), baseline=False)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        report = run_batch(rows, d / "dask", cfg, dask_address=cluster.scheduler_address)
+    assert report["counts"] == {"ok": 2, "failed": 0, "skipped": 0, "pending": 0}
+    assert (d / "dask" / "box__sphere" / "frame_02.stl").exists()
+
+
+def test_batch_bad_table_is_exit_3(tmp_path):
+    r = runner.invoke(app, ["batch", str(tmp_path / "nope.csv"), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 3 and "nope.csv" in r.output
