@@ -7,6 +7,7 @@ iteration costs the same for a 500-vertex and a 500,000-vertex source.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -64,6 +65,8 @@ def fit_flow(
     target_faces: np.ndarray,
     config: FitConfig,
     progress: ProgressFn | None = None,
+    *,
+    init: InterpolationFlow | None = None,
 ) -> FitResult:
     """Fit E and h_1..h_T so the source surface flows onto the target surface.
 
@@ -74,6 +77,8 @@ def fit_flow(
         target_vertices: ``(V', 3)`` target positions; ``target_faces`` ``(F', 3)``.
         config: hyperparameters; see :class:`~sculpt_cli.config.FitConfig`.
         progress: called after every iteration.
+        init: start from this network (e.g. a trained checkpoint) instead of the identity;
+            its architecture must match ``config``.
 
     Returns:
         The fitted model and its training record.
@@ -85,59 +90,94 @@ def fit_flow(
 
     torch.set_num_threads(config.threads or min(4, os.cpu_count() or 1))
     try:
-        return _fit(source_vertices, source_faces, target_vertices, target_faces, config, device, progress)
+        return _fit(source_vertices, source_faces, target_vertices, target_faces, config, device, progress, init)
     finally:
         torch.set_num_threads(previous_threads)
 
 
-def _fit(sv, sf, tv, tf, config: FitConfig, device, progress) -> FitResult:
-    rng = seed_everything(config.seed)
-    src_sampler = SurfaceSampler(sv, sf)
-    target_pool = SurfaceSampler(tv, tf).sample(config.target_pool, rng)
-    edges = unique_edges(sf)
-    sv_t = torch.as_tensor(sv, dtype=torch.float32, device=device)
-    pool_t = torch.as_tensor(target_pool, dtype=torch.float32, device=device)
-    pool_tree = cKDTree(target_pool)
+class PairData:
+    """What one (source, target) pair needs each iteration, computed once.
 
-    model = InterpolationFlow(config.steps, config.code_dim, config.hidden, config.layers,
-                              config.input_scale).to(device)
+    Args:
+        sv: ``(V, 3)`` source vertices (in the fit frame); ``sf`` ``(F, 3)`` its faces.
+        tv: ``(V', 3)`` target vertices; ``tf`` ``(F', 3)``.
+        config: batch sizes and pool size.
+        rng: draws the target pool and the encoder's fixed subset.
+    """
+
+    def __init__(self, sv, sf, tv, tf, config: FitConfig, rng: np.random.Generator, device):
+        self.sampler = SurfaceSampler(sv, sf)
+        self.edges = unique_edges(sf)
+        pool = SurfaceSampler(tv, tf).sample(config.target_pool, rng)
+        self.pool_tree = cKDTree(pool)
+        self.sv = torch.as_tensor(sv, dtype=torch.float32, device=device)
+        self.pool = torch.as_tensor(pool, dtype=torch.float32, device=device)
+        self.encode_idx = torch.as_tensor(
+            rng.choice(config.target_pool, config.target_points, replace=False), device=device)
+        self.device = device
+
+    def encode_points(self) -> torch.Tensor:
+        """``(M, 3)`` the fixed target subset the encoder sees."""
+        return self.pool[self.encode_idx]
+
+
+def pair_loss(model: InterpolationFlow, data: PairData, config: FitConfig, rng: np.random.Generator):
+    """One stochastic evaluation of the training loss on a pair.
+
+    Returns ``(loss, chamfer, neighbourhood)`` scalar tensors; ``loss`` has gradients.
+    """
+    device = data.device
+    k, ne = config.batch_points, min(config.batch_edges, len(data.edges))
+    pts = torch.as_tensor(data.sampler.sample(k, rng), dtype=torch.float32, device=device)
+    sel = torch.as_tensor(rng.choice(config.target_pool, config.target_points, replace=False), device=device)
+    code = model.encode(data.encode_points())
+    if ne:
+        e = torch.as_tensor(data.edges[rng.integers(0, len(data.edges), ne)], device=device)
+        batch = torch.cat([pts, data.sv[e[:, 0]], data.sv[e[:, 1]]])
+    else:
+        batch = pts
+    traj = model.trajectory(batch, code)
+    out = traj[-1]
+    cd = chamfer_distance(out[:k], data.pool, target_tree=data.pool_tree, form=config.chamfer_form,
+                          coverage_weight=config.coverage_weight, coverage_subset=sel)
+    if ne and config.neighbourhood_on == "every_step":
+        ends = torch.stack([batch[k:]] + [p[k:] for p in traj])  # (T + 1, 2 ne, 3)
+        a, b = ends[:-1], ends[1:]
+        nb = neighbourhood_loss(a[:, :ne], a[:, ne:], b[:, :ne], b[:, ne:])
+    elif ne:
+        nb = neighbourhood_loss(batch[k:k + ne], batch[k + ne:], out[k:k + ne], out[k + ne:])
+    else:
+        nb = torch.zeros((), device=device)
+    return config.chamfer_weight * cd + config.neighbourhood_weight * nb, cd, nb
+
+
+def cosine_lr(config: FitConfig, it: int, total: int) -> float:
+    """The learning rate of iteration ``it`` (1-based) of ``total`` under ``config``."""
+    frac = (it - 1) / max(total - 1, 1)
+    return config.lr * (config.lr_floor + (1 - config.lr_floor) * 0.5 * (1 + math.cos(math.pi * frac)))
+
+
+def build_model(config: FitConfig) -> InterpolationFlow:
+    """A fresh (identity) flow with ``config``'s architecture."""
+    return InterpolationFlow(config.steps, config.code_dim, config.hidden, config.layers, config.input_scale)
+
+
+def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None) -> FitResult:
+    rng = seed_everything(config.seed)
+    data = PairData(sv, sf, tv, tf, config, rng, device)
+    model = (init if init is not None else build_model(config)).to(device)
     opt = Adam(model.parameters(), lr=config.lr)
-    k, ne = config.batch_points, min(config.batch_edges, len(edges))
     history: dict[str, list[float]] = {"loss": [], "chamfer": [], "neighbourhood": []}
     smoothed, best, since_best, plateaus = None, float("inf"), 0, 0
-    encode_idx = torch.as_tensor(rng.choice(config.target_pool, config.target_points, replace=False), device=device)
 
     start = time.perf_counter()
     it = 0
     stopped_early = False
     model.train()
-    import math
-
     for it in range(1, config.iterations + 1):
         if config.lr_schedule == "cosine":
-            frac = (it - 1) / max(config.iterations - 1, 1)
-            opt.lr = config.lr * (config.lr_floor + (1 - config.lr_floor) * 0.5 * (1 + math.cos(math.pi * frac)))
-        pts = torch.as_tensor(src_sampler.sample(k, rng), dtype=torch.float32, device=device)
-        sel = torch.as_tensor(rng.choice(config.target_pool, config.target_points, replace=False), device=device)
-        code = model.encode(pool_t[encode_idx])
-        if ne:
-            e = torch.as_tensor(edges[rng.integers(0, len(edges), ne)], device=device)
-            batch = torch.cat([pts, sv_t[e[:, 0]], sv_t[e[:, 1]]])
-        else:
-            batch = pts
-        traj = model.trajectory(batch, code)
-        out = traj[-1]
-        cd = chamfer_distance(out[:k], pool_t, target_tree=pool_tree, form=config.chamfer_form,
-                              coverage_weight=config.coverage_weight, coverage_subset=sel)
-        if ne and config.neighbourhood_on == "every_step":
-            ends = torch.stack([batch[k:]] + [p[k:] for p in traj])  # (T + 1, 2 ne, 3)
-            a, b = ends[:-1], ends[1:]
-            nb = neighbourhood_loss(a[:, :ne], a[:, ne:], b[:, :ne], b[:, ne:])
-        elif ne:
-            nb = neighbourhood_loss(batch[k:k + ne], batch[k + ne:], out[k:k + ne], out[k + ne:])
-        else:
-            nb = torch.zeros((), device=device)
-        loss = config.chamfer_weight * cd + config.neighbourhood_weight * nb
+            opt.lr = cosine_lr(config, it, config.iterations)
+        loss, cd, nb = pair_loss(model, data, config, rng)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -163,5 +203,5 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress) -> FitResult:
     seconds = time.perf_counter() - start
     model.eval()
     with torch.no_grad():
-        code = model.encode(pool_t[encode_idx])
+        code = model.encode(data.encode_points())
     return FitResult(model, code, device, it if config.iterations else 0, seconds, history, stopped_early)
