@@ -121,6 +121,48 @@ def scale_child(vertices: int) -> dict:
     }
 
 
+def printable_bench() -> list[dict]:
+    """Speed of the printable stage: validating a clean ~100k-face frame, and repairing +
+    simplifying broken ones (an overlapping-bodies soup and a folded frame)."""
+    import trimesh
+
+    from sculpt_cli.printable import check_solid
+
+    rows = []
+    s = trimesh.creation.icosphere(subdivisions=6)  # 81,920 faces
+    big = trimesh.creation.icosphere(subdivisions=7)  # 327,680 faces
+    for name, m in (("clean sphere 82k faces", s),):
+        v = m.vertices * 50
+        t = time.perf_counter()
+        c = check_solid(v, m.faces)
+        rows.append({"case": f"validate {name}", "faces": len(m.faces), "seconds": round(time.perf_counter() - t, 3),
+                     "printable": c.printable})
+    # a clean 100k-face frame: the sphere refined to ~100k faces
+    import manifold3d
+    mm = manifold3d.Manifold.sphere(50.0, 224)
+    mesh = mm.to_mesh()
+    v, f = np.asarray(mesh.vert_properties[:, :3], float), np.asarray(mesh.tri_verts, int)
+    t = time.perf_counter()
+    c = check_solid(v, f)
+    rows.append({"case": "validate clean frame", "faces": len(f), "seconds": round(time.perf_counter() - t, 3),
+                 "printable": c.printable})
+    a = trimesh.creation.icosphere(subdivisions=6, radius=30)
+    b = a.copy()
+    b.apply_translation([25, 5, 3])
+    soup = trimesh.util.concatenate([a, b])
+    folded = s.vertices.copy() * 50
+    top = folded[:, 2] > 15
+    folded[top, 2] -= 80
+    folded[top, 0] += 1.5
+    for name, (v, f) in (("overlapping bodies 164k faces", (soup.vertices, soup.faces)),
+                         ("folded frame 82k faces", (folded, s.faces))):
+        t = time.perf_counter()
+        v2, f2, rec = make_printable(v, f, 50_000)
+        rows.append({"case": f"repair + simplify {name}", "faces": len(f2),
+                     "seconds": round(time.perf_counter() - t, 3), "printable": rec.after.printable})
+    return rows
+
+
 def _table(rows: list[dict], cols: list[str]) -> str:
     def fmt(x):
         if isinstance(x, float):
@@ -162,6 +204,10 @@ def main() -> int:
                              text=True, check=True)
         scale_rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
         print(json.dumps(scale_rows[-1]), file=sys.stderr, flush=True)
+
+    printable_rows = printable_bench()
+    for r in printable_rows:
+        print(json.dumps(r), file=sys.stderr, flush=True)
 
     import torch
 
@@ -208,6 +254,10 @@ naive produce only a final shape; their frames are straight lines from the sourc
 {_table(rows, ["pair", "method", "source_vertices", "seconds", "chamfer", "hausdorff95", "edge_distortion",
                "max_flipped", "max_area_10x", "self_intersections_max", "frames_self_intersecting",
                "printable_after_repair", "repair_seconds"])}
+
+## Printable stage (targets: validate a clean 100k-face frame <= 0.5 s; repair + simplify a broken one <= 5 s)
+
+{_table(printable_rows, list(printable_rows[0]))}
 
 ## Scale (sphere-like source -> chair, 200 iterations, 8 frames, own process each)
 

@@ -44,6 +44,12 @@ def main(
     """sculpt: printable in-between sculptures from two meshes."""
 
 
+def _model_steps(path: Path) -> int:
+    from .model.checkpoint import load_checkpoint
+
+    return int(load_checkpoint(path)["config"]["fit"]["steps"])
+
+
 def _fail(exc: BaseException, debug: bool) -> None:
     if debug:
         err.print_exception()
@@ -69,8 +75,10 @@ def blend(
     source: Path = typer.Argument(..., help="Mesh whose faces every frame reuses."),
     target: Path = typer.Argument(..., help="Mesh the last frame should match."),
     out: Path = typer.Option(Path("blends"), "--out", "-o", help="Output folder."),
-    steps: int = typer.Option(8, "--steps", "-n", help="Learned steps = frames written."),
+    steps: Optional[int] = typer.Option(None, "--steps", "-n", help="Learned steps = frames written [default: 8, or the model's T]."),
     iterations: int = typer.Option(FitConfig.iterations, help="Most fitting iterations."),
+    model: Optional[Path] = typer.Option(None, "--model", help="Checkpoint from `sculpt train`: blend zero-shot."),
+    refine: int = typer.Option(0, "--refine", help="With --model: fine-tune this many iterations on the pair."),
     seed: int = typer.Option(0, help="Random seed; the same seed gives the same files."),
     device: str = typer.Option("cpu", help="Torch device: cpu, cuda, cuda:N or auto."),
     size: float = typer.Option(ExportConfig.size_mm, "--size", help="Longest extent of each part in mm."),
@@ -88,10 +96,14 @@ def blend(
 
     show = not quiet and err.is_terminal
     try:
+        if steps is None:
+            steps = 8
+            if model is not None:
+                steps = _model_steps(model)
         config = BlendConfig(
             fit=FitConfig(steps=steps, iterations=iterations, seed=seed, device=device),
             export=ExportConfig(size_mm=size, faces=faces, format=fmt, force=force),
-            max_faces=max_faces,
+            max_faces=max_faces, model=str(model) if model else None, refine=refine,
         )
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
                       TimeElapsedColumn(), console=err, disable=not show, transient=False) as bar:
@@ -314,6 +326,58 @@ def batch(
         err.print(table)
     if report["counts"]["failed"]:
         raise typer.Exit(1)
+
+
+@app.command(
+    epilog=(
+        "Examples:\n\n"
+        "  python examples/collection.py --count 300 --out data/collection\n\n"
+        "  sculpt train data/collection --out models/default.pt --iterations 3000\n\n"
+        "  torchrun --nproc_per_node 4 -m sculpt_cli.cli train data/big --out models/big.pt"
+    )
+)
+def train(
+    data_dir: Path = typer.Argument(..., help="Folder of meshes (any format sculpt reads)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Checkpoint path (.pt); a loss-curve PNG goes beside it."),
+    steps: int = typer.Option(8, "--steps", "-n", help="T, the learned steps."),
+    iterations: int = typer.Option(3000, "--iterations", help="Training iterations."),
+    pairs: int = typer.Option(4, "--pairs", help="(source, target) pairs per iteration."),
+    lr: float = typer.Option(2e-3, "--lr", help="Peak learning rate (cosine decay)."),
+    seed: int = typer.Option(0, help="Random seed."),
+    device: str = typer.Option("cpu", help="Torch device."),
+    val_every: int = typer.Option(250, help="Validate every N iterations."),
+    checkpoint_every: int = typer.Option(500, help="Checkpoint every N iterations."),
+    max_shapes: int = typer.Option(100_000, help="Use at most this many shapes."),
+    resume: bool = typer.Option(False, "--resume", help="Continue from the checkpoint at --out."),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing checkpoint."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress on stderr."),
+    debug: bool = typer.Option(False, "--debug", help="Show tracebacks."),
+) -> None:
+    """Train the interpolation across a collection of meshes, for zero-shot blends."""
+    from .errors import OutputError
+    from .pipeline.train import TrainConfig, train as run_train
+
+    show = not quiet and err.is_terminal
+    try:
+        if out.exists() and not (force or resume):
+            raise OutputError(f"{out}: already exists; pass --force to overwrite or --resume to continue")
+        config = TrainConfig(fit=FitConfig(steps=steps, iterations=iterations, lr=lr, seed=seed, device=device),
+                             pairs_per_iteration=pairs, val_every=val_every, checkpoint_every=checkpoint_every,
+                             max_shapes=max_shapes)
+        with Progress(TextColumn("train"), BarColumn(), TextColumn("{task.fields[info]}"), TimeElapsedColumn(),
+                      console=err, disable=not show) as bar:
+            task = bar.add_task("train", total=iterations, info="")
+
+            def on_progress(it: int, total: int, info: dict) -> None:
+                val = f", held-out Chamfer {info['val']:.4f}" if info.get("val") is not None else ""
+                bar.update(task, completed=it, info=f"loss {info['loss']:.4f}{val}")
+
+            summary = run_train(data_dir, out, config, resume=resume, progress=on_progress)
+    except (SculptError, KeyboardInterrupt, Exception) as exc:  # noqa: BLE001 - CLI boundary
+        _fail(exc, debug)
+        return
+    typer.echo(json.dumps(summary, indent=2) if as_json else summary["checkpoint"])
 
 
 def run() -> None:

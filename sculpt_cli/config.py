@@ -169,12 +169,22 @@ class BlendConfig:
     """Fit with the source stretched per axis onto the target's bounding box, undoing the
     stretch gradually over the frames (a head start for the flow; see ``pipeline.blend``)."""
 
+    model: str | None = None
+    """A checkpoint from ``sculpt train``: blend zero-shot with it (or fine-tune, below)."""
+
+    refine: int = 0
+    """With ``model``: fine-tune this many iterations on the pair, starting from it."""
+
     baseline: bool = True
     """Also measure naive straight-line interpolation on the same pair, for the report."""
 
     def validate(self) -> "BlendConfig":
         self.fit.validate()
         self.export.validate()
+        if self.refine < 0:
+            raise UsageError(f"--refine must be >= 0, got {self.refine}")
+        if self.refine and not self.model:
+            raise UsageError("--refine needs --model (a checkpoint to start from)")
         if self.max_faces < 1:
             raise UsageError(f"--max-faces must be at least 1, got {self.max_faces}")
         return self

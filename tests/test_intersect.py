@@ -63,3 +63,17 @@ def test_random_triangle_soup_matches_bruteforce():
     ref = self_intersections_bruteforce(v, f)
     assert len(ref) > 0
     assert np.array_equal(np.unique(fast, axis=0), np.unique(ref, axis=0))
+
+
+def test_crossings_near_finds_the_pairs_of_the_hot_faces():
+    from sculpt_cli.printable.intersect import crossings_near
+
+    a = trimesh.creation.icosphere(subdivisions=2)
+    b = a.copy()
+    b.apply_translation([0.9, 0.1, 0.05])
+    m = trimesh.util.concatenate([a, b])
+    ref = self_intersections_bruteforce(m.vertices, m.faces)
+    hot = np.unique(ref[:, 0])[:10]
+    near = crossings_near(m.vertices, m.faces, hot)
+    expect = ref[np.isin(ref[:, 0], hot) | np.isin(ref[:, 1], hot)]
+    assert np.array_equal(np.unique(near, axis=0), np.unique(expect, axis=0))

@@ -14,11 +14,12 @@ import json
 import os
 import platform
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
+import torch
 
 from ..config import BlendConfig
 from ..errors import InputError
@@ -33,7 +34,8 @@ from ..geometry import (
 from ..geometry.io import check_writable_dir, write_atomic
 from ..geometry.metrics import unique_edges
 from ..printable import check_solid, make_printable, place_on_bed, write_mesh
-from .fit import fit_flow
+from .device import resolve_device
+from .fit import FitResult, fit_flow
 from .naive import naive_frames, naive_pairing
 
 #: ``progress(stage, done, total, info)``: stage is ``load``, ``fit``, ``frames``, ``export``.
@@ -115,24 +117,83 @@ def frame_metrics(source: np.ndarray, frames: np.ndarray, faces: np.ndarray) -> 
 
 def learned_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_faces: np.ndarray,
                    config: BlendConfig, progress=None):
-    """Fit the flow on normalised meshes and return every frame.
+    """Fit the flow on normalised meshes (or use a trained model) and return every frame.
 
     Args:
         sv: ``(V, 3)`` source vertices in the common frame; ``faces (F, 3)``.
         tv: ``(V', 3)`` target vertices in the common frame; ``target_faces (F', 3)``.
+        config: with ``config.model`` set, the checkpoint's network is used zero-shot, or
+            fine-tuned for ``config.refine`` iterations.
 
     Returns:
         ``(frames (T, V, 3) float64, fit, stretch (3,))``; ``fit.apply_seconds`` is the time
         spent applying the flow to all vertices.
     """
     stretch = box_stretch(sv, tv) if config.align_boxes else np.ones(3)
-    fit = fit_flow(sv * stretch, faces, tv, target_faces, config.fit, progress=progress)
+    steps = config.fit.steps
+    if config.model:
+        flow, fit_cfg = load_model(config.model, steps)
+        if config.refine > 0:
+            cfg = replace(fit_cfg, iterations=config.refine, seed=config.fit.seed, device=config.fit.device,
+                          threads=config.fit.threads, lr=min(config.fit.lr, fit_cfg.lr), patience=10**9)
+            fit = fit_flow(sv * stretch, faces, tv, target_faces, cfg, progress=progress, init=flow)
+        else:
+            t = time.perf_counter()
+            frames = learned_frames_from_model(flow, sv, faces, tv, target_faces, fit_cfg,
+                                               align_boxes=config.align_boxes, device=config.fit.device,
+                                               seed=config.fit.seed)
+            fit = FitResult(flow, torch.zeros(0), resolve_device(config.fit.device), 0, 0.0,
+                            {"loss": [], "chamfer": [], "neighbourhood": []})
+            fit.apply_seconds = time.perf_counter() - t
+            return frames, fit, stretch
+    else:
+        fit = fit_flow(sv * stretch, faces, tv, target_faces, config.fit, progress=progress)
     t = time.perf_counter()
     raw = fit.frames(sv * stretch)  # (T, V, 3) in the fit frame
-    steps = config.fit.steps
-    undo = np.stack([stretch ** -(1.0 - k / steps) for k in range(1, steps + 1)])  # (T, 3)
     fit.apply_seconds = time.perf_counter() - t
-    return raw * undo[:, None, :], fit, stretch
+    return raw * _undo(stretch, steps)[:, None, :], fit, stretch
+
+
+def _undo(stretch: np.ndarray, steps: int) -> np.ndarray:
+    """``(T, 3)`` per-frame factors undoing the fraction ``1 - t/T`` of the box stretch."""
+    return np.stack([stretch ** -(1.0 - k / steps) for k in range(1, steps + 1)])
+
+
+def load_model(path, steps: int):
+    """``(flow, fit_config)`` from a checkpoint; ``steps`` must equal its T."""
+    from ..errors import UsageError
+    from ..model.checkpoint import load_checkpoint
+    from .fit import build_model
+    from .train import TrainConfig
+
+    ckpt = load_checkpoint(path)
+    cfg = TrainConfig.from_dict(ckpt["config"]).fit
+    if steps != cfg.steps:
+        raise UsageError(f"--steps {steps} does not match the model's T = {cfg.steps} ({path}); "
+                         f"use --steps {cfg.steps} or train a model with --steps {steps}")
+    flow = build_model(cfg)
+    try:
+        flow.load_state_dict(ckpt["model"])
+    except RuntimeError as exc:
+        raise InputError(f"{path}: weights do not fit the architecture in its config ({str(exc)[:80]})") from exc
+    return flow.eval(), cfg
+
+
+@torch.no_grad()
+def learned_frames_from_model(flow, sv, faces, tv, target_faces, fit_cfg, *, align_boxes: bool = True,
+                              device: str = "cpu", seed: int = 0) -> np.ndarray:
+    """Zero-shot frames ``(T, V, 3)``: encode the target, apply the trained steps."""
+    from ..geometry.sampling import SurfaceSampler
+
+    dev = resolve_device(device) if isinstance(device, str) else device
+    flow = flow.to(dev).eval()
+    stretch = box_stretch(sv, tv) if align_boxes else np.ones(3)
+    rng = np.random.default_rng(seed)
+    target = SurfaceSampler(tv, target_faces).sample(fit_cfg.target_points, rng)
+    code = flow.encode(torch.as_tensor(target, dtype=torch.float32, device=dev))
+    pts = torch.as_tensor(sv * stretch, dtype=torch.float32, device=dev)
+    raw = flow.apply_chunked(pts, code).double().cpu().numpy()
+    return raw * _undo(stretch, fit_cfg.steps)[:, None, :]
 
 
 def blend(

@@ -95,30 +95,57 @@ def fit_flow(
         torch.set_num_threads(previous_threads)
 
 
-class PairData:
-    """What one (source, target) pair needs each iteration, computed once.
+class ShapeData:
+    """Per-shape precomputation: a surface sampler, the edges, and a target sample pool.
 
     Args:
-        sv: ``(V, 3)`` source vertices (in the fit frame); ``sf`` ``(F, 3)`` its faces.
-        tv: ``(V', 3)`` target vertices; ``tf`` ``(F', 3)``.
-        config: batch sizes and pool size.
-        rng: draws the target pool and the encoder's fixed subset.
+        vertices: ``(V, 3)`` in the common frame; ``faces`` ``(F, 3)``.
+        config: the pool and encoder-subset sizes.
+        rng: draws the pool and the encoder's fixed subset.
     """
 
-    def __init__(self, sv, sf, tv, tf, config: FitConfig, rng: np.random.Generator, device):
-        self.sampler = SurfaceSampler(sv, sf)
-        self.edges = unique_edges(sf)
-        pool = SurfaceSampler(tv, tf).sample(config.target_pool, rng)
+    def __init__(self, vertices, faces, config: FitConfig, rng: np.random.Generator, device):
+        self.sampler = SurfaceSampler(vertices, faces)
+        self.edges = unique_edges(faces)
+        pool = self.sampler.sample(config.target_pool, rng)
         self.pool_tree = cKDTree(pool)
-        self.sv = torch.as_tensor(sv, dtype=torch.float32, device=device)
+        self.v = torch.as_tensor(vertices, dtype=torch.float32, device=device)
         self.pool = torch.as_tensor(pool, dtype=torch.float32, device=device)
         self.encode_idx = torch.as_tensor(
             rng.choice(config.target_pool, config.target_points, replace=False), device=device)
         self.device = device
 
+
+class PairData:
+    """A (source, target) pair for :func:`pair_loss`; the source may be stretched per axis.
+
+    Args:
+        source, target: their :class:`ShapeData`.
+        stretch: ``(3,)`` per-axis factors applied to the source (the fit frame).
+    """
+
+    def __init__(self, source: ShapeData, target: ShapeData, stretch=None):
+        self.source, self.target = source, target
+        self.device = source.device
+        self.stretch_np = np.ones(3) if stretch is None else np.asarray(stretch, dtype=np.float64)
+        self.stretch = torch.as_tensor(self.stretch_np, dtype=torch.float32, device=self.device)
+        self.edges = source.edges
+        self.pool, self.pool_tree = target.pool, target.pool_tree
+
+    @classmethod
+    def from_meshes(cls, sv, sf, tv, tf, config: FitConfig, rng, device) -> "PairData":
+        return cls(ShapeData(sv, sf, config, rng, device), ShapeData(tv, tf, config, rng, device))
+
+    def sample_source(self, n: int, rng: np.random.Generator) -> torch.Tensor:
+        pts = self.source.sampler.sample(n, rng) * self.stretch_np
+        return torch.as_tensor(pts, dtype=torch.float32, device=self.device)
+
+    def source_vertices(self, idx: torch.Tensor) -> torch.Tensor:
+        return self.source.v[idx] * self.stretch
+
     def encode_points(self) -> torch.Tensor:
         """``(M, 3)`` the fixed target subset the encoder sees."""
-        return self.pool[self.encode_idx]
+        return self.target.pool[self.target.encode_idx]
 
 
 def pair_loss(model: InterpolationFlow, data: PairData, config: FitConfig, rng: np.random.Generator):
@@ -128,12 +155,12 @@ def pair_loss(model: InterpolationFlow, data: PairData, config: FitConfig, rng: 
     """
     device = data.device
     k, ne = config.batch_points, min(config.batch_edges, len(data.edges))
-    pts = torch.as_tensor(data.sampler.sample(k, rng), dtype=torch.float32, device=device)
+    pts = data.sample_source(k, rng)
     sel = torch.as_tensor(rng.choice(config.target_pool, config.target_points, replace=False), device=device)
     code = model.encode(data.encode_points())
     if ne:
         e = torch.as_tensor(data.edges[rng.integers(0, len(data.edges), ne)], device=device)
-        batch = torch.cat([pts, data.sv[e[:, 0]], data.sv[e[:, 1]]])
+        batch = torch.cat([pts, data.source_vertices(e[:, 0]), data.source_vertices(e[:, 1])])
     else:
         batch = pts
     traj = model.trajectory(batch, code)
@@ -164,7 +191,7 @@ def build_model(config: FitConfig) -> InterpolationFlow:
 
 def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None) -> FitResult:
     rng = seed_everything(config.seed)
-    data = PairData(sv, sf, tv, tf, config, rng, device)
+    data = PairData.from_meshes(sv, sf, tv, tf, config, rng, device)
     model = (init if init is not None else build_model(config)).to(device)
     opt = Adam(model.parameters(), lr=config.lr)
     history: dict[str, list[float]] = {"loss": [], "chamfer": [], "neighbourhood": []}

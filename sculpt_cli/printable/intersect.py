@@ -132,3 +132,39 @@ def self_intersections_bruteforce(vertices: np.ndarray, faces: np.ndarray) -> np
     i, j = i[~shares], j[~shares]
     hit = triangles_intersect(v[f[i]], v[f[j]])
     return np.stack([i[hit], j[hit]], axis=1)
+
+
+def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarray) -> np.ndarray:
+    """Crossing pairs ``(K, 2)`` that involve at least one face of ``hot_faces`` (indices).
+
+    Cheaper than :func:`self_intersections` when few faces moved: candidates come from a
+    KD-tree over face centres queried only around the hot faces.
+    """
+    from scipy.spatial import cKDTree
+
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    hot = np.unique(np.asarray(hot_faces, dtype=np.int64))
+    if len(hot) == 0:
+        return np.empty((0, 2), dtype=np.int64)
+    tri = v[f]
+    centre = tri.mean(axis=1)
+    radius = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
+    tree = cKDTree(centre)
+    reach = radius[hot] + radius.max()
+    lists = tree.query_ball_point(centre[hot], reach, workers=1)
+    counts = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
+    a = np.repeat(hot, counts)
+    b = np.fromiter((j for x in lists for j in x), dtype=np.int64, count=int(counts.sum()))
+    keep = a != b
+    a, b = a[keep], b[keep]
+    lo, hi = tri.min(axis=1), tri.max(axis=1)
+    overlap = np.all((lo[a] <= hi[b]) & (lo[b] <= hi[a]), axis=1)
+    a, b = a[overlap], b[overlap]
+    shares = (f[a][:, :, None] == f[b][:, None, :]).any(axis=(1, 2))
+    a, b = a[~shares], b[~shares]
+    if len(a) == 0:
+        return np.empty((0, 2), dtype=np.int64)
+    hit = triangles_intersect(tri[a], tri[b])
+    pairs = np.stack([np.minimum(a, b)[hit], np.maximum(a, b)[hit]], axis=1)
+    return np.unique(pairs, axis=0) if len(pairs) else pairs

@@ -61,15 +61,47 @@ def winding_number(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) 
     )
 
 
-def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Distance to the surface, positive inside (winding number > 1/2)."""
-    import point_cloud_utils as pcu
+def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: float = np.inf) -> np.ndarray:
+    """Distance to the surface, positive inside (winding number > 1/2).
 
-    d, _, _ = pcu.closest_points_on_mesh(np.ascontiguousarray(points, dtype=np.float64),
-                                          np.ascontiguousarray(v, dtype=np.float64),
-                                          np.ascontiguousarray(f, dtype=np.int64))
-    inside = winding_number(v, f, points) > 0.5
-    return np.where(inside, d, -d)
+    Exact (point-cloud-utils) within ``band`` of the surface. Farther out, where only the
+    sign matters to the level set, the distance is estimated from dense surface samples and
+    the sign is taken from a decimated copy of the mesh, which is much cheaper for large
+    inputs and robust: winding numbers barely change under decimation away from the surface.
+    """
+    import point_cloud_utils as pcu
+    from scipy.spatial import cKDTree
+
+    from ..geometry.sampling import SurfaceSampler
+
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    v = np.ascontiguousarray(v, dtype=np.float64)
+    f = np.ascontiguousarray(f, dtype=np.int64)
+    out = np.empty(len(points))
+    if np.isfinite(band) and len(f) > 5000:
+        sampler = SurfaceSampler(v, f)
+        area = float(face_areas(v, f).sum())
+        n = int(np.clip(area / (band / 4.0) ** 2, 10_000, 400_000))  # spacing ~ band / 4
+        samples = sampler.sample(n, np.random.default_rng(0))
+        # far points only need a sign; their magnitude is capped at the band
+        approx = cKDTree(samples).query(points, distance_upper_bound=band, workers=1)[0]
+        near = np.isfinite(approx)
+        approx = np.where(near, approx, band)
+    else:
+        approx, near = None, np.ones(len(points), dtype=bool)
+    if near.any():
+        d, _, _ = pcu.closest_points_on_mesh(points[near], v, f)
+        inside = winding_number(v, f, points[near]) > 0.5
+        out[near] = np.where(inside, d, -d)
+    far = ~near
+    if far.any():
+        import fast_simplification
+
+        cv, cf = fast_simplification.simplify(v.astype(np.float32), f.astype(np.int32),
+                                              target_reduction=max(0.0, 1.0 - 5000 / len(f)))
+        inside = winding_number(np.asarray(cv, np.float64), np.asarray(cf, np.int64), points[far]) > 0.5
+        out[far] = np.where(inside, approx[far], -approx[far])
+    return out
 
 
 def winding_remesh(
@@ -116,7 +148,7 @@ def winding_remesh(
 
     manifold3d.Manifold.level_set(record, bounds, edge)
     pts = np.array(seen, dtype=np.float64).reshape(-1, 3)
-    values = _signed_distance(v, f, pts) if len(pts) else np.empty(0)
+    values = _signed_distance(v, f, pts, band=3.0 * edge + thicken) if len(pts) else np.empty(0)
     table = dict(zip(seen, values.tolist()))
 
     def sdf(x: float, y: float, z: float) -> float:
@@ -131,42 +163,58 @@ def winding_remesh(
     out_f = np.asarray(mesh.tri_verts, dtype=np.int64).reshape(-1, 3)
     if len(out_f) == 0:
         return out_v, out_f, edge
-    out_v, out_f = _drop_slivers(out_v, out_f, tol=1e-7 * float(ext.max()))
-    out_v, _ = untangle(out_v, out_f)
+    out_v, out_f = _tidy(out_v, out_f)
     return out_v, out_f, edge
 
 
-def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 30) -> tuple[np.ndarray, int]:
+def _tidy(v: np.ndarray, f: np.ndarray, passes: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """Level-set clean-up: weld the coincident vertices it leaves at folds (dropping the
+    collapsed and back-to-back faces that exposes), then smooth away crossing folds;
+    repeat while either changes something."""
+    for _ in range(passes):
+        v, f, fixed = weld_fins(v, f)
+        v, left = untangle(v, f)
+        if not fixed and not left:
+            break
+    return v, f
+
+
+def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40) -> tuple[np.ndarray, int]:
     """Smooth away small local folds: while triangles cross, move the vertices around each
-    crossing pair (and their neighbours) halfway to their neighbours' mean.
+    crossing pair (and a ring of neighbours that widens every few rounds) halfway to their
+    neighbours' mean.
 
     Level sets leave such folds where two surfaces pass within a grid cell. Only the few
-    vertices involved move. Returns ``(vertices, crossing pairs left)``.
+    vertices involved move, and after the first full search only faces next to moved
+    vertices are re-tested. Returns ``(vertices, crossing pairs left)``.
     """
     from ..geometry.metrics import unique_edges
-    from .intersect import self_intersections
+    from .intersect import crossings_near, self_intersections
 
     v = np.array(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     edges = unique_edges(f)
-    both = np.concatenate([edges, edges[:, ::-1]])
-    order = np.argsort(both[:, 0], kind="stable")
-    src, dst = both[order, 0], both[order, 1]
+    src = np.concatenate([edges[:, 0], edges[:, 1]])
+    dst = np.concatenate([edges[:, 1], edges[:, 0]])
     deg = np.bincount(src, minlength=len(v)).astype(np.float64)
     pairs = self_intersections(v, f)
-    for _ in range(rounds):
+    for r in range(rounds):
         if len(pairs) == 0:
             break
         hot = np.zeros(len(v), dtype=bool)
         hot[f[pairs].ravel()] = True
-        ring = np.zeros(len(v), dtype=bool)
-        ring[dst[hot[src]]] = True
-        hot |= ring
+        for _ in range(1 + r // 8):
+            grow = np.zeros(len(v), dtype=bool)
+            grow[dst[hot[src]]] = True
+            hot |= grow
         mean = np.zeros_like(v)
         np.add.at(mean, src, v[dst])
         mean /= np.maximum(deg, 1)[:, None]
         v[hot] = 0.5 * v[hot] + 0.5 * mean[hot]
-        pairs = self_intersections(v, f)
+        moved_faces = np.flatnonzero(hot[f].any(axis=1))
+        pairs = crossings_near(v, f, moved_faces)
+    if len(pairs) == 0:
+        pairs = self_intersections(v, f)  # a final full check
     return v, int(len(pairs))
 
 
@@ -222,35 +270,56 @@ def make_printable(
     """A printable solid from any mesh, at most about ``target_faces`` triangles.
 
     A mesh that is already a printable solid keeps its triangles (only simplified if over
-    budget); any other is rebuilt by :func:`winding_remesh` first.
+    budget); any other is rebuilt by :func:`winding_remesh` (pushed out by ``thicken``, in
+    the mesh's units, so thin folds survive as walls). If a rebuild is still not printable
+    (near-coincident sheets the grid cannot separate), it is redone thickened by half a
+    grid cell, then a whole one, which fuses such sheets.
 
     Returns:
         ``(vertices, faces, record)``; ``record.after.printable`` tells whether it worked.
     """
     rec = RepairRecord()
-    v, f = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
-    rec.before = check_solid(v, f)
-    if not (keep_if_valid and rec.before.printable):
-        v, f, edge = winding_remesh(v, f, target_faces, thicken=thicken)
-        rec.actions.append(f"remeshed (winding-number level set, edge {edge:.4g})")
+    v0, f0 = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
+    rec.before = check_solid(v0, f0)
+    if keep_if_valid and rec.before.printable:
+        v, f, rec.simplify = simplify_solid(v0, f0, target_faces)
+        if rec.simplify.get("simplified"):
+            rec.actions.append(f"simplified to {len(f)} faces")
+        rec.after = check_solid(v, f)
+        return v, f, rec
+    ladder = [thicken]
+    attempt = 0
+    while attempt < len(ladder):
+        actions: list[str] = []
+        v, f, edge = winding_remesh(v0, f0, target_faces, thicken=ladder[attempt])
+        if attempt == 0:
+            ladder += [max(thicken, 0.5 * edge), max(thicken, 1.0 * edge)]
+        actions.append(f"remeshed (winding-number level set, edge {edge:.4g}"
+                       + (f", thickened {ladder[attempt]:.3g})" if ladder[attempt] else ")"))
         if len(f) == 0:  # nothing encloses any volume: a flat sheet, a line, ...
+            rec.actions = actions
             rec.after = SolidCheck("NoVolume", False, 0.0, 0, 0.0, 0, 0, 0)
             return v, f, rec
         v, f, dropped = drop_specks(v, f)
         if dropped:
-            rec.actions.append(f"dropped {dropped} speck bod{'y' if dropped == 1 else 'ies'} under "
-                               f"{SPECK_FRACTION:.1%} of the volume")
-    v, f, rec.simplify = simplify_solid(v, f, target_faces)
-    if rec.simplify.get("simplified"):
-        rec.actions.append(f"simplified to {len(f)} faces")
-    rec.after = check_solid(v, f)
-    if not rec.after.printable and rec.actions:
-        v2, f2, fixed = weld_fins(v, f)
-        if fixed:
-            after = check_solid(v2, f2)
-            if after.printable:
-                v, f, rec.after = v2, f2, after
-                rec.actions.append(f"welded coincident vertices, removed {fixed} fin face(s)")
+            actions.append(f"dropped {dropped} speck bod{'y' if dropped == 1 else 'ies'} under "
+                           f"{SPECK_FRACTION:.1%} of the volume")
+        v, f, rec.simplify = simplify_solid(v, f, target_faces)
+        if rec.simplify.get("simplified"):
+            actions.append(f"simplified to {len(f)} faces")
+        after = check_solid(v, f)
+        if not after.printable:
+            v2, f2, fixed = weld_fins(v, f)
+            if fixed:
+                v2, _ = untangle(v2, f2)
+                after2 = check_solid(v2, f2)
+                if after2.printable:
+                    v, f, after = v2, f2, after2
+                    actions.append(f"welded coincident vertices, removed {fixed} fin face(s)")
+        rec.actions, rec.after = actions, after
+        if after.printable:
+            break
+        attempt += 1
     return v, f, rec
 
 
@@ -265,7 +334,7 @@ def weld_fins(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.n
     _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
     ok &= counts[inverse.ravel()] == 1
     removed = int((~ok).sum())
-    if removed == 0:
+    if removed == 0 and len(v) == len(vertices):
         return vertices, faces, 0
     m = manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.ascontiguousarray(v, np.float32),
                                             tri_verts=np.ascontiguousarray(f[ok], np.uint32)))

@@ -1,0 +1,289 @@
+"""``train``: learn the interpolation across a collection, so new pairs need no fitting.
+
+Each iteration draws random (source, target) pairs from the training shapes and takes one
+Adam step on the mean of their per-pair losses (the same loss as the per-pair fit). Shapes
+are split once into training and held-out validation shapes; validation pairs are
+blended zero-shot and scored by surface Chamfer.
+
+Launched with ``torchrun --nproc_per_node N``, every rank draws different pairs and
+gradients are averaged by ``DistributedDataParallel``; only rank 0 logs and writes files.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+from torch import nn
+
+from ..config import FitConfig
+from ..errors import InputError, UsageError
+from ..geometry import load_mesh, normalize_frame, surface_chamfer
+from ..geometry.io import SUPPORTED_INPUT
+from ..model.checkpoint import load_checkpoint, save_checkpoint
+from ..model.optim import Adam
+from .device import resolve_device, seed_everything
+from .fit import PairData, ShapeData, build_model, cosine_lr, pair_loss
+
+
+@dataclass
+class TrainConfig:
+    """How ``sculpt train`` learns across a collection."""
+
+    fit: FitConfig = field(default_factory=lambda: FitConfig(iterations=2000, lr=2e-3))
+    """Architecture, losses and batch sizes (as in a per-pair fit); ``fit.iterations`` is
+    the number of training iterations and ``fit.lr`` the peak learning rate (cosine)."""
+
+    pairs_per_iteration: int = 4
+    """(source, target) pairs averaged in each step."""
+
+    val_fraction: float = 0.1
+    """Fraction of the shapes held out for validation (never trained on)."""
+
+    val_pairs: int = 12
+    """Held-out pairs blended zero-shot at each validation."""
+
+    val_every: int = 250
+    """Validate every this many iterations (and at the end)."""
+
+    checkpoint_every: int = 500
+    """Write the checkpoint every this many iterations (and at the end)."""
+
+    align_boxes: bool = True
+    """Stretch each source onto its target's box, as ``blend`` does (must match it)."""
+
+    max_shapes: int = 100_000
+    """Use at most this many shapes from the folder (sorted by name)."""
+
+    def validate(self) -> "TrainConfig":
+        self.fit.validate()
+        if self.pairs_per_iteration < 1 or self.val_pairs < 0 or self.val_every < 1 or self.checkpoint_every < 1:
+            raise UsageError("pairs, validation and checkpoint intervals must be positive")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise UsageError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
+        return self
+
+    @staticmethod
+    def from_dict(d: dict) -> "TrainConfig":
+        d = dict(d)
+        fit = FitConfig(**d.pop("fit"))
+        return TrainConfig(fit=fit, **d)
+
+
+@dataclass
+class _Shape:
+    path: str
+    sha256: str
+    vertices: np.ndarray  # (V, 3) normalised
+    faces: np.ndarray
+
+
+def _load_shapes(folder: Path, limit: int) -> list[_Shape]:
+    if not folder.is_dir():
+        raise InputError(f"{folder}: not a folder of meshes")
+    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in SUPPORTED_INPUT)[:limit]
+    if len(files) < 3:
+        raise InputError(f"{folder}: training needs at least 3 meshes, found {len(files)}")
+    shapes = []
+    for p in files:
+        m = load_mesh(p)
+        v = normalize_frame(m.mesh.vertices).to_normalized(m.mesh.vertices)
+        shapes.append(_Shape(p.name, m.sha256, v, np.asarray(m.mesh.faces, dtype=np.int64)))
+    return shapes
+
+
+class _Batch(nn.Module):
+    """Mean loss over a list of pairs: the module DDP wraps (its forward is the step)."""
+
+    def __init__(self, flow: nn.Module):
+        super().__init__()
+        self.flow = flow
+
+    def forward(self, pairs: list[PairData], config: FitConfig, rng: np.random.Generator):
+        losses = [pair_loss(self.flow, p, config, rng) for p in pairs]
+        return torch.stack([l[0] for l in losses]).mean(), torch.stack([l[1] for l in losses]).mean()
+
+
+def _pair(shapes, data, i, j, config: TrainConfig) -> PairData:
+    from .blend import box_stretch
+
+    s, t = shapes[i], shapes[j]
+    stretch = box_stretch(s.vertices, t.vertices) if config.align_boxes else np.ones(3)
+    return PairData(data[i], data[j], stretch)
+
+
+def validate_zero_shot(flow, shapes, pairs, config: TrainConfig, device, seed: int = 0) -> float:
+    """Mean surface Chamfer of the final frame over ``pairs`` blended zero-shot."""
+    from .blend import learned_frames_from_model
+
+    if not pairs:
+        return float("nan")
+    scores = []
+    for i, j in pairs:
+        s, t = shapes[i], shapes[j]
+        frames = learned_frames_from_model(flow, s.vertices, s.faces, t.vertices, t.faces, config.fit,
+                                           align_boxes=config.align_boxes, device=device, seed=seed)
+        scores.append(surface_chamfer(frames[-1], s.faces, t.vertices, t.faces, samples=3000,
+                                      reference_samples=30_000, seed=seed)["chamfer"])
+    return float(np.mean(scores))
+
+
+def _dist():
+    """``(rank, world_size)``; initialises torch.distributed under torchrun."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return 0, 1
+    import torch.distributed as dist
+
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    return dist.get_rank(), world
+
+
+def train(
+    data_dir: str | os.PathLike,
+    out: str | os.PathLike,
+    config: TrainConfig | None = None,
+    *,
+    resume: bool = False,
+    progress: Callable[[int, int, dict], None] | None = None,
+) -> dict:
+    """Train on the meshes in ``data_dir``; write the checkpoint ``out`` and a loss curve.
+
+    Returns a summary (iterations, seconds, final validation Chamfer, paths).
+    """
+    config = (config or TrainConfig()).validate()
+    out = Path(out)
+    rank, world = _dist()
+    device = resolve_device(config.fit.device)
+    if device.type == "cuda" and world > 1:
+        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+    torch.set_num_threads(config.fit.threads or min(4, os.cpu_count() or 1))
+    shapes = _load_shapes(Path(data_dir), config.max_shapes)
+
+    start_it, history, state = 0, {"iteration": [], "loss": [], "chamfer": [], "val": []}, None
+    if resume and out.exists():
+        state = load_checkpoint(out, map_location=device)
+        config = TrainConfig.from_dict(state["config"]).validate()
+        start_it = int(state["iteration"])
+        history = state["history"]
+
+    rng_split = np.random.default_rng(config.fit.seed)
+    order = rng_split.permutation(len(shapes))
+    n_val = int(round(config.val_fraction * len(shapes))) if len(shapes) >= 6 else 0
+    val_idx, train_idx = sorted(order[:n_val].tolist()), sorted(order[n_val:].tolist())
+    val_pairs = []
+    if len(val_idx) >= 2:
+        for _ in range(config.val_pairs):
+            i, j = rng_split.choice(val_idx, 2, replace=False)
+            val_pairs.append((int(i), int(j)))
+
+    seed_everything(config.fit.seed + 1000 * rank + start_it)
+    rng = np.random.default_rng([config.fit.seed, rank, start_it])
+    data_rng = np.random.default_rng(config.fit.seed + 7)
+    data = {i: ShapeData(shapes[i].vertices, shapes[i].faces, config.fit, data_rng, device) for i in train_idx}
+    flow = build_model(config.fit).to(device)
+    if state is not None:
+        flow.load_state_dict(state["model"])
+    module: nn.Module = _Batch(flow)
+    if world > 1:
+        from torch.nn.parallel import DistributedDataParallel
+
+        module = DistributedDataParallel(module, device_ids=[device.index] if device.type == "cuda" else None)
+    opt = Adam(flow.parameters(), lr=config.fit.lr)
+    if state is not None and "optimizer" in state:
+        o = state["optimizer"]
+        opt.step_count = int(o["step"])
+        opt.exp_avg = [t.to(device) for t in o["exp_avg"]]
+        opt.exp_avg_sq = [t.to(device) for t in o["exp_avg_sq"]]
+
+    def payload(it: int, val: float | None) -> dict:
+        return {
+            "config": asdict(config),
+            "model": {k: v.detach().cpu() for k, v in flow.state_dict().items()},
+            "optimizer": {"step": opt.step_count, "exp_avg": [t.cpu() for t in opt.exp_avg],
+                          "exp_avg_sq": [t.cpu() for t in opt.exp_avg_sq]},
+            "iteration": it,
+            "history": history,
+            "data": {"folder": str(data_dir), "files": [s.path for s in shapes],
+                     "sha256": [s.sha256 for s in shapes], "train": train_idx, "val": val_idx,
+                     "val_pairs": [list(p) for p in val_pairs]},
+            "validation": {"zero_shot_chamfer": val, "pairs": len(val_pairs)},
+            "world_size": world,
+        }
+
+    total = config.fit.iterations
+    t0 = time.perf_counter()
+    last_val = history["val"][-1][1] if history["val"] else None
+    it = start_it
+    for it in range(start_it + 1, total + 1):
+        opt.lr = cosine_lr(config.fit, it, total)
+        pairs = []
+        for _ in range(config.pairs_per_iteration):
+            i, j = rng.choice(train_idx, 2, replace=False)
+            pairs.append(_pair(shapes, data, int(i), int(j), config))
+        flow.train()
+        loss, cd = module(pairs, config.fit, rng)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if rank == 0:
+            history["iteration"].append(it)
+            history["loss"].append(float(loss.detach()))
+            history["chamfer"].append(float(cd.detach()))
+        if rank == 0 and (it % config.val_every == 0 or it == total):
+            flow.eval()
+            last_val = validate_zero_shot(flow, shapes, val_pairs, config, device)
+            history["val"].append([it, last_val])
+        if rank == 0 and progress:
+            progress(it, total, {"loss": float(loss.detach()), "val": last_val})
+        if rank == 0 and (it % config.checkpoint_every == 0 or it == total):
+            save_checkpoint(out, payload(it, last_val))
+    seconds = time.perf_counter() - t0
+    curve = None
+    if rank == 0:
+        if it == start_it:  # nothing to do (already trained that far)
+            save_checkpoint(out, payload(it, last_val))
+        curve = _plot_curve(history, out.with_suffix(".png"))
+    return {"checkpoint": str(out), "curve": str(curve) if curve else None, "iterations": it,
+            "seconds": round(seconds, 2), "zero_shot_chamfer": last_val,
+            "shapes": len(shapes), "train_shapes": len(train_idx), "val_shapes": len(val_idx)}
+
+
+def _plot_curve(history: dict, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..geometry.io import write_atomic
+
+    fig, ax = plt.subplots(figsize=(6, 3.6), dpi=100)
+    its = history["iteration"]
+    if its:
+        loss = np.asarray(history["loss"])
+        k = max(1, len(loss) // 50)
+        smooth = np.convolve(loss, np.ones(k) / k, mode="valid")
+        ax.plot(its[: len(smooth)], smooth, label="training loss (smoothed)")
+    if history["val"]:
+        v = np.asarray(history["val"], dtype=float)
+        ax.plot(v[:, 0], v[:, 1], "o-", label="zero-shot Chamfer (held out)")
+    ax.set_xlabel("iteration")
+    ax.set_yscale("log")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    with write_atomic(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return path
+
+
+def file_sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()

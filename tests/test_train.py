@@ -1,0 +1,114 @@
+"""sculpt train: checkpoints that load safely, resume, and blend zero-shot."""
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from sculpt_cli.cli import app
+from sculpt_cli.config import FitConfig
+from sculpt_cli.errors import InputError
+from sculpt_cli.model.checkpoint import FORMAT_VERSION, load_checkpoint, save_checkpoint
+from sculpt_cli.pipeline.train import TrainConfig, train
+
+ROOT = Path(__file__).resolve().parents[1]
+runner = CliRunner()
+
+
+class Evil:
+    """Any class: a checkpoint holding one must not be unpickled."""
+
+
+@pytest.fixture(scope="module")
+def collection(tmp_path_factory):
+    sys.path.insert(0, str(ROOT / "examples"))
+    from collection import make_collection
+
+    d = tmp_path_factory.mktemp("coll")
+    make_collection(d, 8, seed=3)
+    return d
+
+
+@pytest.fixture(scope="module")
+def trained(collection, tmp_path_factory):
+    out = tmp_path_factory.mktemp("model") / "tiny.pt"
+    cfg = TrainConfig(fit=FitConfig(steps=4, iterations=20, hidden=32, code_dim=32), pairs_per_iteration=2,
+                      val_every=10, checkpoint_every=10, val_pairs=2, val_fraction=0.25)
+    summary = train(collection, out, cfg)
+    return out, summary
+
+
+def test_checkpoint_holds_what_the_card_needs(trained):
+    out, summary = trained
+    ck = load_checkpoint(out)
+    assert ck["format_version"] == FORMAT_VERSION and ck["sculpt_version"]
+    assert ck["config"]["fit"]["steps"] == 4
+    assert ck["iteration"] == 20
+    assert len(ck["data"]["sha256"]) == 8 and ck["data"]["val"]  # held-out shapes exist
+    assert set(ck["data"]["train"]).isdisjoint(ck["data"]["val"])
+    assert ck["validation"]["zero_shot_chamfer"] == pytest.approx(summary["zero_shot_chamfer"])
+    assert 0 < summary["zero_shot_chamfer"] < 0.5
+    assert out.with_suffix(".png").stat().st_size > 1000
+    torch.load(out, weights_only=True)  # plain data and tensors only
+
+
+def test_resume_continues_from_the_checkpoint(trained, tmp_path):
+    out, _ = trained
+    copy = tmp_path / "copy.pt"
+    copy.write_bytes(out.read_bytes())
+    ck = load_checkpoint(copy)
+    cfg = TrainConfig.from_dict(ck["config"])
+    cfg.fit.iterations = 30
+    ck["config"] = __import__("dataclasses").asdict(cfg)
+    save_checkpoint(copy, {k: v for k, v in ck.items() if k not in ("format", "format_version", "sculpt_version")})
+    summary = train(Path(ck["data"]["folder"]), copy, resume=True)
+    again = load_checkpoint(copy)
+    assert again["iteration"] == 30 and summary["iterations"] == 30
+    assert len(again["history"]["loss"]) == 30
+
+
+def test_load_refuses_what_is_not_a_checkpoint(tmp_path):
+    garbage = tmp_path / "g.pt"
+    garbage.write_bytes(b"\x00not a torch file")
+    with pytest.raises(InputError, match="not a sculpt checkpoint"):
+        load_checkpoint(garbage)
+
+    evil = tmp_path / "evil.pt"
+    torch.save({"format": "sculpt-checkpoint", "x": Evil()}, evil)
+    with pytest.raises(InputError, match="refusing to unpickle"):
+        load_checkpoint(evil)
+    other = tmp_path / "other.pt"
+    torch.save({"weights": torch.zeros(3)}, other)
+    with pytest.raises(InputError, match="no 'sculpt-checkpoint' header"):
+        load_checkpoint(other)
+    old = tmp_path / "old.pt"
+    torch.save({"format": "sculpt-checkpoint", "format_version": 0, "config": {}, "model": {}}, old)
+    with pytest.raises(InputError, match="retrain"):
+        load_checkpoint(old)
+
+
+def test_zero_shot_and_refined_blend_from_the_cli(trained, tmp_path, sphere_obj, box_obj):
+    out, _ = trained
+    r = runner.invoke(app, ["blend", str(sphere_obj), str(box_obj), "--model", str(out), "--out",
+                            str(tmp_path / "zs"), "--json"])
+    assert r.exit_code == 0, r.output
+    report = json.loads(r.stdout)
+    assert len(report["frames"]) == 4  # T comes from the model
+    assert report["fit"]["iterations"] == 0
+    assert all(f["check"]["printable"] for f in report["frames"])
+    r = runner.invoke(app, ["blend", str(sphere_obj), str(box_obj), "--model", str(out), "--refine", "15",
+                            "--out", str(tmp_path / "rf"), "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["fit"]["iterations"] == 15
+    r = runner.invoke(app, ["blend", str(sphere_obj), str(box_obj), "--model", str(out), "--steps", "6",
+                            "--out", str(tmp_path / "bad")])
+    assert r.exit_code == 2 and "T = 4" in r.output
+
+
+def test_train_cli_refuses_to_overwrite(trained, collection):
+    out, _ = trained
+    r = runner.invoke(app, ["train", str(collection), "--out", str(out), "--iterations", "2"])
+    assert r.exit_code == 3 and "--resume" in r.output
