@@ -194,6 +194,8 @@ def main() -> int:
     rows = []
     for s, t in pairs:
         for name in names:
+            if name == "nricp-amberg" and s.endswith("_50k"):
+                continue  # trimesh's NRICP solves a dense-ish system per step; skipped above 10k vertices
             row = evaluate(name, METHODS[name], s, t, args.steps, repair=True)
             rows.append(row)
             print(json.dumps(row), file=sys.stderr, flush=True)
@@ -214,6 +216,8 @@ def main() -> int:
     summary = []
     for name in names:
         rs = [r for r in rows if r["method"] == name]
+        if not rs:
+            continue
         summary.append({
             "method": name,
             "mean_seconds": float(np.mean([r["seconds"] for r in rs])),

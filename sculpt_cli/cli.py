@@ -8,6 +8,7 @@ unusable input / unwritable output, 130 interrupted.
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Optional
@@ -79,6 +80,9 @@ def blend(
     iterations: int = typer.Option(FitConfig.iterations, help="Most fitting iterations."),
     model: Optional[Path] = typer.Option(None, "--model", help="Checkpoint from `sculpt train`: blend zero-shot."),
     refine: int = typer.Option(0, "--refine", help="With --model: fine-tune this many iterations on the pair."),
+    neighbourhood_weight: float = typer.Option(
+        FitConfig.neighbourhood_weight, "--neighbourhood-weight",
+        help="Weight of the term keeping source neighbours at their distances: higher = fewer folds, looser fit."),
     seed: int = typer.Option(0, help="Random seed; the same seed gives the same files."),
     device: str = typer.Option("cpu", help="Torch device: cpu, cuda, cuda:N or auto."),
     size: float = typer.Option(ExportConfig.size_mm, "--size", help="Longest extent of each part in mm."),
@@ -101,7 +105,8 @@ def blend(
             if model is not None:
                 steps = _model_steps(model)
         config = BlendConfig(
-            fit=FitConfig(steps=steps, iterations=iterations, seed=seed, device=device),
+            fit=FitConfig(steps=steps, iterations=iterations, seed=seed, device=device,
+                          neighbourhood_weight=neighbourhood_weight),
             export=ExportConfig(size_mm=size, faces=faces, format=fmt, force=force),
             max_faces=max_faces, model=str(model) if model else None, refine=refine,
         )
@@ -358,7 +363,7 @@ def train(
     from .errors import OutputError
     from .pipeline.train import TrainConfig, train as run_train
 
-    show = not quiet and err.is_terminal
+    show = not quiet and err.is_terminal and os.environ.get("RANK", "0") == "0"
     try:
         if out.exists() and not (force or resume):
             raise OutputError(f"{out}: already exists; pass --force to overwrite or --resume to continue")
@@ -377,7 +382,8 @@ def train(
     except (SculptError, KeyboardInterrupt, Exception) as exc:  # noqa: BLE001 - CLI boundary
         _fail(exc, debug)
         return
-    typer.echo(json.dumps(summary, indent=2) if as_json else summary["checkpoint"])
+    if summary.get("rank", 0) == 0:  # under torchrun only rank 0 reports
+        typer.echo(json.dumps(summary, indent=2) if as_json else summary["checkpoint"])
 
 
 def run() -> None:

@@ -118,12 +118,12 @@ def _pair(shapes, data, i, j, config: TrainConfig) -> PairData:
     return PairData(data[i], data[j], stretch)
 
 
-def validate_zero_shot(flow, shapes, pairs, config: TrainConfig, device, seed: int = 0) -> float:
+def validate_zero_shot(flow, shapes, pairs, config: TrainConfig, device, seed: int = 0) -> float | None:
     """Mean surface Chamfer of the final frame over ``pairs`` blended zero-shot."""
     from .blend import learned_frames_from_model
 
     if not pairs:
-        return float("nan")
+        return None
     scores = []
     for i, j in pairs:
         s, t = shapes[i], shapes[j]
@@ -240,7 +240,8 @@ def train(
         if rank == 0 and (it % config.val_every == 0 or it == total):
             flow.eval()
             last_val = validate_zero_shot(flow, shapes, val_pairs, config, device)
-            history["val"].append([it, last_val])
+            if last_val is not None:
+                history["val"].append([it, last_val])
         if rank == 0 and progress:
             progress(it, total, {"loss": float(loss.detach()), "val": last_val})
         if rank == 0 and (it % config.checkpoint_every == 0 or it == total):
@@ -251,7 +252,7 @@ def train(
         if it == start_it:  # nothing to do (already trained that far)
             save_checkpoint(out, payload(it, last_val))
         curve = _plot_curve(history, out.with_suffix(".png"))
-    return {"checkpoint": str(out), "curve": str(curve) if curve else None, "iterations": it,
+    return {"rank": rank, "checkpoint": str(out), "curve": str(curve) if curve else None, "iterations": it,
             "seconds": round(seconds, 2), "zero_shot_chamfer": last_val,
             "shapes": len(shapes), "train_shapes": len(train_idx), "val_shapes": len(val_idx)}
 
