@@ -130,7 +130,6 @@ def printable_bench() -> list[dict]:
 
     rows = []
     s = trimesh.creation.icosphere(subdivisions=6)  # 81,920 faces
-    big = trimesh.creation.icosphere(subdivisions=7)  # 327,680 faces
     for name, m in (("clean sphere 82k faces", s),):
         v = m.vertices * 50
         t = time.perf_counter()

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from manifold3d import CrossSection, Manifold, Mesh, OpType
+from manifold3d import CrossSection, Manifold, OpType
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from make_examples import torus_knot, write_obj  # noqa: E402

@@ -1,9 +1,7 @@
 """Fuzzing: mutated mesh files give a SculptError or a result, never another exception."""
 
-import io
 
 import numpy as np
-import pytest
 import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st

@@ -1,7 +1,6 @@
 """Bad input gets one clear error naming the file; nothing half-written is left."""
 
 import os
-import struct
 
 import numpy as np
 import pytest

@@ -1,6 +1,5 @@
 """Each loss against a brute-force reference on tiny inputs: values and gradients."""
 
-import numpy as np
 import pytest
 import torch
 

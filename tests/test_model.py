@@ -1,6 +1,5 @@
 """The network: Deep Sets invariance, identity start, chunked application, our Adam."""
 
-import numpy as np
 import torch
 
 from sculpt_cli.model import DeepSetsEncoder, InterpolationFlow
@@ -68,3 +67,15 @@ def test_adam_matches_torch_optim_adam():
                 g["lr"] *= 0.5
     assert torch.allclose(a.weight, b.weight, atol=1e-6)
     assert torch.allclose(a.bias, b.bias, atol=1e-6)
+
+
+def test_every_config_field_has_a_docstring():
+    from dataclasses import fields
+
+    from sculpt_cli.config import BlendConfig, ExportConfig, FitConfig, field_docs
+    from sculpt_cli.pipeline.train import TrainConfig
+
+    for cls in (FitConfig, ExportConfig, BlendConfig, TrainConfig):
+        docs = field_docs(cls)
+        missing = [f.name for f in fields(cls) if not docs.get(f.name)]
+        assert not missing, (cls.__name__, missing)

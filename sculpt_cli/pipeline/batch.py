@@ -12,9 +12,9 @@ import io
 import json
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Callable
 
 from ..config import BlendConfig, ExportConfig, FitConfig
 from ..errors import InputError, SculptError, UsageError

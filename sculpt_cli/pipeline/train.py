@@ -11,7 +11,6 @@ gradients are averaged by ``DistributedDataParallel``; only rank 0 logs and writ
 
 from __future__ import annotations
 
-import hashlib
 import os
 import time
 from dataclasses import asdict, dataclass, field
@@ -284,7 +283,3 @@ def _plot_curve(history: dict, path: Path) -> Path:
         fig.savefig(tmp, format="png")
     plt.close(fig)
     return path
-
-
-def file_sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()

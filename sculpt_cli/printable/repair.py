@@ -218,28 +218,6 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40) -> tuple
     return v, int(len(pairs))
 
 
-def _drop_slivers(v: np.ndarray, f: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
-    """Merge coincident vertices and drop the zero-area triangles level sets leave at folds,
-    then let manifold3d rebuild a valid solid from what is left."""
-    import trimesh
-
-    from ..geometry.clean import clean_mesh
-
-    if len(f) == 0:
-        return v, f
-    try:
-        cleaned, _ = clean_mesh(trimesh.Trimesh(v, f, process=False), tolerance=tol / max(np.ptp(v, axis=0).max(), 1e-300))
-    except Exception:  # noqa: BLE001 - nothing left to clean
-        return v, f
-    m = manifold3d.Manifold(manifold3d.Mesh(
-        vert_properties=np.ascontiguousarray(cleaned.vertices, dtype=np.float32),
-        tri_verts=np.ascontiguousarray(cleaned.faces, dtype=np.uint32)))
-    if m.status().name != "NoError" or m.is_empty():
-        return v, f
-    out = m.to_mesh()
-    return np.asarray(out.vert_properties[:, :3], np.float64), np.asarray(out.tri_verts, np.int64)
-
-
 #: Bodies smaller than this fraction of the total volume are specks left by folds.
 SPECK_FRACTION = 1e-3
 
