@@ -5,6 +5,8 @@ import os
 import subprocess
 import sys
 
+import numpy as np
+
 from typer.testing import CliRunner
 
 from sculpt_cli import __version__
@@ -71,3 +73,62 @@ def test_real_subprocess(tmp_path, sphere_obj, box_obj):
                          capture_output=True, text=True, timeout=300)
     assert bad.returncode == 3
     assert "x.obj: no such file" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def _bad_inputs(tmp_path, sphere):
+    """(name, path) of every kind of unusable input the CLI must refuse with exit 3."""
+    from .conftest import write_obj
+
+    cases = {}
+    cases["missing"] = tmp_path / "missing.obj"
+    (tmp_path / "folder.obj").mkdir()
+    cases["folder"] = tmp_path / "folder.obj"
+    (tmp_path / "empty.stl").write_bytes(b"")
+    cases["empty"] = tmp_path / "empty.stl"
+    rnd = bytes(range(256)) * 8
+    (tmp_path / "random.obj").write_bytes(rnd)
+    cases["random_obj"] = tmp_path / "random.obj"
+    (tmp_path / "random.stl").write_bytes(rnd)
+    cases["random_stl"] = tmp_path / "random.stl"
+    (tmp_path / "text.obj").write_text("hello\nworld\n")
+    cases["text"] = tmp_path / "text.obj"
+    (tmp_path / "page.obj").write_text("<html><body>404</body></html>")
+    cases["html"] = tmp_path / "page.obj"
+    sphere.export(tmp_path / "cut.stl")
+    data = (tmp_path / "cut.stl").read_bytes()
+    (tmp_path / "cut.stl").write_bytes(data[: len(data) // 3])
+    cases["truncated_stl"] = tmp_path / "cut.stl"
+    v = sphere.vertices.copy()
+    v[0] = np.inf
+    cases["inf"] = write_obj(tmp_path / "inf.obj", v, sphere.faces)
+    (tmp_path / "range.off").write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 9\n")
+    cases["index_out_of_range"] = tmp_path / "range.off"
+    (tmp_path / "cloud.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 1\n")
+    cases["no_faces"] = tmp_path / "cloud.obj"
+    cases["one_point"] = write_obj(tmp_path / "dot.obj", np.ones((3, 3)), [[0, 1, 2]])
+    cases["flat_sheet"] = write_obj(tmp_path / "sheet.obj", [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
+                                    [[0, 1, 2], [0, 2, 3]])
+    (tmp_path / "model.dwg").write_text("x")
+    cases["unknown_extension"] = tmp_path / "model.dwg"
+    return cases
+
+
+def test_every_bad_input_is_one_line_exit_3_nothing_written(tmp_path, sphere, sphere_obj):
+    for name, path in _bad_inputs(tmp_path, sphere).items():
+        out = tmp_path / f"out_{name}"
+        r = runner.invoke(app, ["blend", str(path), str(sphere_obj), "--out", str(out), "--iterations", "5"])
+        assert r.exit_code == 3, (name, r.output)
+        lines = [l for l in r.output.splitlines() if l.strip()]
+        assert len(lines) == 1 and path.name in lines[0], (name, r.output)
+        assert "Traceback" not in r.output
+        assert not out.exists(), name
+
+
+def test_too_large_and_unwritable_output(tmp_path, sphere_obj):
+    r = runner.invoke(app, ["blend", str(sphere_obj), str(sphere_obj), "--max-faces", "100", "--out",
+                            str(tmp_path / "o")])
+    assert r.exit_code == 3 and "--max-faces" in r.output
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    r = runner.invoke(app, ["blend", str(sphere_obj), str(sphere_obj), "--out", str(blocker / "sub")])
+    assert r.exit_code == 3 and "cannot write" in r.output
