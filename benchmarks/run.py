@@ -93,6 +93,18 @@ def noise_floor() -> float:
     return surface_chamfer(tv, tf, tv, tf, seed=11)["chamfer"]
 
 
+def _peak_rss_mb() -> float:
+    """This process's peak resident memory. VmHWM starts afresh at exec, unlike
+    ``getrusage``'s ru_maxrss, which Linux carries over from the parent process."""
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                return round(int(line.split()[1]) / 1024, 1)
+    except OSError:
+        pass
+    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+
+
 def scale_child(vertices: int) -> dict:
     """Run in a fresh process: one blend of a ``vertices``-vertex sphere-like source."""
     import tempfile
@@ -117,7 +129,7 @@ def scale_child(vertices: int) -> dict:
         "ms_per_iteration": round(1000 * r.report["fit"]["seconds"] / r.report["fit"]["iterations"], 2),
         "fit_s": r.report["timings_s"]["fit"], "frames_s": r.report["timings_s"]["frames"],
         "export_s": r.report["timings_s"]["export"], "total_s": round(total, 2),
-        "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+        "peak_rss_mb": _peak_rss_mb(),
     }
 
 
@@ -162,6 +174,15 @@ def printable_bench() -> list[dict]:
     return rows
 
 
+def scale_row(n: int) -> dict:
+    """One scale measurement, in a fresh process so its peak memory is its own."""
+    out = subprocess.run([sys.executable, __file__, "--scale-child", str(n)], capture_output=True,
+                         text=True, check=True)
+    row = json.loads(out.stdout.strip().splitlines()[-1])
+    print(json.dumps(row), file=sys.stderr, flush=True)
+    return row
+
+
 def _table(rows: list[dict], cols: list[str]) -> str:
     def fmt(x):
         if isinstance(x, float):
@@ -181,9 +202,14 @@ def main() -> int:
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "RESULTS.md"))
     ap.add_argument("--json", default=None, help="also write the raw rows here")
     ap.add_argument("--scale-child", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--scale-only", action="store_true", help="only the scale table (printed)")
     args = ap.parse_args()
     if args.scale_child:
         print(json.dumps(scale_child(args.scale_child)))
+        return 0
+    if args.scale_only:
+        rows = [scale_row(n) for n in ([1_000, 10_000] if args.quick else [1_000, 10_000, 50_000, 160_000])]
+        print(_table(rows, list(rows[0])))
         return 0
     from methods import METHODS
 
@@ -199,12 +225,7 @@ def main() -> int:
             rows.append(row)
             print(json.dumps(row), file=sys.stderr, flush=True)
     scales = [1_000, 10_000] if args.quick else [1_000, 10_000, 50_000, 160_000]
-    scale_rows = []
-    for n in scales:
-        out = subprocess.run([sys.executable, __file__, "--scale-child", str(n)], capture_output=True,
-                             text=True, check=True)
-        scale_rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
-        print(json.dumps(scale_rows[-1]), file=sys.stderr, flush=True)
+    scale_rows = [scale_row(n) for n in scales]
 
     printable_rows = printable_bench()
     for r in printable_rows:

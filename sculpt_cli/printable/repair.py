@@ -263,7 +263,9 @@ def make_printable(
         v, f, rec.simplify = simplify_solid(v0, f0, target_faces)
         if rec.simplify.get("simplified"):
             rec.actions.append(f"simplified to {len(f)} faces")
-        rec.after = check_solid(v, f)
+            rec.after = check_solid(v, f)
+        else:
+            rec.after = rec.before  # nothing changed: no second check
         return v, f, rec
     ladder = [thicken]
     attempt = 0
