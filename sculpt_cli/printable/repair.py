@@ -16,7 +16,7 @@ import manifold3d
 import numpy as np
 
 from ..geometry.sampling import face_areas
-from .solid import SolidCheck, check_solid, simplify_solid
+from .solid import SolidCheck, check_solid, simplify_checked
 
 #: Triangles per (area / edge^2) that manifold3d's level set produces (measured on spheres).
 _TRIANGLES_PER_AREA_OVER_EDGE2 = 5.2
@@ -260,12 +260,10 @@ def make_printable(
     v0, f0 = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
     rec.before = check_solid(v0, f0)
     if keep_if_valid and rec.before.printable:
-        v, f, rec.simplify = simplify_solid(v0, f0, target_faces)
+        v, f, rec.simplify, checked = simplify_checked(v0, f0, target_faces)
         if rec.simplify.get("simplified"):
             rec.actions.append(f"simplified to {len(f)} faces")
-            rec.after = check_solid(v, f)
-        else:
-            rec.after = rec.before  # nothing changed: no second check
+        rec.after = checked or rec.before  # a failed simplification returns the input unchanged
         return v, f, rec
     ladder = [thicken]
     attempt = 0
@@ -284,10 +282,10 @@ def make_printable(
         if dropped:
             actions.append(f"dropped {dropped} speck bod{'y' if dropped == 1 else 'ies'} under "
                            f"{SPECK_FRACTION:.1%} of the volume")
-        v, f, rec.simplify = simplify_solid(v, f, target_faces)
+        v, f, rec.simplify, checked = simplify_checked(v, f, target_faces)
         if rec.simplify.get("simplified"):
             actions.append(f"simplified to {len(f)} faces")
-        after = check_solid(v, f)
+        after = checked or check_solid(v, f)
         if not after.printable:
             v2, f2, fixed = weld_fins(v, f)
             if fixed:

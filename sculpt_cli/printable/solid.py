@@ -114,9 +114,16 @@ def simplify_solid(
     Returns:
         ``(vertices (V', 3), faces (F', 3) int64, record)`` with what was done.
     """
+    v, f, record, _ = simplify_checked(vertices, faces, target_faces)
+    return v, f, record
+
+
+def simplify_checked(vertices, faces, target_faces: int):
+    """:func:`simplify_solid`, also returning the :class:`SolidCheck` of a simplified
+    result (``None`` when nothing was simplified), so callers need not check it again."""
     n = len(faces)
     if n <= target_faces:
-        return vertices, faces, {"simplified": False}
+        return vertices, faces, {"simplified": False}, None
     reduction = 1.0 - target_faces / n
     for attempt in range(4):
         v2, f2 = fast_simplification.simplify(
@@ -128,8 +135,9 @@ def simplify_solid(
             out = m.to_mesh()
             v3 = np.asarray(out.vert_properties[:, :3], dtype=np.float64)
             f3 = np.asarray(out.tri_verts, dtype=np.int64)
-            if check_solid(v3, f3).printable:
+            check = check_solid(v3, f3)
+            if check.printable:
                 return v3, f3, {"simplified": True, "from_faces": n, "to_faces": int(len(f3)),
-                                "reduction": round(reduction, 4), "attempts": attempt + 1}
+                                "reduction": round(reduction, 4), "attempts": attempt + 1}, check
         reduction *= 0.5
-    return vertices, faces, {"simplified": False, "reason": "every simplification broke the solid"}
+    return vertices, faces, {"simplified": False, "reason": "every simplification broke the solid"}, None
