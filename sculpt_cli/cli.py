@@ -92,6 +92,8 @@ def blend(
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON on stdout."),
     preview: bool = typer.Option(False, "--preview", help="Also write OUT/sheet.png of the frames."),
+    baseline: bool = typer.Option(True, "--baseline/--no-baseline",
+                                  help="Also measure naive interpolation for the report (about 1 s)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress on stderr."),
     debug: bool = typer.Option(False, "--debug", help="Show tracebacks."),
 ) -> None:
@@ -108,7 +110,7 @@ def blend(
             fit=FitConfig(steps=steps, iterations=iterations, seed=seed, device=device,
                           neighbourhood_weight=neighbourhood_weight),
             export=ExportConfig(size_mm=size, faces=faces, format=fmt, force=force),
-            max_faces=max_faces, model=str(model) if model else None, refine=refine,
+            max_faces=max_faces, model=str(model) if model else None, refine=refine, baseline=baseline,
         )
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
                       TimeElapsedColumn(), console=err, disable=not show, transient=False) as bar:
@@ -273,6 +275,8 @@ def batch(
     size: float = typer.Option(ExportConfig.size_mm, "--size", help="Default longest extent in mm."),
     faces: int = typer.Option(ExportConfig.faces, "--faces", help="Default triangle budget."),
     fmt: str = typer.Option("stl", "--format", help="Default format: stl, obj, ply or 3mf."),
+    baseline: bool = typer.Option(False, "--baseline/--no-baseline",
+                                  help="Also measure naive interpolation in every blend.json."),
     as_json: bool = typer.Option(False, "--json", help="Print batch.json on stdout."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress on stderr."),
     debug: bool = typer.Option(False, "--debug", help="Show tracebacks."),
@@ -298,7 +302,7 @@ def batch(
             rows = read_pairs(p.read_text(errors="replace"), str(p), p.parent)
         defaults = BlendConfig(
             fit=FitConfig(steps=steps, iterations=iterations, seed=seed, device=device),
-            export=ExportConfig(size_mm=size, faces=faces, format=fmt),
+            export=ExportConfig(size_mm=size, faces=faces, format=fmt), baseline=baseline,
         )
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       TimeElapsedColumn(), console=err, disable=not show) as bar:
