@@ -63,6 +63,13 @@ class FitConfig:
     """Weight of the target-to-source half of the Chamfer distance relative to the other
     half; above 1 it pulls harder on target parts the source does not reach yet."""
 
+    chamfer_target: str = "pool"
+    """``pool``: source points are matched against the whole ``target_pool`` (KD-tree built
+    once) and a fresh ``target_points`` sample pulls back; ``subset``: both halves use only
+    the fresh sample. Measured (3 seeds): ``pool`` fits closer (mean Chamfer 0.0102 vs 0.0115)
+    with fewer flipped faces (2.2 % vs 3.3 %), but on airplane/vase -> chair left 27 of 48
+    frames self-intersecting against 12, so more frames are rebuilt by the repair stage."""
+
     neighbourhood_on: str = "every_step"
     """``final``: the paper's term, source edges vs the last step's; ``every_step``: the
     same term between consecutive steps, averaged, so no single step stretches much."""
@@ -108,6 +115,8 @@ class FitConfig:
             raise UsageError(f"--lr must be positive, got {self.lr}")
         if self.batch_edges < 0 or self.neighbourhood_weight < 0 or self.chamfer_weight < 0:
             raise UsageError("loss weights and batch sizes cannot be negative")
+        if self.chamfer_target not in ("subset", "pool"):
+            raise UsageError(f"chamfer_target {self.chamfer_target!r}: expected 'subset' or 'pool'")
         if self.lr_schedule not in ("plateau", "cosine"):
             raise UsageError(f"lr_schedule {self.lr_schedule!r}: expected 'plateau' or 'cosine'")
         if self.chamfer_form not in ("squared", "l1"):

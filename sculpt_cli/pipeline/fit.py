@@ -165,8 +165,13 @@ def pair_loss(model: InterpolationFlow, data: PairData, config: FitConfig, rng: 
         batch = pts
     traj = model.trajectory(batch, code)
     out = traj[-1]
-    cd = chamfer_distance(out[:k], data.pool, target_tree=data.pool_tree, form=config.chamfer_form,
-                          coverage_weight=config.coverage_weight, coverage_subset=sel)
+    if config.chamfer_target == "pool":
+        cd = chamfer_distance(out[:k], data.pool, target_tree=data.pool_tree, form=config.chamfer_form,
+                              coverage_weight=config.coverage_weight, coverage_subset=sel)
+    else:
+        target = data.pool[sel]
+        cd = chamfer_distance(out[:k], target, target_tree=cKDTree(target.detach().cpu().numpy()),
+                              form=config.chamfer_form, coverage_weight=config.coverage_weight)
     if ne and config.neighbourhood_on == "every_step":
         ends = torch.stack([batch[k:]] + [p[k:] for p in traj])  # (T + 1, 2 ne, 3)
         a, b = ends[:-1], ends[1:]
