@@ -294,7 +294,8 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
         notify("export", t, steps, {})
         v_mm = place_on_bed(frames[t], config.export.size_mm)
         budget = min(config.export.faces, max(2 * len(faces), 10_000))
-        v_out, f_out, rec = make_printable(v_mm, faces, budget, thicken=config.export.min_wall_mm / 2)
+        v_out, f_out, rec = make_printable(v_mm, faces, budget, thicken=config.export.min_wall_mm / 2,
+                                           thicken_cells=0.5)
         path = write_mesh(out_dir / name, v_out, f_out, ext, force=True)
         files.append(path)
         frame_records.append({

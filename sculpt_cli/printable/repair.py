@@ -104,6 +104,17 @@ def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: flo
     return out
 
 
+def grid_edge(vertices: np.ndarray, faces: np.ndarray, target_faces: int,
+              max_grid_points: int = 3_000_000) -> float:
+    """The level-set grid spacing :func:`winding_remesh` uses for this mesh and budget."""
+    v = np.asarray(vertices, dtype=np.float64)
+    area = float(face_areas(v, np.asarray(faces)).sum())
+    ext = v.max(axis=0) - v.min(axis=0)
+    edge = math.sqrt(_TRIANGLES_PER_AREA_OVER_EDGE2 * area / max(target_faces, 100))
+    box = float(np.prod(ext + 0.1 * float(ext.max())))
+    return max(edge, (2.0 * box / max_grid_points) ** (1.0 / 3.0), 1e-6 * float(ext.max()))
+
+
 def winding_remesh(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -129,14 +140,10 @@ def winding_remesh(
     """
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
-    area = float(face_areas(v, f).sum())
     lo, hi = v.min(axis=0), v.max(axis=0)
     ext = hi - lo
-    edge = math.sqrt(_TRIANGLES_PER_AREA_OVER_EDGE2 * area / max(target_faces, 100))
-    pad0 = 0.05 * float(ext.max())
-    box = float(np.prod(ext + 2 * pad0))
-    edge = max(edge, (2.0 * box / max_grid_points) ** (1.0 / 3.0), 1e-6 * float(ext.max()))
-    pad = max(pad0, 2.0 * edge) + thicken
+    edge = grid_edge(v, f, target_faces, max_grid_points)
+    pad = max(0.05 * float(ext.max()), 2.0 * edge) + thicken
     bounds = [*(lo - pad), *(hi + pad)]
 
     # pass 1: learn which grid points manifold3d evaluates; pass 2: answer from a table
@@ -243,7 +250,7 @@ def drop_specks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np
 
 def make_printable(
     vertices: np.ndarray, faces: np.ndarray, target_faces: int = 50_000, *, keep_if_valid: bool = True,
-    thicken: float = 0.0,
+    thicken: float = 0.0, thicken_cells: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, RepairRecord]:
     """A printable solid from any mesh, at most about ``target_faces`` triangles.
 
@@ -251,7 +258,9 @@ def make_printable(
     budget); any other is rebuilt by :func:`winding_remesh` (pushed out by ``thicken``, in
     the mesh's units, so thin folds survive as walls). If a rebuild is still not printable
     (near-coincident sheets the grid cannot separate), it is redone thickened by half a
-    grid cell, then a whole one, which fuses such sheets.
+    grid cell, then a whole one, which fuses such sheets. ``thicken_cells`` starts the
+    first attempt at that many grid cells of thickening (blend frames use 0.5: their
+    rebuilds are nearly always folds, and skipping the doomed attempt halves the time).
 
     Returns:
         ``(vertices, faces, record)``; ``record.after.printable`` tells whether it worked.
@@ -265,13 +274,12 @@ def make_printable(
             rec.actions.append(f"simplified to {len(f)} faces")
         rec.after = checked or rec.before  # a failed simplification returns the input unchanged
         return v, f, rec
-    ladder = [thicken]
+    edge = grid_edge(v0, f0, target_faces)
+    ladder = sorted({max(thicken, thicken_cells * edge), max(thicken, 0.5 * edge), max(thicken, 1.0 * edge)})
     attempt = 0
     while attempt < len(ladder):
         actions: list[str] = []
         v, f, edge = winding_remesh(v0, f0, target_faces, thicken=ladder[attempt])
-        if attempt == 0:
-            ladder += [max(thicken, 0.5 * edge), max(thicken, 1.0 * edge)]
         actions.append(f"remeshed (winding-number level set, edge {edge:.4g}"
                        + (f", thickened {ladder[attempt]:.3g})" if ladder[attempt] else ")"))
         if len(f) == 0:  # nothing encloses any volume: a flat sheet, a line, ...
