@@ -87,6 +87,8 @@ def blend(
     device: str = typer.Option("cpu", help="Torch device: cpu, cuda, cuda:N or auto."),
     size: float = typer.Option(ExportConfig.size_mm, "--size", help="Longest extent of each part in mm."),
     faces: int = typer.Option(ExportConfig.faces, "--faces", help="Simplify frames above this many triangles."),
+    min_wall: float = typer.Option(ExportConfig.min_wall_mm, "--min-wall",
+                                   help="Rebuilt (folded) frames are thickened so folds print this thick, mm."),
     fmt: str = typer.Option("stl", "--format", help="stl, obj, ply or 3mf."),
     max_faces: int = typer.Option(BlendConfig.max_faces, help="Refuse inputs with more triangles."),
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
@@ -109,7 +111,7 @@ def blend(
         config = BlendConfig(
             fit=FitConfig(steps=steps, iterations=iterations, seed=seed, device=device,
                           neighbourhood_weight=neighbourhood_weight),
-            export=ExportConfig(size_mm=size, faces=faces, format=fmt, force=force),
+            export=ExportConfig(size_mm=size, faces=faces, format=fmt, force=force, min_wall_mm=min_wall),
             max_faces=max_faces, model=str(model) if model else None, refine=refine, baseline=baseline,
         )
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
