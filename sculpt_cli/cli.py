@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Optional
 
@@ -49,6 +50,17 @@ def _model_steps(path: Path) -> int:
     from .model.checkpoint import load_checkpoint
 
     return int(load_checkpoint(path)["config"]["fit"]["steps"])
+
+
+@contextmanager
+def _reported(debug: bool):
+    """The CLI boundary: any error inside becomes one red line and its exit code."""
+    try:
+        yield
+    except (typer.Exit, typer.Abort):
+        raise
+    except (KeyboardInterrupt, Exception) as exc:  # noqa: BLE001 - CLI boundary
+        _fail(exc, debug)
 
 
 def _fail(exc: BaseException, debug: bool) -> None:
@@ -103,7 +115,7 @@ def blend(
     from .pipeline.blend import blend as run_blend
 
     show = not quiet and err.is_terminal
-    try:
+    with _reported(debug):
         if steps is None:
             steps = 8
             if model is not None:
@@ -132,9 +144,6 @@ def blend(
             if "fit" in tasks:  # early stop: show the bar as finished
                 bar.update(tasks["fit"], total=result.report["fit"]["iterations"] or 1,
                            completed=result.report["fit"]["iterations"] or 1)
-    except (SculptError, KeyboardInterrupt, Exception) as exc:  # noqa: BLE001 - CLI boundary
-        _fail(exc, debug)
-        return
     if as_json:
         typer.echo(json.dumps(result.report, indent=2))
     else:
@@ -173,12 +182,9 @@ def check(
     from .pipeline.solidify import check_file
 
     reports = []
-    try:
+    with _reported(debug):
         for f in files:
             reports.append(check_file(f, max_faces=max_faces))
-    except (SculptError, KeyboardInterrupt, Exception) as exc:  # noqa: BLE001 - CLI boundary
-        _fail(exc, debug)
-        return
     if as_json:
         typer.echo(json.dumps(reports, indent=2))
     else:
@@ -218,12 +224,9 @@ def repair(
     """Turn any mesh into a printable solid: clean, rebuild if needed, simplify, scale."""
     from .pipeline.solidify import repair_file
 
-    try:
+    with _reported(debug):
         result = repair_file(source, out, faces=faces, size_mm=size or None, force=force,
                              max_faces=max_faces)
-    except (SculptError, KeyboardInterrupt, Exception) as exc:  # noqa: BLE001 - CLI boundary
-        _fail(exc, debug)
-        return
     typer.echo(json.dumps(result, indent=2) if as_json else result["output"])
 
 
@@ -245,11 +248,8 @@ def preview(
     """Render frames side by side (headless: no display or GPU needed)."""
     from .pipeline.preview import preview_files
 
-    try:
+    with _reported(debug):
         written = preview_files(inputs, out, gif=gif, columns=columns, force=force)
-    except (SculptError, KeyboardInterrupt, Exception) as exc:  # noqa: BLE001 - CLI boundary
-        _fail(exc, debug)
-        return
     for p in written:
         typer.echo(str(p))
 
@@ -289,7 +289,7 @@ def batch(
     from .pipeline.batch import all_pairs, read_pairs, run_batch
 
     show = not quiet and err.is_terminal
-    try:
+    with _reported(debug):
         if all_pairs_:
             folder = Path(pairs)
             if not folder.is_dir():
@@ -317,9 +317,6 @@ def batch(
 
             report = run_batch(rows, out, defaults, workers=workers or None, resume=resume,
                                dask_address=dask, on_row=on_row)
-    except (SculptError, KeyboardInterrupt, Exception) as exc:  # noqa: BLE001 - CLI boundary
-        _fail(exc, debug)
-        return
     if as_json:
         typer.echo(json.dumps(report, indent=2))
     else:
@@ -370,7 +367,7 @@ def train(
     from .pipeline.train import TrainConfig, train as run_train
 
     show = not quiet and err.is_terminal and os.environ.get("RANK", "0") == "0"
-    try:
+    with _reported(debug):
         if out.exists() and not (force or resume):
             raise OutputError(f"{out}: already exists; pass --force to overwrite or --resume to continue")
         config = TrainConfig(fit=FitConfig(steps=steps, iterations=iterations, lr=lr, seed=seed, device=device),
@@ -385,9 +382,6 @@ def train(
                 bar.update(task, completed=it, info=f"loss {info['loss']:.4f}{val}")
 
             summary = run_train(data_dir, out, config, resume=resume, progress=on_progress)
-    except (SculptError, KeyboardInterrupt, Exception) as exc:  # noqa: BLE001 - CLI boundary
-        _fail(exc, debug)
-        return
     if summary.get("rank", 0) == 0:  # under torchrun only rank 0 reports
         typer.echo(json.dumps(summary, indent=2) if as_json else summary["checkpoint"])
 

@@ -256,7 +256,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
     if not src_check.printable:
         # rebuilt once, before fitting, so every frame inherits clean connectivity
         src_vertices, src_faces, rec = make_printable(
-            src_vertices, src_faces, min(config.export.faces, max(len(src_faces), 20_000)))
+            src_vertices, src_faces, min(config.export.faces, max(len(src_faces), 20_000)), before=src_check)
         source_rebuilt = rec.as_dict()
         if not rec.after.printable:
             raise InputError(f"{src.path}: not a closed solid and could not be rebuilt as one "

@@ -250,7 +250,7 @@ def drop_specks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np
 
 def make_printable(
     vertices: np.ndarray, faces: np.ndarray, target_faces: int = 50_000, *, keep_if_valid: bool = True,
-    thicken: float = 0.0, thicken_cells: float = 0.0,
+    thicken: float = 0.0, thicken_cells: float = 0.0, before: SolidCheck | None = None,
 ) -> tuple[np.ndarray, np.ndarray, RepairRecord]:
     """A printable solid from any mesh, at most about ``target_faces`` triangles.
 
@@ -261,13 +261,14 @@ def make_printable(
     grid cell, then a whole one, which fuses such sheets. ``thicken_cells`` starts the
     first attempt at that many grid cells of thickening (blend frames use 0.5: their
     rebuilds are nearly always folds, and skipping the doomed attempt halves the time).
+    ``before`` is the input's :func:`check_solid` result when the caller already has it.
 
     Returns:
         ``(vertices, faces, record)``; ``record.after.printable`` tells whether it worked.
     """
     rec = RepairRecord()
     v0, f0 = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
-    rec.before = check_solid(v0, f0)
+    rec.before = before or check_solid(v0, f0)
     if keep_if_valid and rec.before.printable:
         v, f, rec.simplify, checked = simplify_checked(v0, f0, target_faces)
         if rec.simplify.get("simplified"):
