@@ -73,17 +73,21 @@ def evaluate(method: str, fn, sname: str, tname: str, steps: int, repair: bool) 
         "method": method, "pair": f"{sname} -> {tname}", "source_vertices": int(len(sv)),
         "seconds": round(seconds, 2), "chamfer": ch["chamfer"], "hausdorff95": ch["hausdorff95"],
         "edge_distortion": float(np.mean(m["edge_distortion"])), "max_flipped": m["max_flipped"],
-        "max_area_10x": m["max_area_10x"], "self_intersections_max": max(si),
+        "max_area_10x": m["max_area_10x"], "max_flipped_mid": m["max_flipped_intermediate"],
+        "max_area_10x_mid": m["max_area_10x_intermediate"], "self_intersections_max": max(si),
         "frames_self_intersecting": int(sum(1 for x in si if x)), **info,
     }
     if repair:
         t1 = time.perf_counter()
-        ok = 0
+        ok = kept = 0
         for f in frames:
             v_mm = place_on_bed(f, 100.0)
-            _, _, rec = make_printable(v_mm, sf, min(50_000, max(2 * len(sf), 10_000)))
+            _, f_out, rec = make_printable(v_mm, sf, min(50_000, max(2 * len(sf), 10_000)),
+                                           thicken=0.5, thicken_cells=0.5)
             ok += bool(rec.after.printable)
+            kept += bool(np.array_equal(f_out, sf))
         row["printable_after_repair"] = ok / len(frames)
+        row["frames_keeping_source_faces"] = kept
         row["repair_seconds"] = round(time.perf_counter() - t1, 2)
     return row
 
@@ -245,8 +249,11 @@ def main() -> int:
             "mean_hausdorff95": float(np.mean([r["hausdorff95"] for r in rs])),
             "mean_max_flipped": float(np.mean([r["max_flipped"] for r in rs])),
             "mean_max_area_10x": float(np.mean([r["max_area_10x"] for r in rs])),
+            "mean_max_flipped_mid": float(np.mean([r["max_flipped_mid"] for r in rs])),
+            "mean_max_area_10x_mid": float(np.mean([r["max_area_10x_mid"] for r in rs])),
             "frames_self_intersecting": int(sum(r["frames_self_intersecting"] for r in rs)),
             "printable_after_repair": float(np.mean([r["printable_after_repair"] for r in rs])),
+            "frames_keeping_source_faces": int(sum(r["frames_keeping_source_faces"] for r in rs)),
         })
     cpu = platform.processor() or platform.machine()
     try:
@@ -264,9 +271,12 @@ nearest-surface distances, 10k samples each way against 200k reference samples),
 target's bounding-box diagonal; Hausdorff-95 likewise. Estimator noise floor (the chair
 against a second sampling of itself): {noise_floor():.4f}. Intermediate-frame metrics are the
 worst frame: flipped = faces turned > 90 degrees since the previous frame, area 10x = faces
-whose area share changed > 10x since the source; edge distortion = mean |l/l0 - 1| over
+whose area share changed > 10x since the source (`_mid`: the worst of the intermediate
+frames, leaving out the last, which must take the target's shape); edge distortion = mean |l/l0 - 1| over
 frames. Self-intersections are counted before repair; "printable" is the fraction of frames
-that pass `check` after sculpt's repair stage (100 mm parts). Methods other than sculpt and
+that pass `check` after sculpt's repair stage (100 mm parts, as `blend` repairs frames);
+"keeping source faces" counts frames written with the source's own triangles (valid as they
+were, or with a small fold smoothed in place) rather than rebuilt. Methods other than sculpt and
 naive produce only a final shape; their frames are straight lines from the source to it.
 
 ## Summary (mean over pairs)
@@ -276,8 +286,9 @@ naive produce only a final shape; their frames are straight lines from the sourc
 ## Per pair
 
 {_table(rows, ["pair", "method", "source_vertices", "seconds", "chamfer", "hausdorff95", "edge_distortion",
-               "max_flipped", "max_area_10x", "self_intersections_max", "frames_self_intersecting",
-               "printable_after_repair", "repair_seconds"])}
+               "max_flipped", "max_area_10x", "max_flipped_mid", "max_area_10x_mid", "self_intersections_max",
+               "frames_self_intersecting", "printable_after_repair", "frames_keeping_source_faces",
+               "repair_seconds"])}
 
 ## Printable stage (targets: validate a clean 100k-face frame <= 0.5 s; repair + simplify a broken one <= 5 s)
 

@@ -28,6 +28,12 @@ class FitConfig:
     """Factor on the (unit-diagonal) coordinates entering each step MLP. Larger values let
     the small MLPs bend more sharply (less spectral bias) at the risk of wrinkles."""
 
+    activation: str = "silu"
+    """Activation of every MLP: ``silu`` or ``tanh``. Measured on 2 CPU cores: a
+    forward+backward of the 8 step MLPs takes 9 ms with tanh and 20 ms with SiLU, but a
+    whole fit only about 20 % less, and tanh fitted worse (6 hard pairs, 400 iterations:
+    mean Chamfer 0.0100 vs 0.0087, one pair with 10 % flipped faces), so SiLU stays."""
+
     code_dim: int = 64
     """Size of the Deep Sets code ``z = E(X_b)``."""
 
@@ -55,6 +61,25 @@ class FitConfig:
 
     neighbourhood_weight: float = 1e-2
     """Weight of the scale-free neighbourhood (edge-length) term."""
+
+    fold_weight: float = 0.1
+    """Weight of the folding term: sampled faces whose normal turns by more than
+    ``fold_margin`` in one step (see ``losses.folding``). Not in the paper; 0 turns it off."""
+
+    area_weight: float = 1.0
+    """Weight of the area-change term: sampled faces whose area share changes by more than
+    ``area_factor`` since the source. Not in the paper; 0 turns it off."""
+
+    batch_faces: int = 128
+    """Source faces (drawn uniformly) followed through every step per iteration for the
+    folding and area terms."""
+
+    fold_margin: float = 0.5
+    """Cosine between a face's normals in consecutive steps below which it costs
+    (0.5 = a turn of 60 degrees; a flipped face has -1)."""
+
+    area_factor: float = 4.0
+    """Area growth or shrinkage of a face (relative to the whole surface's) that is free."""
 
     chamfer_form: str = "l1"
     """``squared`` (the usual Chamfer distance) or ``l1`` (unsquared nearest distances)."""
@@ -113,7 +138,8 @@ class FitConfig:
             raise UsageError(f"--steps {self.steps}: at most 256 steps are supported")
         if not self.lr > 0:
             raise UsageError(f"--lr must be positive, got {self.lr}")
-        if self.batch_edges < 0 or self.neighbourhood_weight < 0 or self.chamfer_weight < 0:
+        if min(self.batch_edges, self.batch_faces, self.neighbourhood_weight, self.chamfer_weight,
+               self.fold_weight, self.area_weight) < 0:
             raise UsageError("loss weights and batch sizes cannot be negative")
         if self.chamfer_target not in ("subset", "pool"):
             raise UsageError(f"chamfer_target {self.chamfer_target!r}: expected 'subset' or 'pool'")
@@ -123,6 +149,12 @@ class FitConfig:
             raise UsageError(f"chamfer_form {self.chamfer_form!r}: expected 'squared' or 'l1'")
         if self.neighbourhood_on not in ("final", "every_step"):
             raise UsageError(f"neighbourhood_on {self.neighbourhood_on!r}: expected 'final' or 'every_step'")
+        if not -1.0 <= self.fold_margin <= 1.0:
+            raise UsageError(f"fold_margin must be a cosine in [-1, 1], got {self.fold_margin}")
+        if not self.area_factor >= 1.0:
+            raise UsageError(f"area_factor must be >= 1, got {self.area_factor}")
+        if self.activation not in ("tanh", "silu"):
+            raise UsageError(f"activation {self.activation!r}: expected 'tanh' or 'silu'")
         if self.target_points > self.target_pool:
             raise UsageError("target_points cannot exceed target_pool")
         return self

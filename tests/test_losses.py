@@ -100,3 +100,51 @@ def test_chamfer_coverage_subset_matches_bruteforce():
     ga, = torch.autograd.grad(fast, pred)
     gb, = torch.autograd.grad(ref, pred)
     assert torch.allclose(ga, gb)
+
+
+def _corners(states=4, faces=6, seed=3):
+    g = torch.Generator().manual_seed(seed)
+    return torch.randn(states, faces, 3, 3, generator=g, dtype=torch.float64, requires_grad=True)
+
+
+@pytest.mark.parametrize("margin,factor", [(0.5, 4.0), (0.0, 1.5)])
+def test_fold_area_loss_matches_loop_value_and_gradient(margin, factor):
+    from sculpt_cli.losses import fold_area_loss, fold_area_loss_bruteforce
+
+    c = _corners()
+    fast = fold_area_loss(c, margin=margin, area_factor=factor)
+    ref = fold_area_loss_bruteforce(c, margin=margin, area_factor=factor)
+    for a, b in zip(fast, ref):
+        assert torch.allclose(a, b, rtol=1e-9, atol=1e-12)
+        assert float(a) > 0  # random corners fold and resize
+    g_fast = torch.autograd.grad(fast[0] + fast[1], c)[0]
+    g_ref = torch.autograd.grad(ref[0] + ref[1], c)[0]
+    assert torch.allclose(g_fast, g_ref, rtol=1e-6, atol=1e-9)
+
+
+def test_fold_area_loss_gradcheck():
+    from sculpt_cli.losses import fold_area_loss
+
+    c = _corners(states=3, faces=4, seed=5)
+    assert torch.autograd.gradcheck(lambda x: sum(fold_area_loss(x, margin=0.3, area_factor=1.2)), (c,))
+
+
+def test_fold_area_loss_is_zero_for_small_rigid_motion_and_uniform_scale_and_sees_a_flip():
+    import math
+
+    from sculpt_cli.losses import fold_area_loss
+
+    base = _corners(states=1, faces=8).detach()[0]
+    a = math.radians(40)  # under acos(0.5) = 60 degrees per step
+    rot = torch.tensor([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]],
+                       dtype=torch.float64)
+    moved = torch.stack([base, base @ rot.T + 1.0, 3.0 * base])
+    fold, area = fold_area_loss(moved)
+    assert float(fold) == 0.0 and float(area) == 0.0
+    reversed_ = base[:, [0, 2, 1]]  # same corners, every face turned over
+    fold, _ = fold_area_loss(torch.stack([base, reversed_]))
+    assert float(fold) > 1.0  # cos = -1 against a margin of 0.5
+    shrunk = base.clone()
+    shrunk[0] = shrunk[0].mean(0) + 0.01 * (shrunk[0] - shrunk[0].mean(0))  # one face 10^4x smaller
+    _, area = fold_area_loss(torch.stack([base, shrunk]))
+    assert float(area) > 0.0

@@ -97,6 +97,26 @@ def test_remeshed_solid_keeps_its_volume_within_one_percent():
     assert rec.after.volume == pytest.approx(s.volume, rel=0.01)
 
 
+def test_small_fold_is_smoothed_in_place_keeping_the_triangles():
+    from sculpt_cli.printable import self_intersections
+
+    s = _sphere(sub=3, r=50.0)
+    v, f = np.array(s.vertices), np.asarray(s.faces)
+    e = float(s.edges_unique_length.mean())
+    n = v[0] / np.linalg.norm(v[0])
+    t = np.cross(n, [0.0, 0.0, 1.0])
+    t /= np.linalg.norm(t)
+    v[0] += 1.5 * e * t - 0.1 * e * n  # one vertex tucked under its neighbours' triangles
+    assert len(self_intersections(v, f)) > 0
+    out_v, out_f, rec = make_printable(v, f, 50_000)
+    assert rec.after.printable
+    assert np.array_equal(out_f, f)  # same triangles, same connectivity
+    assert any("smoothed" in a for a in rec.actions)
+    moved = np.linalg.norm(out_v - v, axis=1)
+    assert moved.max() < 2 * e and (moved > 0).sum() < 0.1 * len(v)  # a local change
+    assert len(self_intersections(out_v, out_f)) == 0
+
+
 def test_torus_genus_survives_repair():
     t = trimesh.creation.torus(1.0, 0.35)
     holed = t.faces[10:]

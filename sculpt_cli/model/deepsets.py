@@ -6,13 +6,25 @@ import torch
 from torch import nn
 
 
-def mlp(sizes: list[int], *, final_activation: bool = False) -> nn.Sequential:
-    """A plain MLP with SiLU activations between the ``Linear`` layers of ``sizes``."""
+#: Activation functions by name (``FitConfig.activation`` says which is used and why).
+ACTIVATIONS = {"tanh": nn.Tanh, "silu": nn.SiLU}
+
+
+def activation(name: str) -> nn.Module:
+    """An activation module by name (see :data:`ACTIVATIONS`)."""
+    try:
+        return ACTIVATIONS[name]()
+    except KeyError:
+        raise ValueError(f"unknown activation {name!r}; expected one of {sorted(ACTIVATIONS)}") from None
+
+
+def mlp(sizes: list[int], *, final_activation: bool = False, act: str = "silu") -> nn.Sequential:
+    """A plain MLP with ``act`` activations between the ``Linear`` layers of ``sizes``."""
     layers: list[nn.Module] = []
     for i in range(len(sizes) - 1):
         layers.append(nn.Linear(sizes[i], sizes[i + 1]))
         if i < len(sizes) - 2 or final_activation:
-            layers.append(nn.SiLU())
+            layers.append(activation(act))
     return nn.Sequential(*layers)
 
 
@@ -24,12 +36,13 @@ class DeepSetsEncoder(nn.Module):
     Args:
         hidden: width of ``phi`` and ``rho``.
         code_dim: size of the code ``z``.
+        act: activation name (see :data:`ACTIVATIONS`).
     """
 
-    def __init__(self, hidden: int = 64, code_dim: int = 64):
+    def __init__(self, hidden: int = 64, code_dim: int = 64, act: str = "silu"):
         super().__init__()
-        self.phi = mlp([3, hidden, hidden], final_activation=True)
-        self.rho = mlp([2 * hidden, hidden, code_dim])
+        self.phi = mlp([3, hidden, hidden], final_activation=True, act=act)
+        self.rho = mlp([2 * hidden, hidden, code_dim], act=act)
         self.code_dim = code_dim
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:

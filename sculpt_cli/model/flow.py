@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from .deepsets import DeepSetsEncoder, mlp
+from .deepsets import DeepSetsEncoder, activation, mlp
 
 
 class StepMLP(nn.Module):
@@ -17,19 +17,21 @@ class StepMLP(nn.Module):
     zero, so an untrained flow is the identity map and fitting starts from the source.
     """
 
-    def __init__(self, code_dim: int, hidden: int, layers: int = 2, input_scale: float = 1.0):
+    def __init__(self, code_dim: int, hidden: int, layers: int = 2, input_scale: float = 1.0,
+                 act: str = "silu"):
         super().__init__()
         self.input_scale = input_scale
         self.point_in = nn.Linear(3, hidden)
         self.code_in = nn.Linear(code_dim, hidden, bias=False)
-        self.body = mlp([hidden] * layers + [3])
+        self.act = activation(act)
+        self.body = mlp([hidden] * layers + [3], act=act)
         last = self.body[-1]
         nn.init.zeros_(last.weight)
         nn.init.zeros_(last.bias)
 
     def forward(self, points: torch.Tensor, code: torch.Tensor) -> torch.Tensor:
         """``points (N, 3)``, ``code (code_dim,)`` to a displacement ``(N, 3)``."""
-        h = torch.nn.functional.silu(self.point_in(points * self.input_scale) + self.code_in(code))
+        h = self.act(self.point_in(points * self.input_scale) + self.code_in(code))
         return self.body(h)
 
 
@@ -42,15 +44,16 @@ class InterpolationFlow(nn.Module):
         hidden: width of every MLP.
         layers: hidden layers of each step MLP.
         input_scale: factor on point coordinates before each step MLP's first layer.
+        act: activation of every MLP (``silu`` or ``tanh``).
     """
 
     def __init__(self, steps: int = 8, code_dim: int = 64, hidden: int = 64, layers: int = 2,
-                 input_scale: float = 1.0):
+                 input_scale: float = 1.0, act: str = "silu"):
         super().__init__()
         self.steps = steps
-        self.encoder = DeepSetsEncoder(hidden=hidden, code_dim=code_dim)
+        self.encoder = DeepSetsEncoder(hidden=hidden, code_dim=code_dim, act=act)
         self.step_nets = nn.ModuleList(
-            StepMLP(code_dim, hidden, layers, input_scale) for _ in range(steps)
+            StepMLP(code_dim, hidden, layers, input_scale, act) for _ in range(steps)
         )
 
     def encode(self, target: torch.Tensor) -> torch.Tensor:

@@ -97,6 +97,8 @@ def frame_metrics(source: np.ndarray, frames: np.ndarray, faces: np.ndarray) -> 
 
     ``flipped``: faces reversed since the previous frame; ``area_10x``: faces whose area
     share changed over 10x since the source; ``edge_distortion``: mean ``|l/l0 - 1|``.
+    The ``*_intermediate`` maxima leave out the last frame, which must take the target's
+    shape (a thin chair leg that becomes a wide wing has to grow).
     """
     edges = unique_edges(faces)
     flipped, area, dist = [], [], []
@@ -112,6 +114,8 @@ def frame_metrics(source: np.ndarray, frames: np.ndarray, faces: np.ndarray) -> 
         "edge_distortion": [round(x, 6) for x in dist],
         "max_flipped": round(max(flipped), 6),
         "max_area_10x": round(max(area), 6),
+        "max_flipped_intermediate": round(max(flipped[:-1], default=0.0), 6),
+        "max_area_10x_intermediate": round(max(area[:-1], default=0.0), 6),
     }
 
 
@@ -143,7 +147,7 @@ def learned_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_fac
                                                align_boxes=config.align_boxes, device=config.fit.device,
                                                seed=config.fit.seed)
             fit = FitResult(flow, torch.zeros(0), resolve_device(config.fit.device), 0, 0.0,
-                            {"loss": [], "chamfer": [], "neighbourhood": []})
+                            {"loss": [], "chamfer": [], "neighbourhood": [], "fold": []})
             fit.apply_seconds = time.perf_counter() - t
             return frames, fit, stretch
     else:

@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 from ..config import FitConfig
 from ..geometry.metrics import unique_edges
 from ..geometry.sampling import SurfaceSampler
-from ..losses import chamfer_distance, neighbourhood_loss
+from ..losses import chamfer_distance, fold_area_loss, neighbourhood_loss
 from ..model import InterpolationFlow
 from ..model.optim import Adam
 from .device import resolve_device, seed_everything
@@ -107,6 +107,7 @@ class ShapeData:
     def __init__(self, vertices, faces, config: FitConfig, rng: np.random.Generator, device):
         self.sampler = SurfaceSampler(vertices, faces)
         self.edges = unique_edges(faces)
+        self.faces = np.asarray(faces, dtype=np.int64)
         pool = self.sampler.sample(config.target_pool, rng)
         self.pool_tree = cKDTree(pool)
         self.v = torch.as_tensor(vertices, dtype=torch.float32, device=device)
@@ -130,6 +131,7 @@ class PairData:
         self.stretch_np = np.ones(3) if stretch is None else np.asarray(stretch, dtype=np.float64)
         self.stretch = torch.as_tensor(self.stretch_np, dtype=torch.float32, device=self.device)
         self.edges = source.edges
+        self.faces = source.faces
         self.pool, self.pool_tree = target.pool, target.pool_tree
 
     @classmethod
@@ -151,18 +153,24 @@ class PairData:
 def pair_loss(model: InterpolationFlow, data: PairData, config: FitConfig, rng: np.random.Generator):
     """One stochastic evaluation of the training loss on a pair.
 
-    Returns ``(loss, chamfer, neighbourhood)`` scalar tensors; ``loss`` has gradients.
+    Returns ``(loss, chamfer, neighbourhood, fold)`` scalar tensors; ``loss`` has gradients;
+    ``fold`` is the weighted sum of the folding and area terms (0 when both are off).
     """
     device = data.device
     k, ne = config.batch_points, min(config.batch_edges, len(data.edges))
+    use_faces = (config.fold_weight > 0 or config.area_weight > 0) and len(data.faces) > 0
+    nf = config.batch_faces if use_faces else 0
     pts = data.sample_source(k, rng)
     sel = torch.as_tensor(rng.choice(config.target_pool, config.target_points, replace=False), device=device)
     code = model.encode(data.encode_points())
+    parts = [pts]
     if ne:
         e = torch.as_tensor(data.edges[rng.integers(0, len(data.edges), ne)], device=device)
-        batch = torch.cat([pts, data.source_vertices(e[:, 0]), data.source_vertices(e[:, 1])])
-    else:
-        batch = pts
+        parts += [data.source_vertices(e[:, 0]), data.source_vertices(e[:, 1])]
+    if nf:
+        f = torch.as_tensor(data.faces[rng.integers(0, len(data.faces), nf)], device=device)
+        parts.append(data.source_vertices(f.reshape(-1)))
+    batch = torch.cat(parts) if len(parts) > 1 else pts
     traj = model.trajectory(batch, code)
     out = traj[-1]
     if config.chamfer_target == "pool":
@@ -172,15 +180,24 @@ def pair_loss(model: InterpolationFlow, data: PairData, config: FitConfig, rng: 
         target = data.pool[sel]
         cd = chamfer_distance(out[:k], target, target_tree=cKDTree(target.detach().cpu().numpy()),
                               form=config.chamfer_form, coverage_weight=config.coverage_weight)
+    e0, e1 = k, k + 2 * ne
     if ne and config.neighbourhood_on == "every_step":
-        ends = torch.stack([batch[k:]] + [p[k:] for p in traj])  # (T + 1, 2 ne, 3)
+        ends = torch.stack([batch[e0:e1]] + [p[e0:e1] for p in traj])  # (T + 1, 2 ne, 3)
         a, b = ends[:-1], ends[1:]
         nb = neighbourhood_loss(a[:, :ne], a[:, ne:], b[:, :ne], b[:, ne:])
     elif ne:
-        nb = neighbourhood_loss(batch[k:k + ne], batch[k + ne:], out[k:k + ne], out[k + ne:])
+        nb = neighbourhood_loss(batch[k:k + ne], batch[k + ne:e1], out[k:k + ne], out[k + ne:e1])
     else:
         nb = torch.zeros((), device=device)
-    return config.chamfer_weight * cd + config.neighbourhood_weight * nb, cd, nb
+    loss = config.chamfer_weight * cd + config.neighbourhood_weight * nb
+    if nf:
+        corners = torch.stack([batch[e1:]] + [p[e1:] for p in traj]).reshape(len(traj) + 1, nf, 3, 3)
+        fold, area = fold_area_loss(corners, margin=config.fold_margin, area_factor=config.area_factor)
+        fa = config.fold_weight * fold + config.area_weight * area
+        loss = loss + fa
+    else:
+        fa = torch.zeros((), device=device)
+    return loss, cd, nb, fa
 
 
 def cosine_lr(config: FitConfig, it: int, total: int) -> float:
@@ -191,7 +208,8 @@ def cosine_lr(config: FitConfig, it: int, total: int) -> float:
 
 def build_model(config: FitConfig) -> InterpolationFlow:
     """A fresh (identity) flow with ``config``'s architecture."""
-    return InterpolationFlow(config.steps, config.code_dim, config.hidden, config.layers, config.input_scale)
+    return InterpolationFlow(config.steps, config.code_dim, config.hidden, config.layers, config.input_scale,
+                             config.activation)
 
 
 def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None) -> FitResult:
@@ -199,7 +217,7 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None) -> FitR
     data = PairData.from_meshes(sv, sf, tv, tf, config, rng, device)
     model = (init if init is not None else build_model(config)).to(device)
     opt = Adam(model.parameters(), lr=config.lr)
-    history: dict[str, list[float]] = {"loss": [], "chamfer": [], "neighbourhood": []}
+    history: dict[str, list[float]] = {"loss": [], "chamfer": [], "neighbourhood": [], "fold": []}
     smoothed, best, since_best, plateaus = None, float("inf"), 0, 0
 
     start = time.perf_counter()
@@ -209,7 +227,7 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None) -> FitR
     for it in range(1, config.iterations + 1):
         if config.lr_schedule == "cosine":
             opt.lr = cosine_lr(config, it, config.iterations)
-        loss, cd, nb = pair_loss(model, data, config, rng)
+        loss, cd, nb, fa = pair_loss(model, data, config, rng)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -218,6 +236,7 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None) -> FitR
         history["loss"].append(value)
         history["chamfer"].append(float(cd.detach()))
         history["neighbourhood"].append(float(nb.detach()))
+        history["fold"].append(float(fa.detach()))
         if progress is not None:
             progress(it, config.iterations, value)
         smoothed = value if smoothed is None else 0.9 * smoothed + 0.1 * value

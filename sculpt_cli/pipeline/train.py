@@ -71,7 +71,9 @@ class TrainConfig:
     @staticmethod
     def from_dict(d: dict) -> "TrainConfig":
         d = dict(d)
-        fit = FitConfig(**d.pop("fit"))
+        fit_d = dict(d.pop("fit"))
+        fit_d.setdefault("activation", "silu")  # configs written before the field existed
+        fit = FitConfig(**fit_d)
         return TrainConfig(fit=fit, **d)
 
 

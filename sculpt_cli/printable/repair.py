@@ -225,6 +225,20 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40) -> tuple
     return v, int(len(pairs))
 
 
+#: A mesh whose only fault is at most this fraction of its faces crossing others is first
+#: smoothed in place (:func:`untangle`), keeping its triangles, before any rebuild.
+LOCAL_FRACTION = 0.002
+
+#: Rounds of local smoothing tried before giving up and rebuilding.
+LOCAL_ROUNDS = 24
+
+
+def _only_crossings(check: SolidCheck, faces: int) -> bool:
+    """A closed, outward solid whose only fault is a few crossing triangle pairs."""
+    return (check.watertight and check.volume > 0 and check.min_body_volume > 0
+            and 0 < check.self_intersections <= max(4, LOCAL_FRACTION * faces))
+
+
 #: Bodies smaller than this fraction of the total volume are specks left by folds.
 SPECK_FRACTION = 1e-3
 
@@ -255,7 +269,9 @@ def make_printable(
     """A printable solid from any mesh, at most about ``target_faces`` triangles.
 
     A mesh that is already a printable solid keeps its triangles (only simplified if over
-    budget); any other is rebuilt by :func:`winding_remesh` (pushed out by ``thicken``, in
+    budget), and so does a closed solid whose only fault is a few crossing triangle pairs
+    (a small fold): its vertices near the crossings are smoothed until none cross
+    (:func:`untangle`). Any other is rebuilt by :func:`winding_remesh` (pushed out by ``thicken``, in
     the mesh's units, so thin folds survive as walls). If a rebuild is still not printable
     (near-coincident sheets the grid cannot separate), it is redone thickened by half a
     grid cell, then a whole one, which fuses such sheets. ``thicken_cells`` starts the
@@ -275,6 +291,17 @@ def make_printable(
             rec.actions.append(f"simplified to {len(f)} faces")
         rec.after = checked or rec.before  # a failed simplification returns the input unchanged
         return v, f, rec
+    if keep_if_valid and _only_crossings(rec.before, len(f0)):
+        v1, left = untangle(v0, f0, rounds=LOCAL_ROUNDS)
+        after = check_solid(v1, f0) if left == 0 else None
+        if after is not None and after.printable:
+            v, f, rec.simplify, checked = simplify_checked(v1, f0, target_faces)
+            rec.actions.append(f"smoothed {rec.before.self_intersections} crossing triangle pair(s) "
+                               "locally (the mesh's own triangles kept)")
+            if rec.simplify.get("simplified"):
+                rec.actions.append(f"simplified to {len(f)} faces")
+            rec.after = checked or after
+            return v, f, rec
     edge = grid_edge(v0, f0, target_faces)
     ladder = sorted({max(thicken, thicken_cells * edge), max(thicken, 0.5 * edge), max(thicken, 1.0 * edge)})
     attempt = 0
