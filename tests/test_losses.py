@@ -116,7 +116,7 @@ def test_fold_area_loss_matches_loop_value_and_gradient(margin, factor):
     ref = fold_area_loss_bruteforce(c, margin=margin, area_factor=factor)
     for a, b in zip(fast, ref):
         assert torch.allclose(a, b, rtol=1e-9, atol=1e-12)
-        assert float(a) > 0  # random corners fold and resize
+        assert float(a.detach()) > 0  # random corners fold and resize
     g_fast = torch.autograd.grad(fast[0] + fast[1], c)[0]
     g_ref = torch.autograd.grad(ref[0] + ref[1], c)[0]
     assert torch.allclose(g_fast, g_ref, rtol=1e-6, atol=1e-9)
