@@ -45,19 +45,21 @@ def triangles_intersect(tri_a: np.ndarray, tri_b: np.ndarray) -> np.ndarray:
     return hit
 
 
-def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, cell: float, max_pairs: int) -> np.ndarray:
-    """Unique ``(P, 2)`` pairs of boxes whose AABBs overlap, via a uniform grid.
+def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, faces: np.ndarray, cell: float,
+                     max_pairs: int) -> np.ndarray:
+    """Unique ``(P, 2)`` pairs of faces that share no vertex and whose AABBs overlap, via a
+    uniform grid.
 
     Each box is entered in every cell it touches; a pair is kept only in the cell that
-    holds the low corner of the two boxes' overlap, so no pair is produced twice.
+    holds the low corner of the two boxes' overlap, so no pair is produced twice. That cell
+    is the per-axis maximum of the two boxes' low cells (``floor`` is monotonic), found with
+    integer gathers. On a clean mesh nearly every raw pair is two faces around a shared
+    vertex, so that test runs before the box-overlap test.
     """
     origin = lo.min(axis=0)
     clo = np.floor((lo - origin) / cell).astype(np.int64)
     chi = np.floor((hi - origin) / cell).astype(np.int64)
     dims = chi.max(axis=0) + 1
-
-    def cell_key(c):
-        return (c[..., 0] * dims[1] + c[..., 1]) * dims[2] + c[..., 2]
 
     span = chi - clo + 1
     count = span.prod(axis=1)
@@ -68,11 +70,15 @@ def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, cell: float, max_pairs: int
     local = np.arange(len(owner)) - start
     sx, sy = span[owner, 0], span[owner, 1]
     cells = clo[owner] + np.stack([local % sx, (local // sx) % sy, local // (sx * sy)], axis=1)
-    key = cell_key(cells)
+    key = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
     order = np.argsort(key, kind="stable")
     key, owner = key[order], owner[order]
     starts = np.concatenate([[0], np.flatnonzero(np.diff(key)) + 1])
     sizes = np.diff(np.concatenate([starts, [len(key)]]))
+    small = bool(dims.prod() < 2**31 and len(faces) < 2**31)
+    c_int = clo.astype(np.int32 if small else np.int64)
+    f_int = np.asarray(faces, dtype=np.int32 if small else np.int64)
+    box = np.concatenate([lo, hi], axis=1)
     pairs = []
     total = 0
     for size in np.unique(sizes[sizes > 1]):
@@ -81,13 +87,19 @@ def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, cell: float, max_pairs: int
         members = owner[groups[:, None] + np.arange(size)[None, :]]
         a, b = members[:, iu].ravel(), members[:, ju].ravel()
         here = np.repeat(key[groups], len(iu))
-        overlap = np.all((lo[a] <= hi[b]) & (lo[b] <= hi[a]), axis=1)
-        corner = np.floor((np.maximum(lo[a], lo[b]) - origin) / cell).astype(np.int64)
-        keep = overlap & (cell_key(corner) == here)
-        total += int(keep.sum())
+        corner = np.maximum(c_int[a], c_int[b]).astype(np.int64)
+        keep = ((corner[:, 0] * dims[1] + corner[:, 1]) * dims[2] + corner[:, 2]) == here
+        a, b = a[keep], b[keep]
+        fa, fb = f_int[a], f_int[b]
+        shares = ((fa[:, 0:1] == fb) | (fa[:, 1:2] == fb) | (fa[:, 2:3] == fb)).any(axis=1)
+        a, b = a[~shares], b[~shares]
+        ba, bb = box[a], box[b]
+        overlap = np.all((ba[:, :3] <= bb[:, 3:]) & (bb[:, :3] <= ba[:, 3:]), axis=1)
+        a, b = a[overlap], b[overlap]
+        total += len(a)
         if total > max_pairs:
             raise MemoryError("too many candidate pairs")
-        pairs.append(np.stack([np.minimum(a, b)[keep], np.maximum(a, b)[keep]], axis=1))
+        pairs.append(np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1))
     if not pairs:
         return np.empty((0, 2), dtype=np.int64)
     return np.concatenate(pairs)
@@ -106,15 +118,12 @@ def self_intersections(vertices: np.ndarray, faces: np.ndarray, *, max_pairs: in
     tri = v[f]
     lo, hi = tri.min(axis=1), tri.max(axis=1)
     ext = hi - lo
-    cell = float(np.median(ext.max(axis=1))) * 1.5
+    cell = float(np.median(ext.max(axis=1)))  # measured best of 0.75-3x on 82k and 291k faces
     if not cell > 0:
         cell = float(np.ptp(v, axis=0).max()) / 100.0 or 1.0
-    pairs = _candidate_pairs(lo, hi, cell, max_pairs)
+    pairs = _candidate_pairs(lo, hi, f, cell, max_pairs)
     if len(pairs) == 0:
         return pairs
-    fa, fb = f[pairs[:, 0]], f[pairs[:, 1]]
-    shares = (fa[:, :, None] == fb[:, None, :]).any(axis=(1, 2))
-    pairs = pairs[~shares]
     out = []
     for start in range(0, len(pairs), 200_000):
         chunk = pairs[start:start + 200_000]

@@ -67,6 +67,16 @@ def _signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
     return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
 
 
+def _has_duplicate_faces(faces: np.ndarray, n_vertices: int) -> bool:
+    """Whether two faces use the same three vertices (in any order)."""
+    key = np.sort(faces, axis=1)
+    if n_vertices < 2**21:  # three indices packed into one int64: a 1-D sort instead of rows
+        key = (key[:, 0] << 42) | (key[:, 1] << 21) | key[:, 2]
+        key.sort()
+        return bool((key[1:] == key[:-1]).any())
+    return len(np.unique(key, axis=0)) < len(key)
+
+
 def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool = True) -> SolidCheck:
     """Check a mesh: manifold3d status, signed volumes (whole and per body), and crossing
     triangle pairs (skipped with ``intersections=False``).
@@ -85,7 +95,7 @@ def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool 
     collapsed = (wf[:, 0] == wf[:, 1]) | (wf[:, 1] == wf[:, 2]) | (wf[:, 0] == wf[:, 2])
     if status == "NoError" and collapsed.any():
         status = "CollapsedFaces"
-    elif status == "NoError" and len(np.unique(np.sort(wf, axis=1), axis=0)) < len(wf):
+    elif status == "NoError" and _has_duplicate_faces(wf, len(wv)):
         status = "DuplicateFaces"
     ok = status == "NoError" and not m.is_empty()
     volume = _signed_volume(vertices, faces)
