@@ -95,6 +95,12 @@ def blend(
     neighbourhood_weight: float = typer.Option(
         FitConfig.neighbourhood_weight, "--neighbourhood-weight",
         help="Weight of the term keeping source neighbours at their distances: higher = fewer folds, looser fit."),
+    fold_weight: float = typer.Option(
+        FitConfig.fold_weight, "--fold-weight",
+        help="Weight of the term against faces turning over between steps (0 = the paper's loss only)."),
+    area_weight: float = typer.Option(
+        FitConfig.area_weight, "--area-weight",
+        help="Weight of the term against faces growing or shrinking over 4x (0 = off)."),
     seed: int = typer.Option(0, help="Random seed; the same seed gives the same files."),
     device: str = typer.Option("cpu", help="Torch device: cpu, cuda, cuda:N or auto."),
     size: float = typer.Option(ExportConfig.size_mm, "--size", help="Longest extent of each part in mm."),
@@ -122,7 +128,8 @@ def blend(
                 steps = _model_steps(model)
         config = BlendConfig(
             fit=FitConfig(steps=steps, iterations=iterations, seed=seed, device=device,
-                          neighbourhood_weight=neighbourhood_weight),
+                          neighbourhood_weight=neighbourhood_weight, fold_weight=fold_weight,
+                          area_weight=area_weight),
             export=ExportConfig(size_mm=size, faces=faces, format=fmt, force=force, min_wall_mm=min_wall),
             max_faces=max_faces, model=str(model) if model else None, refine=refine, baseline=baseline,
         )

@@ -39,6 +39,8 @@ def test_bad_option_is_exit_2(tmp_path, sphere_obj):
     assert r.exit_code == 2 and "--size" in r.output
     r = runner.invoke(app, ["blend", str(sphere_obj), str(sphere_obj), "--format", "dwg", "--out", str(tmp_path)])
     assert r.exit_code == 2 and "--format" in r.output
+    r = runner.invoke(app, ["blend", str(sphere_obj), str(sphere_obj), "--fold-weight", "-1", "--out", str(tmp_path)])
+    assert r.exit_code == 2 and "weights" in r.output
 
 
 def test_blend_cli_writes_frames_and_json(tmp_path, sphere_obj, box_obj):
@@ -54,8 +56,11 @@ def test_blend_cli_writes_frames_and_json(tmp_path, sphere_obj, box_obj):
                              "--out", str(out)])
     assert r2.exit_code == 3 and "--force" in r2.output
     r3 = runner.invoke(app, ["blend", str(sphere_obj), str(box_obj), "--steps", "3", "--iterations", "5",
-                             "--out", str(out), "--force", "--format", "obj"])
+                             "--out", str(out), "--force", "--format", "obj", "--fold-weight", "0",
+                             "--area-weight", "0"])
     assert r3.exit_code == 0
+    fit = json.loads((out / "blend.json").read_text())["config"]["fit"]
+    assert fit["fold_weight"] == 0 and fit["area_weight"] == 0  # the paper's loss, recorded
     assert r3.stdout.split() == [str(out / f"frame_0{i}.obj") for i in (1, 2, 3)]
 
 

@@ -296,8 +296,10 @@ def make_printable(
         after = check_solid(v1, f0) if left == 0 else None
         if after is not None and after.printable:
             v, f, rec.simplify, checked = simplify_checked(v1, f0, target_faces)
+            moved = np.linalg.norm(v1 - v0, axis=1)
             rec.actions.append(f"smoothed {rec.before.self_intersections} crossing triangle pair(s) "
-                               "locally (the mesh's own triangles kept)")
+                               f"locally: {int((moved > 0).sum())} vertices moved, at most {moved.max():.3g} "
+                               "(the mesh's own triangles kept)")
             if rec.simplify.get("simplified"):
                 rec.actions.append(f"simplified to {len(f)} faces")
             rec.after = checked or after
