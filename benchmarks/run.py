@@ -2,6 +2,7 @@
 
     python benchmarks/run.py --quick          # CI-sized: 2 pairs, 3 methods, 2 scales
     python benchmarks/run.py                  # everything; writes benchmarks/RESULTS.md
+    python benchmarks/run.py --scale-only     # or --printable-only: one table, printed
 
 Every method runs on the same pairs in the same process. See RESULTS.md for the tables.
 """
@@ -152,15 +153,15 @@ def printable_bench() -> list[dict]:
         c = check_solid(v, m.faces)
         rows.append({"case": f"validate {name}", "faces": len(m.faces), "seconds": round(time.perf_counter() - t, 3),
                      "printable": c.printable})
-    # a clean 100k-face frame: the sphere refined to ~100k faces
+    # clean frames of about 25k and 100k faces (manifold3d spheres)
     import manifold3d
-    mm = manifold3d.Manifold.sphere(50.0, 224)
-    mesh = mm.to_mesh()
-    v, f = np.asarray(mesh.vert_properties[:, :3], float), np.asarray(mesh.tri_verts, int)
-    t = time.perf_counter()
-    c = check_solid(v, f)
-    rows.append({"case": "validate clean frame", "faces": len(f), "seconds": round(time.perf_counter() - t, 3),
-                 "printable": c.printable})
+    for segments in (224, 448):
+        mesh = manifold3d.Manifold.sphere(50.0, segments).to_mesh()
+        v, f = np.asarray(mesh.vert_properties[:, :3], float), np.asarray(mesh.tri_verts, int)
+        t = time.perf_counter()
+        c = check_solid(v, f)
+        rows.append({"case": f"validate clean sphere {len(f) // 1000}k faces", "faces": len(f),
+                     "seconds": round(time.perf_counter() - t, 3), "printable": c.printable})
     a = trimesh.creation.icosphere(subdivisions=6, radius=30)
     b = a.copy()
     b.apply_translation([25, 5, 3])
@@ -207,9 +208,14 @@ def main() -> int:
     ap.add_argument("--json", default=None, help="also write the raw rows here")
     ap.add_argument("--scale-child", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--scale-only", action="store_true", help="only the scale table (printed)")
+    ap.add_argument("--printable-only", action="store_true", help="only the printable-stage table (printed)")
     args = ap.parse_args()
     if args.scale_child:
         print(json.dumps(scale_child(args.scale_child)))
+        return 0
+    if args.printable_only:
+        rows = printable_bench()
+        print(_table(rows, list(rows[0])))
         return 0
     if args.scale_only:
         rows = [scale_row(n) for n in ([1_000, 10_000] if args.quick else [1_000, 10_000, 50_000, 160_000])]

@@ -162,9 +162,9 @@ def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarra
     tree = cKDTree(centre)
     reach = radius[hot] + radius.max()
     lists = tree.query_ball_point(centre[hot], reach, workers=1)
-    counts = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
+    counts = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
     a = np.repeat(hot, counts)
-    b = np.fromiter((j for x in lists for j in x), dtype=np.int64, count=int(counts.sum()))
+    b = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists]) if len(lists) else np.empty(0, np.int64)
     keep = a != b
     a, b = a[keep], b[keep]
     lo, hi = tri.min(axis=1), tri.max(axis=1)

@@ -186,14 +186,17 @@ def _tidy(v: np.ndarray, f: np.ndarray, passes: int = 3) -> tuple[np.ndarray, np
     return v, f
 
 
-def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40) -> tuple[np.ndarray, int]:
+def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
+             patience: int = 8) -> tuple[np.ndarray, int]:
     """Smooth away small local folds: while triangles cross, move the vertices around each
     crossing pair (and a ring of neighbours that widens every few rounds) halfway to their
     neighbours' mean.
 
     Level sets leave such folds where two surfaces pass within a grid cell. Only the few
     vertices involved move, and after the first full search only faces next to moved
-    vertices are re-tested. Returns ``(vertices, crossing pairs left)``.
+    vertices are re-tested. Smoothing can also make a fold worse: the state with the fewest
+    crossings is kept, and the search stops after ``patience`` rounds without a new best.
+    Returns ``(vertices, crossing pairs left)``.
     """
     from ..geometry.metrics import unique_edges
     from .intersect import crossings_near, self_intersections
@@ -205,8 +208,9 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40) -> tuple
     dst = np.concatenate([edges[:, 1], edges[:, 0]])
     deg = np.bincount(src, minlength=len(v)).astype(np.float64)
     pairs = self_intersections(v, f)
+    best_v, best_n, since = v.copy(), len(pairs), 0
     for r in range(rounds):
-        if len(pairs) == 0:
+        if len(pairs) == 0 or since >= patience:
             break
         hot = np.zeros(len(v), dtype=bool)
         hot[f[pairs].ravel()] = True
@@ -219,10 +223,14 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40) -> tuple
         mean /= np.maximum(deg, 1)[:, None]
         v[hot] = 0.5 * v[hot] + 0.5 * mean[hot]
         moved_faces = np.flatnonzero(hot[f].any(axis=1))
-        pairs = crossings_near(v, f, moved_faces)
-    if len(pairs) == 0:
-        pairs = self_intersections(v, f)  # a final full check
-    return v, int(len(pairs))
+        pairs = crossings_near(v, f, moved_faces)  # every crossing left involves a moved face
+        if len(pairs) < best_n:
+            best_v, best_n, since = v.copy(), len(pairs), 0
+        else:
+            since += 1
+    if best_n == 0:
+        best_n = len(self_intersections(best_v, f))  # a final full check
+    return best_v, int(best_n)
 
 
 #: A mesh whose only fault is at most this fraction of its faces crossing others is first
@@ -230,7 +238,12 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40) -> tuple
 LOCAL_FRACTION = 0.002
 
 #: Rounds of local smoothing tried before giving up and rebuilding.
-LOCAL_ROUNDS = 24
+LOCAL_ROUNDS = 40
+
+#: In-place smoothing is kept only if no vertex moved further than this fraction of the
+#: bounding-box diagonal (about 10 mm on a 100 mm part; the largest seen on the example
+#: blends was 8.6 %, where thin wing edges were pulled in); larger folds are rebuilt instead.
+LOCAL_MAX_MOVE = 0.10
 
 
 def _only_crossings(check: SolidCheck, faces: int) -> bool:
@@ -293,7 +306,9 @@ def make_printable(
         return v, f, rec
     if keep_if_valid and _only_crossings(rec.before, len(f0)):
         v1, left = untangle(v0, f0, rounds=LOCAL_ROUNDS)
-        after = check_solid(v1, f0) if left == 0 else None
+        diag = float(np.linalg.norm(np.ptp(v0, axis=0)))
+        small = float(np.linalg.norm(v1 - v0, axis=1).max()) <= LOCAL_MAX_MOVE * diag
+        after = check_solid(v1, f0) if left == 0 and small else None
         if after is not None and after.printable:
             v, f, rec.simplify, checked = simplify_checked(v1, f0, target_faces)
             moved = np.linalg.norm(v1 - v0, axis=1)
