@@ -170,10 +170,12 @@ def printable_bench() -> list[dict]:
     top = folded[:, 2] > 15
     folded[top, 2] -= 80
     folded[top, 0] += 1.5
-    for name, (v, f) in (("overlapping bodies 164k faces", (soup.vertices, soup.faces)),
-                         ("folded frame 82k faces", (folded, s.faces))):
+    for name, (v, f), kw in (("overlapping bodies 164k faces", (soup.vertices, soup.faces), {}),
+                             ("folded frame 82k faces", (folded, s.faces), {}),
+                             ("folded frame 82k faces, as blend repairs frames", (folded, s.faces),
+                              {"thicken": 0.5, "thicken_cells": 0.5})):
         t = time.perf_counter()
-        v2, f2, rec = make_printable(v, f, 50_000)
+        v2, f2, rec = make_printable(v, f, 50_000, **kw)
         rows.append({"case": f"repair + simplify {name}", "faces": len(f2),
                      "seconds": round(time.perf_counter() - t, 3), "printable": rec.after.printable})
     return rows
