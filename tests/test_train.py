@@ -112,3 +112,16 @@ def test_train_cli_refuses_to_overwrite(trained, collection):
     out, _ = trained
     r = runner.invoke(app, ["train", str(collection), "--out", str(out), "--iterations", "2"])
     assert r.exit_code == 3 and "--resume" in r.output
+
+
+def test_configs_written_before_the_activation_field_load_as_silu():
+    from dataclasses import asdict
+
+    from sculpt_cli.pipeline.fit import build_model
+
+    old = asdict(TrainConfig())
+    del old["fit"]["activation"]  # as in checkpoints from the first release
+    cfg = TrainConfig.from_dict(old).fit
+    assert cfg.activation == "silu"
+    assert isinstance(build_model(cfg).step_nets[0].act, torch.nn.SiLU)
+    assert TrainConfig.from_dict(asdict(TrainConfig())).fit.activation == TrainConfig().fit.activation
