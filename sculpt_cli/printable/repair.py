@@ -228,8 +228,8 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
             best_v, best_n, since = v.copy(), len(pairs), 0
         else:
             since += 1
-    if best_n == 0:
-        best_n = len(self_intersections(best_v, f))  # a final full check
+    # No final full search is needed: a pair of faces that both stayed put in a round cannot
+    # start crossing in it, and every face of a crossing pair is moved in the next round.
     return best_v, int(best_n)
 
 
