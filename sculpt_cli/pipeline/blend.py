@@ -35,7 +35,7 @@ from ..geometry.io import check_writable_dir, write_atomic
 from ..geometry.metrics import unique_edges
 from ..printable import check_solid, make_printable, place_on_bed, write_mesh
 from .device import resolve_device
-from .fit import FitResult, fit_flow
+from .fit import FitResult, empty_history, fit_flow
 from .naive import naive_frames, naive_pairing
 
 #: ``progress(stage, done, total, info)``: stage is ``load``, ``fit``, ``frames``, ``export``.
@@ -147,7 +147,7 @@ def learned_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_fac
                                                align_boxes=config.align_boxes, device=config.fit.device,
                                                seed=config.fit.seed)
             fit = FitResult(flow, torch.zeros(0), resolve_device(config.fit.device), 0, 0.0,
-                            {"loss": [], "chamfer": [], "neighbourhood": [], "fold": []})
+                            empty_history())
             fit.apply_seconds = time.perf_counter() - t
             return frames, fit, stretch
     else:

@@ -200,6 +200,11 @@ def pair_loss(model: InterpolationFlow, data: PairData, config: FitConfig, rng: 
     return loss, cd, nb, fa
 
 
+def empty_history() -> dict[str, list[float]]:
+    """The per-iteration loss record of a fit, before its first iteration."""
+    return {"loss": [], "chamfer": [], "neighbourhood": [], "fold": []}
+
+
 def cosine_lr(config: FitConfig, it: int, total: int) -> float:
     """The learning rate of iteration ``it`` (1-based) of ``total`` under ``config``."""
     frac = (it - 1) / max(total - 1, 1)
@@ -217,7 +222,7 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None) -> FitR
     data = PairData.from_meshes(sv, sf, tv, tf, config, rng, device)
     model = (init if init is not None else build_model(config)).to(device)
     opt = Adam(model.parameters(), lr=config.lr)
-    history: dict[str, list[float]] = {"loss": [], "chamfer": [], "neighbourhood": [], "fold": []}
+    history = empty_history()
     smoothed, best, since_best, plateaus = None, float("inf"), 0, 0
 
     start = time.perf_counter()
