@@ -30,11 +30,16 @@ def test_clean_solids_have_none(sphere):
     assert len(self_intersections(torus.vertices, torus.faces)) == 0
 
 
-def test_two_overlapping_spheres_match_bruteforce():
+def _overlapping_spheres() -> trimesh.Trimesh:
+    """Two unit icospheres, the second shifted so their surfaces cross along a circle."""
     a = trimesh.creation.icosphere(subdivisions=2)
     b = a.copy()
     b.apply_translation([0.9, 0.1, 0.05])
-    m = trimesh.util.concatenate([a, b])
+    return trimesh.util.concatenate([a, b])
+
+
+def test_two_overlapping_spheres_match_bruteforce():
+    m = _overlapping_spheres()
     fast = self_intersections(m.vertices, m.faces)
     ref = self_intersections_bruteforce(m.vertices, m.faces)
     assert len(ref) > 0
@@ -68,10 +73,7 @@ def test_random_triangle_soup_matches_bruteforce():
 def test_crossings_near_finds_the_pairs_of_the_hot_faces():
     from sculpt_cli.printable.intersect import crossings_near
 
-    a = trimesh.creation.icosphere(subdivisions=2)
-    b = a.copy()
-    b.apply_translation([0.9, 0.1, 0.05])
-    m = trimesh.util.concatenate([a, b])
+    m = _overlapping_spheres()
     ref = self_intersections_bruteforce(m.vertices, m.faces)
     hot = np.unique(ref[:, 0])[:10]
     near = crossings_near(m.vertices, m.faces, hot)
