@@ -48,7 +48,13 @@ class FitConfig:
     of one iteration depends on this, not on the source's vertex count."""
 
     batch_edges: int = 256
-    """Source mesh edges (one-ring pairs) drawn per iteration for the neighbourhood term."""
+    """Source mesh edges (one-ring pairs) drawn per iteration for the neighbourhood term;
+    used only when ``edges_from_faces`` is off or the face terms are off."""
+
+    edges_from_faces: bool = True
+    """Take the neighbourhood term's edges from the ``batch_faces`` faces the folding and
+    area terms already follow (3 edges a face) instead of drawing ``batch_edges`` more edges,
+    so no extra points go through the network: 896 instead of 1,408 points an iteration."""
 
     target_points: int = 1024
     """Target surface points per iteration: the Chamfer target, and the set ``E`` encodes."""

@@ -148,3 +148,28 @@ def test_fold_area_loss_is_zero_for_small_rigid_motion_and_uniform_scale_and_see
     shrunk[0] = shrunk[0].mean(0) + 0.01 * (shrunk[0] - shrunk[0].mean(0))  # one face 10^4x smaller
     _, area = fold_area_loss(torch.stack([base, shrunk]))
     assert float(area) > 0.0
+
+
+@pytest.mark.parametrize("edges_from_faces", [True, False])
+@pytest.mark.parametrize("where", ["every_step", "final"])
+def test_pair_loss_neighbourhood_term_sees_the_mesh_edges(edges_from_faces, where):
+    """A flow that doubles every point each step quadruples every squared edge length. On an
+    icosahedron (all edges equal) the term is then exactly (1 - 4)^2 = 9 per step, or
+    (1 - 4^T)^2 source-to-final, whichever edges the fit draws: a wrong edge wiring (a
+    vertex paired with itself, a diagonal) would change it."""
+    import numpy as np
+    import trimesh
+
+    from sculpt_cli.config import FitConfig
+    from sculpt_cli.pipeline.fit import PairData, build_model, pair_loss
+
+    ico = trimesh.creation.icosahedron()
+    cfg = FitConfig(steps=3, edges_from_faces=edges_from_faces, neighbourhood_on=where, batch_points=16,
+                    target_points=32, target_pool=64, batch_edges=40, batch_faces=20)
+    rng = np.random.default_rng(0)
+    data = PairData.from_meshes(ico.vertices, ico.faces, ico.vertices, ico.faces, cfg, rng, torch.device("cpu"))
+    model = build_model(cfg)
+    model.trajectory = lambda p, code: [p * 2.0 ** (t + 1) for t in range(cfg.steps)]
+    _, _, nb, _ = pair_loss(model, data, cfg, rng)
+    expected = 9.0 if where == "every_step" else (1 - 4.0 ** cfg.steps) ** 2
+    assert float(nb) == pytest.approx(expected, rel=1e-5)

@@ -1,5 +1,6 @@
 """The network: Deep Sets invariance, identity start, chunked application, our Adam."""
 
+import pytest
 import torch
 
 from sculpt_cli.model import DeepSetsEncoder, InterpolationFlow
@@ -50,11 +51,12 @@ def test_step_mlp_split_layer_equals_mlp_on_concatenation():
     assert torch.allclose(step(x, z), step.body(h), atol=1e-6)
 
 
-def test_adam_matches_torch_optim_adam():
+@pytest.mark.parametrize("flat", [False, True])
+def test_adam_matches_torch_optim_adam(flat):
     torch.manual_seed(3)
     a, b = torch.nn.Linear(5, 4), torch.nn.Linear(5, 4)
     b.load_state_dict(a.state_dict())
-    ours, ref = Adam(a.parameters(), lr=1e-2), torch.optim.Adam(b.parameters(), lr=1e-2)
+    ours, ref = Adam(a.parameters(), lr=1e-2, flat=flat), torch.optim.Adam(b.parameters(), lr=1e-2)
     x = torch.randn(16, 5)
     for i in range(30):
         for net, opt in ((a, ours), (b, ref)):

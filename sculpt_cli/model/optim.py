@@ -23,26 +23,45 @@ class Adam:
         lr: step size; may be changed between steps through :attr:`lr`.
         betas: decay rates of the first and second moment estimates.
         eps: added to the denominator for stability.
+        flat: move every parameter (and its gradient) into one contiguous buffer, so that a
+            step is 7 kernel launches instead of 7 per parameter tensor: about 0.1 ms instead
+            of 1 ms for the 64 tensors of the default flow on 2 CPU cores. The parameters
+            become views of that buffer, and every parameter is updated every step (a
+            parameter that got no gradient is updated with a zero gradient, as
+            ``torch.optim.Adam`` does with ``zero_grad(set_to_none=False)``). Leave it off
+            where something else manages the gradients (``DistributedDataParallel``).
     """
 
     def __init__(self, params: Iterable[torch.Tensor], lr: float = 1e-3,
-                 betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8):
+                 betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8, flat: bool = False):
         self.params = [p for p in params if p.requires_grad]
         self.lr = lr
         self.beta1, self.beta2 = betas
         self.eps = eps
         self.step_count = 0
-        self.exp_avg = [torch.zeros_like(p) for p in self.params]
-        self.exp_avg_sq = [torch.zeros_like(p) for p in self.params]
+        self._flat = _flatten(self.params) if flat and self.params else None
+        if self._flat is not None:
+            values = self._flat[0]
+            self.exp_avg, self.exp_avg_sq = [torch.zeros_like(values)], [torch.zeros_like(values)]
+        else:
+            self.exp_avg = [torch.zeros_like(p) for p in self.params]
+            self.exp_avg_sq = [torch.zeros_like(p) for p in self.params]
 
     def zero_grad(self) -> None:
-        """Drop the gradients of every parameter."""
+        """Drop (or, with ``flat``, zero) the gradients of every parameter."""
+        if self._flat is not None:
+            self._flat[1].zero_()
+            return
         for p in self.params:
             p.grad = None
 
     @torch.no_grad()
     def step(self) -> None:
         """Apply one update from the current ``.grad`` of each parameter."""
+        if self._flat is not None:
+            self.step_count += 1
+            self._update([self._flat[0]], [self._flat[1]], self.exp_avg, self.exp_avg_sq)
+            return
         pairs = [(i, p) for i, p in enumerate(self.params) if p.grad is not None]
         if not pairs:
             return
@@ -50,8 +69,9 @@ class Adam:
         idx = [i for i, _ in pairs]
         params = [p for _, p in pairs]
         grads = [p.grad for p in params]
-        m = [self.exp_avg[i] for i in idx]
-        v = [self.exp_avg_sq[i] for i in idx]
+        self._update(params, grads, [self.exp_avg[i] for i in idx], [self.exp_avg_sq[i] for i in idx])
+
+    def _update(self, params, grads, m, v) -> None:
         torch._foreach_lerp_(m, grads, 1.0 - self.beta1)
         torch._foreach_mul_(v, self.beta2)
         torch._foreach_addcmul_(v, grads, grads, value=1.0 - self.beta2)
@@ -61,3 +81,24 @@ class Adam:
         torch._foreach_div_(denom, math.sqrt(bias2))
         torch._foreach_add_(denom, self.eps)
         torch._foreach_addcdiv_(params, m, denom, value=-self.lr / bias1)
+
+
+def _flatten(params: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """Re-seat ``params`` and their gradients as views of two flat buffers; ``None`` (and
+    nothing changed) when they do not share one dtype and device."""
+    if len({(p.dtype, p.device) for p in params}) != 1:
+        return None
+    n = sum(p.numel() for p in params)
+    values = torch.empty(n, dtype=params[0].dtype, device=params[0].device)
+    grads = torch.zeros_like(values)
+    offset = 0
+    with torch.no_grad():
+        for p in params:
+            k = p.numel()
+            values[offset:offset + k].copy_(p.reshape(-1))
+            if p.grad is not None:
+                grads[offset:offset + k].copy_(p.grad.reshape(-1))
+            p.data = values[offset:offset + k].view_as(p)
+            p.grad = grads[offset:offset + k].view_as(p)
+            offset += k
+    return values, grads

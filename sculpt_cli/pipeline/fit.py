@@ -157,9 +157,11 @@ def pair_loss(model: InterpolationFlow, data: PairData, config: FitConfig, rng: 
     ``fold`` is the weighted sum of the folding and area terms (0 when both are off).
     """
     device = data.device
-    k, ne = config.batch_points, min(config.batch_edges, len(data.edges))
     use_faces = (config.fold_weight > 0 or config.area_weight > 0) and len(data.faces) > 0
     nf = config.batch_faces if use_faces else 0
+    face_edges = bool(nf) and config.edges_from_faces and config.neighbourhood_weight > 0
+    k = config.batch_points
+    ne = 0 if face_edges or config.neighbourhood_weight == 0 else min(config.batch_edges, len(data.edges))
     pts = data.sample_source(k, rng)
     sel = torch.as_tensor(rng.choice(config.target_pool, config.target_points, replace=False), device=device)
     code = model.encode(data.encode_points())
@@ -180,24 +182,35 @@ def pair_loss(model: InterpolationFlow, data: PairData, config: FitConfig, rng: 
         target = data.pool[sel]
         cd = chamfer_distance(out[:k], target, target_tree=cKDTree(target.detach().cpu().numpy()),
                               form=config.chamfer_form, coverage_weight=config.coverage_weight)
-    e0, e1 = k, k + 2 * ne
-    if ne and config.neighbourhood_on == "every_step":
-        ends = torch.stack([batch[e0:e1]] + [p[e0:e1] for p in traj])  # (T + 1, 2 ne, 3)
-        a, b = ends[:-1], ends[1:]
-        nb = neighbourhood_loss(a[:, :ne], a[:, ne:], b[:, :ne], b[:, ne:])
+    e1 = k + 2 * ne
+    corners = None
+    if nf:
+        corners = torch.stack([batch[e1:]] + [p[e1:] for p in traj]).reshape(len(traj) + 1, nf, 3, 3)
+    if face_edges:
+        # edges (0,1), (1,2), (2,0) of every followed face: (T + 1, 3 nf, 3) per end
+        ends_i = corners.reshape(len(traj) + 1, 3 * nf, 3)
+        ends_j = corners[:, :, [1, 2, 0]].reshape(len(traj) + 1, 3 * nf, 3)
+        nb = _edge_term(config, ends_i, ends_j)
     elif ne:
-        nb = neighbourhood_loss(batch[k:k + ne], batch[k + ne:e1], out[k:k + ne], out[k + ne:e1])
+        ends = torch.stack([batch[k:e1]] + [p[k:e1] for p in traj])  # (T + 1, 2 ne, 3)
+        nb = _edge_term(config, ends[:, :ne], ends[:, ne:])
     else:
         nb = torch.zeros((), device=device)
     loss = config.chamfer_weight * cd + config.neighbourhood_weight * nb
     if nf:
-        corners = torch.stack([batch[e1:]] + [p[e1:] for p in traj]).reshape(len(traj) + 1, nf, 3, 3)
         fold, area = fold_area_loss(corners, margin=config.fold_margin, area_factor=config.area_factor)
         fa = config.fold_weight * fold + config.area_weight * area
         loss = loss + fa
     else:
         fa = torch.zeros((), device=device)
     return loss, cd, nb, fa
+
+
+def _edge_term(config: FitConfig, ends_i: torch.Tensor, ends_j: torch.Tensor) -> torch.Tensor:
+    """The neighbourhood term on edges whose ends are ``(T + 1, E, 3)`` (source, then each step)."""
+    if config.neighbourhood_on == "every_step":
+        return neighbourhood_loss(ends_i[:-1], ends_j[:-1], ends_i[1:], ends_j[1:])
+    return neighbourhood_loss(ends_i[0], ends_j[0], ends_i[-1], ends_j[-1])
 
 
 def empty_history() -> dict[str, list[float]]:
@@ -221,7 +234,7 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None) -> FitR
     rng = seed_everything(config.seed)
     data = PairData.from_meshes(sv, sf, tv, tf, config, rng, device)
     model = (init if init is not None else build_model(config)).to(device)
-    opt = Adam(model.parameters(), lr=config.lr)
+    opt = Adam(model.parameters(), lr=config.lr, flat=True)
     history = empty_history()
     smoothed, best, since_best, plateaus = None, float("inf"), 0, 0
 
