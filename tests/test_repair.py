@@ -134,3 +134,49 @@ def test_repair_cli_refuses_overwrite_and_reports_bad_input(tmp_path, sphere_obj
     r = runner.invoke(app, ["repair", str(bad), "--out", str(tmp_path / "x.stl")])
     assert r.exit_code == 3 and "bad.stl" in r.output
     assert not (tmp_path / "x.stl").exists()
+
+
+def test_closed_oriented_test_sees_holes_and_flipped_faces():
+    from sculpt_cli.printable.repair import _closed_oriented
+
+    s = trimesh.creation.icosphere(subdivisions=2)
+    assert _closed_oriented(s.faces)
+    assert not _closed_oriented(s.faces[1:])  # a hole
+    flipped = s.faces.copy()
+    flipped[0] = flipped[0, ::-1]
+    assert not _closed_oriented(flipped)
+
+
+def test_far_signs_match_exact_winding_numbers_on_a_hollow_shell():
+    """Far from a closed surface one winding-number query per connected region must give
+    the same inside/outside answer as querying every point: a hollow ball (inner wall
+    inverted) has three far regions, outside, the wall and the cavity."""
+    from sculpt_cli.printable.repair import _far_signs, winding_number
+
+    outer = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    inner = trimesh.creation.icosphere(subdivisions=3, radius=0.45)
+    inner.invert()
+    shell = trimesh.util.concatenate([outer, inner])
+    h = 0.05
+    axis = np.arange(-1.3, 1.3 + h / 2, h)
+    grid = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+    r = np.linalg.norm(grid, axis=1)
+    far = grid[(np.abs(r - 1.0) > 3 * h) & (np.abs(r - 0.45) > 3 * h)]
+    got = _far_signs(shell.vertices, shell.faces, far, h)
+    want = winding_number(shell.vertices, shell.faces, far) > 0.5
+    assert got.any() and (~got).any()
+    np.testing.assert_array_equal(got, want)
+
+
+def test_folded_frame_is_rebuilt_within_the_face_budget():
+    """A sphere with its top pushed down through its bottom (a blend frame folded over
+    itself): the rebuild is printable and simplified to the budget, not left over it."""
+    s = trimesh.creation.icosphere(subdivisions=5)
+    v = s.vertices * 50
+    top = v[:, 2] > 15
+    v[top, 2] -= 80
+    v[top, 0] += 1.5
+    assert not check_solid(v, s.faces).printable
+    v2, f2, rec = make_printable(v, s.faces, 6000, thicken=0.5, thicken_cells=0.5)
+    assert rec.after.printable and check_solid(v2, f2).printable
+    assert len(f2) <= 6000 * 1.05, rec.actions

@@ -61,13 +61,54 @@ def winding_number(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) 
     )
 
 
-def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: float = np.inf) -> np.ndarray:
+def _closed_oriented(faces: np.ndarray) -> bool:
+    """Whether every directed edge appears once and its reverse too: a closed, consistently
+    wound surface (possibly self-intersecting), whose winding number is an integer off it."""
+    f = np.asarray(faces, dtype=np.int64)
+    if len(f) == 0:
+        return False
+    a = f.reshape(-1)
+    b = f[:, [1, 2, 0]].reshape(-1)
+    n = int(f.max()) + 1
+    fwd = np.sort(a * n + b)
+    if (fwd[1:] == fwd[:-1]).any():
+        return False
+    rev = np.sort(b * n + a)
+    return bool(np.array_equal(fwd, rev))
+
+
+def _far_signs(v: np.ndarray, f: np.ndarray, points: np.ndarray, spacing: float) -> np.ndarray:
+    """Inside test for grid points all far from a closed, oriented surface.
+
+    Grid neighbours (at most ``spacing`` apart) that are both farther than ``spacing`` from
+    the surface are joined by a segment the surface does not cross, so the (integer) winding
+    number is the same at both: it is constant on each connected group of such points, and
+    one exact query per group answers them all.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(points).query_pairs(1.01 * spacing, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])),
+                       shape=(len(points), len(points)))
+    count, label = connected_components(graph, directed=False)
+    first = np.full(count, len(points), dtype=np.int64)
+    np.minimum.at(first, label, np.arange(len(points)))
+    inside = winding_number(v, f, points[first]) > 0.5
+    return inside[label]
+
+
+def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: float = np.inf,
+                     spacing: float | None = None) -> np.ndarray:
     """Distance to the surface, positive inside (winding number > 1/2).
 
     Exact (point-cloud-utils) within ``band`` of the surface. Farther out, where only the
-    sign matters to the level set, the distance is estimated from dense surface samples and
-    the sign is taken from a decimated copy of the mesh, which is much cheaper for large
-    inputs and robust: winding numbers barely change under decimation away from the surface.
+    sign matters to the level set, the distance is estimated from dense surface samples.
+    The sign there comes, for a closed oriented surface sampled on a grid of ``spacing``,
+    from one exact query per connected far region (:func:`_far_signs`); otherwise from a
+    decimated copy of the mesh, which is much cheaper for large inputs and robust: winding
+    numbers barely change under decimation away from the surface.
     """
     import point_cloud_utils as pcu
     from scipy.spatial import cKDTree
@@ -94,7 +135,9 @@ def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: flo
         inside = winding_number(v, f, points[near]) > 0.5
         out[near] = np.where(inside, d, -d)
     far = ~near
-    if far.any():
+    if far.any() and spacing is not None and band > 2.0 * spacing and _closed_oriented(f):
+        out[far] = np.where(_far_signs(v, f, points[far], spacing), approx[far], -approx[far])
+    elif far.any():
         import fast_simplification
 
         cv, cf = fast_simplification.simplify(v.astype(np.float32), f.astype(np.int32),
@@ -155,7 +198,8 @@ def winding_remesh(
 
     manifold3d.Manifold.level_set(record, bounds, edge)
     pts = np.array(seen, dtype=np.float64).reshape(-1, 3)
-    values = _signed_distance(v, f, pts, band=3.0 * edge + thicken) if len(pts) else np.empty(0)
+    values = (_signed_distance(v, f, pts, band=3.0 * edge + thicken, spacing=edge) if len(pts)
+              else np.empty(0))
     table = dict(zip(seen, values.tolist()))
 
     def sdf(x: float, y: float, z: float) -> float:
@@ -335,10 +379,9 @@ def make_printable(
         if dropped:
             actions.append(f"dropped {dropped} speck bod{'y' if dropped == 1 else 'ies'} under "
                            f"{SPECK_FRACTION:.1%} of the volume")
-        v, f, rec.simplify, checked = simplify_checked(v, f, target_faces)
-        if rec.simplify.get("simplified"):
-            actions.append(f"simplified to {len(f)} faces")
-        after = checked or check_solid(v, f)
+        # Fix the rebuild before simplifying it: simplification of a broken mesh fails every
+        # attempt (and costs a check each), and the fixed mesh must still meet the budget.
+        after = check_solid(v, f)
         if not after.printable:
             v2, f2, fixed = weld_fins(v, f)
             if fixed:
@@ -347,6 +390,11 @@ def make_printable(
                 if after2.printable:
                     v, f, after = v2, f2, after2
                     actions.append(f"welded coincident vertices, removed {fixed} fin face(s)")
+        if after.printable:
+            v, f, rec.simplify, checked = simplify_checked(v, f, target_faces)
+            if rec.simplify.get("simplified"):
+                actions.append(f"simplified to {len(f)} faces")
+            after = checked or after
         rec.actions, rec.after = actions, after
         if after.printable:
             break
