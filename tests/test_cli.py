@@ -137,3 +137,12 @@ def test_too_large_and_unwritable_output(tmp_path, sphere_obj):
     blocker.write_text("x")
     r = runner.invoke(app, ["blend", str(sphere_obj), str(sphere_obj), "--out", str(blocker / "sub")])
     assert r.exit_code == 3 and "cannot write" in r.output
+
+
+def test_cli_and_check_do_not_import_torch(tmp_path, sphere_obj):
+    """Shell pipelines call ``sculpt check`` per file: it must not pay for importing torch."""
+    code = ("import sys; from typer.testing import CliRunner; from sculpt_cli.cli import app; "
+            f"r = CliRunner().invoke(app, ['check', {str(sphere_obj)!r}]); "
+            "assert r.exit_code == 0, r.output; assert 'torch' not in sys.modules, 'torch imported'")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
