@@ -180,3 +180,12 @@ def test_folded_frame_is_rebuilt_within_the_face_budget():
     v2, f2, rec = make_printable(v, s.faces, 6000, thicken=0.5, thicken_cells=0.5)
     assert rec.after.printable and check_solid(v2, f2).printable
     assert len(f2) <= 6000 * 1.05, rec.actions
+
+
+def test_winding_number_of_one_point_is_an_array():
+    from sculpt_cli.printable.repair import _far_signs, winding_number
+
+    s = trimesh.creation.icosphere(subdivisions=2)
+    assert winding_number(s.vertices, s.faces, np.array([[0.0, 0.0, 0.0]])).shape == (1,)
+    far = np.array([[3.0, 0.0, 0.0], [3.1, 0.0, 0.0]])  # one connected far region
+    assert _far_signs(s.vertices, s.faces, far, 0.2).tolist() == [False, False]

@@ -51,14 +51,12 @@ def winding_number(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) 
     """``(N,) float64`` generalised winding numbers of ``points (N, 3)`` w.r.t. the mesh."""
     import point_cloud_utils as pcu
 
-    return np.asarray(
-        pcu.triangle_soup_fast_winding_number(
-            np.ascontiguousarray(vertices, dtype=np.float64),
-            np.ascontiguousarray(faces, dtype=np.int64),
-            np.ascontiguousarray(points, dtype=np.float64),
-        ),
-        dtype=np.float64,
+    w = pcu.triangle_soup_fast_winding_number(
+        np.ascontiguousarray(vertices, dtype=np.float64),
+        np.ascontiguousarray(faces, dtype=np.int64),
+        np.ascontiguousarray(points, dtype=np.float64),
     )
+    return np.asarray(w, dtype=np.float64).reshape(-1)  # one query point gives a scalar
 
 
 def _closed_oriented(faces: np.ndarray) -> bool:
