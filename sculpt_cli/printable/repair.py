@@ -99,6 +99,13 @@ def _far_signs(v: np.ndarray, f: np.ndarray, points: np.ndarray, spacing: float)
 
 def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: float = np.inf,
                      spacing: float | None = None) -> np.ndarray:
+    """Distance to the surface, positive inside (winding number > 1/2); see
+    :func:`_signed_distance_reusing`."""
+    return _signed_distance_reusing(v, f, points, band, spacing)[0]
+
+
+def _signed_distance_reusing(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: float = np.inf,
+                             spacing: float | None = None, known: tuple | None = None):
     """Distance to the surface, positive inside (winding number > 1/2).
 
     Exact (point-cloud-utils) within ``band`` of the surface. Farther out, where only the
@@ -107,6 +114,10 @@ def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: flo
     from one exact query per connected far region (:func:`_far_signs`); otherwise from a
     decimated copy of the mesh, which is much cheaper for large inputs and robust: winding
     numbers barely change under decimation away from the surface.
+
+    ``known`` is ``(values, exact)`` from an earlier call on the same points with a band no
+    wider: its exact values and all its signs are reused, so widening the band only costs
+    the newly near points. Returns ``(values (N,), exact (N,) bool)``.
     """
     import point_cloud_utils as pcu
     from scipy.spatial import cKDTree
@@ -128,12 +139,19 @@ def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: flo
         approx = np.where(near, approx, band)
     else:
         approx, near = None, np.ones(len(points), dtype=bool)
-    if near.any():
-        d, _, _ = pcu.closest_points_on_mesh(points[near], v, f)
-        inside = winding_number(v, f, points[near]) > 0.5
-        out[near] = np.where(inside, d, -d)
+    todo = near if known is None else near & ~known[1]
+    if known is not None:
+        reuse = near & known[1]
+        out[reuse] = known[0][reuse]
+    if todo.any():
+        d, _, _ = pcu.closest_points_on_mesh(points[todo], v, f)
+        d = np.asarray(d, dtype=np.float64).reshape(-1)
+        inside = winding_number(v, f, points[todo]) > 0.5
+        out[todo] = np.where(inside, d, -d)
     far = ~near
-    if far.any() and spacing is not None and band > 2.0 * spacing and _closed_oriented(f):
+    if far.any() and known is not None:
+        out[far] = np.where(known[0][far] > 0, approx[far], -approx[far])
+    elif far.any() and spacing is not None and band > 2.0 * spacing and _closed_oriented(f):
         out[far] = np.where(_far_signs(v, f, points[far], spacing), approx[far], -approx[far])
     elif far.any():
         import fast_simplification
@@ -142,7 +160,7 @@ def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: flo
                                               target_reduction=max(0.0, 1.0 - 5000 / len(f)))
         inside = winding_number(np.asarray(cv, np.float64), np.asarray(cf, np.int64), points[far]) > 0.5
         out[far] = np.where(inside, approx[far], -approx[far])
-    return out
+    return out, near
 
 
 def grid_edge(vertices: np.ndarray, faces: np.ndarray, target_faces: int,
@@ -163,6 +181,8 @@ def winding_remesh(
     *,
     thicken: float = 0.0,
     max_grid_points: int = 3_000_000,
+    pad_for: float = 0.0,
+    cache: dict | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Rebuild a mesh as a closed surface around its winding-number interior.
 
@@ -176,6 +196,10 @@ def winding_remesh(
     The grid spacing is chosen so the result has about ``target_faces`` triangles, but
     never more than ``max_grid_points`` grid points.
 
+    Repeated rebuilds of one mesh at growing ``thicken`` (the repair ladder) pass the same
+    ``pad_for`` (the largest thickening to come), so they share one grid, and the same
+    ``cache`` dict, so each reuses the distances the last one computed.
+
     Returns:
         ``(vertices (V', 3) float64, faces (F', 3) int64, edge_length)``.
     """
@@ -184,20 +208,29 @@ def winding_remesh(
     lo, hi = v.min(axis=0), v.max(axis=0)
     ext = hi - lo
     edge = grid_edge(v, f, target_faces, max_grid_points)
-    pad = max(0.05 * float(ext.max()), 2.0 * edge) + thicken
+    pad = max(0.05 * float(ext.max()), 2.0 * edge) + max(thicken, pad_for)
     bounds = [*(lo - pad), *(hi + pad)]
+    band = 3.0 * edge + thicken
+    cache = {} if cache is None else cache
+    grid = (tuple(bounds), edge, v.shape, f.shape, float(v.sum()))  # the grid, for this mesh
+    if cache.get("grid") != grid:
+        # pass 1: learn which grid points manifold3d evaluates; pass 2: answer from a table
+        seen: list[tuple[float, float, float]] = []
 
-    # pass 1: learn which grid points manifold3d evaluates; pass 2: answer from a table
-    seen: list[tuple[float, float, float]] = []
+        def record(x: float, y: float, z: float) -> float:
+            seen.append((x, y, z))
+            return -1.0
 
-    def record(x: float, y: float, z: float) -> float:
-        seen.append((x, y, z))
-        return -1.0
-
-    manifold3d.Manifold.level_set(record, bounds, edge)
-    pts = np.array(seen, dtype=np.float64).reshape(-1, 3)
-    values = (_signed_distance(v, f, pts, band=3.0 * edge + thicken, spacing=edge) if len(pts)
-              else np.empty(0))
+        manifold3d.Manifold.level_set(record, bounds, edge)
+        cache.clear()
+        cache.update(grid=grid, seen=seen, pts=np.array(seen, dtype=np.float64).reshape(-1, 3))
+    seen, pts = cache["seen"], cache["pts"]
+    known = cache.get("known") if cache.get("band", np.inf) <= band else None
+    if len(pts):
+        values, exact = _signed_distance_reusing(v, f, pts, band=band, spacing=edge, known=known)
+        cache.update(known=(values, exact), band=band)
+    else:
+        values = np.empty(0)
     table = dict(zip(seen, values.tolist()))
 
     def sdf(x: float, y: float, z: float) -> float:
@@ -364,9 +397,11 @@ def make_printable(
     edge = grid_edge(v0, f0, target_faces)
     ladder = sorted({max(thicken, thicken_cells * edge), max(thicken, 0.5 * edge), max(thicken, 1.0 * edge)})
     attempt = 0
+    grid_cache: dict = {}  # the rungs share one grid and its distances
     while attempt < len(ladder):
         actions: list[str] = []
-        v, f, edge = winding_remesh(v0, f0, target_faces, thicken=ladder[attempt])
+        v, f, edge = winding_remesh(v0, f0, target_faces, thicken=ladder[attempt], pad_for=ladder[-1],
+                                    cache=grid_cache)
         actions.append(f"remeshed (winding-number level set, edge {edge:.4g}"
                        + (f", thickened {ladder[attempt]:.3g})" if ladder[attempt] else ")"))
         if len(f) == 0:  # nothing encloses any volume: a flat sheet, a line, ...
