@@ -194,13 +194,13 @@ def test_winding_number_of_one_point_is_an_array():
 def test_widening_the_band_reuses_distances_without_changing_them():
     """The repair ladder rebuilds at growing thickening on one grid; the second distance
     pass reuses the first's exact values and signs and must equal a fresh computation."""
-    from sculpt_cli.printable.repair import _signed_distance_reusing
+    from sculpt_cli.printable.repair import _signed_distance
 
     s = trimesh.creation.icosphere(subdivisions=5)  # > 5000 faces: the banded path
     pts = np.random.default_rng(0).uniform(-1.5, 1.5, (4000, 3))
-    first = _signed_distance_reusing(s.vertices, s.faces, pts, band=0.1, spacing=0.03)
-    wide, exact = _signed_distance_reusing(s.vertices, s.faces, pts, band=0.2, spacing=0.03, known=first)
-    fresh, fresh_exact = _signed_distance_reusing(s.vertices, s.faces, pts, band=0.2, spacing=0.03)
+    first = _signed_distance(s.vertices, s.faces, pts, band=0.1, spacing=0.03)
+    wide, exact = _signed_distance(s.vertices, s.faces, pts, band=0.2, spacing=0.03, known=first)
+    fresh, fresh_exact = _signed_distance(s.vertices, s.faces, pts, band=0.2, spacing=0.03)
     np.testing.assert_array_equal(exact, fresh_exact)
     np.testing.assert_allclose(wide[exact], fresh[exact], atol=1e-9)
     np.testing.assert_array_equal(np.sign(wide), np.sign(fresh))

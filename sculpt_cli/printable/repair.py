@@ -98,14 +98,7 @@ def _far_signs(v: np.ndarray, f: np.ndarray, points: np.ndarray, spacing: float)
 
 
 def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: float = np.inf,
-                     spacing: float | None = None) -> np.ndarray:
-    """Distance to the surface, positive inside (winding number > 1/2); see
-    :func:`_signed_distance_reusing`."""
-    return _signed_distance_reusing(v, f, points, band, spacing)[0]
-
-
-def _signed_distance_reusing(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: float = np.inf,
-                             spacing: float | None = None, known: tuple | None = None):
+                     spacing: float | None = None, known: tuple | None = None):
     """Distance to the surface, positive inside (winding number > 1/2).
 
     Exact (point-cloud-utils) within ``band`` of the surface. Farther out, where only the
@@ -227,7 +220,7 @@ def winding_remesh(
     seen, pts = cache["seen"], cache["pts"]
     known = cache.get("known") if cache.get("band", np.inf) <= band else None
     if len(pts):
-        values, exact = _signed_distance_reusing(v, f, pts, band=band, spacing=edge, known=known)
+        values, exact = _signed_distance(v, f, pts, band=band, spacing=edge, known=known)
         cache.update(known=(values, exact), band=band)
     else:
         values = np.empty(0)
@@ -236,7 +229,7 @@ def winding_remesh(
     def sdf(x: float, y: float, z: float) -> float:
         d = table.get((x, y, z))
         if d is None:
-            d = float(_signed_distance(v, f, np.array([[x, y, z]]))[0])
+            d = float(_signed_distance(v, f, np.array([[x, y, z]]))[0][0])
         return d
 
     solid = manifold3d.Manifold.level_set(sdf, bounds, edge, level=-thicken)
