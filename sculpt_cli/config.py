@@ -186,6 +186,10 @@ class ExportConfig:
     force: bool = False
     """Overwrite existing output files; without it sculpt refuses."""
 
+    workers: int = 0
+    """Frames repaired and written at once (threads); 0 = one per CPU core, at most 8.
+    The output does not depend on it: each frame's repair is deterministic on its own."""
+
     def validate(self) -> "ExportConfig":
         from .geometry.io import check_format
 
@@ -195,6 +199,8 @@ class ExportConfig:
             raise UsageError(f"--min-wall must be >= 0 mm, got {self.min_wall_mm}")
         if self.faces < 4:
             raise UsageError(f"--faces must be at least 4, got {self.faces}")
+        if self.workers < 0:
+            raise UsageError(f"workers must be >= 0 (0 = one per CPU core), got {self.workers}")
         self.format = check_format(self.format)
         return self
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from sculpt_cli import BlendConfig, FitConfig, blend
+from sculpt_cli import BlendConfig, ExportConfig, FitConfig, blend
 from sculpt_cli.errors import InputError, OutputError
 from sculpt_cli.printable import check_solid
 
@@ -63,7 +63,9 @@ def test_blend_json_records_config_inputs_and_frames(sphere_to_box):
 
 def test_same_seed_gives_identical_files(sphere_to_box, tmp_path):
     src, tgt, d, first = sphere_to_box
-    again = blend(src, tgt, tmp_path / "again", BlendConfig(fit=FitConfig(steps=6, seed=1)))
+    # and one frame at a time gives the same files as the default thread pool
+    again = blend(src, tgt, tmp_path / "again", BlendConfig(fit=FitConfig(steps=6, seed=1),
+                                                            export=ExportConfig(workers=1)))
     for a, b in zip(first.files, again.files):
         assert hashlib.sha256(a.read_bytes()).digest() == hashlib.sha256(b.read_bytes()).digest()
 

@@ -106,7 +106,7 @@ def all_pairs(folder: Path) -> list[BatchRow]:
 
 def _config(row: BatchRow, defaults: BlendConfig, threads: int) -> BlendConfig:
     fit = FitConfig(**{**asdict(defaults.fit), "threads": threads})
-    exp = ExportConfig(**asdict(defaults.export))
+    exp = ExportConfig(**{**asdict(defaults.export), "workers": defaults.export.workers or threads})
     if row.steps is not None:
         fit.steps = row.steps
     if row.seed is not None:

@@ -14,6 +14,7 @@ import json
 import os
 import platform
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
@@ -236,6 +237,59 @@ def blend(
         raise
 
 
+def export_workers(requested: int = 0) -> int:
+    """Threads for writing frames: ``requested``, or one per usable CPU core (at most 8)."""
+    if requested:
+        return requested
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(8, cores))
+
+
+def _timed(fn, *args):
+    t = time.perf_counter()
+    out = fn(*args)
+    return out, time.perf_counter() - t
+
+
+def _learned_metrics(sv, frames, faces, tv, target_faces, config: BlendConfig) -> dict:
+    learned = frame_metrics(sv, frames, faces)
+    learned["final_chamfer"] = surface_chamfer(frames[-1], faces, tv, target_faces, seed=config.fit.seed)
+    return learned
+
+
+def _naive_metrics(sv, faces, tv, target_faces, config: BlendConfig) -> dict:
+    partners = naive_pairing(sv, tv, target_faces, seed=config.fit.seed)
+    nf = naive_frames(sv, partners, config.fit.steps)
+    baseline = frame_metrics(sv, nf, faces)
+    baseline["final_chamfer"] = surface_chamfer(nf[-1], faces, tv, target_faces, seed=config.fit.seed)
+    baseline["pairing"] = "nearest"
+    return baseline
+
+
+def _export_frame(frame: np.ndarray, faces: np.ndarray, path: Path, step: int, config: BlendConfig):
+    """Repair, simplify and write one frame ``(V, 3)``; ``(path, report record)``."""
+    t = time.perf_counter()
+    v_mm = place_on_bed(frame, config.export.size_mm)
+    budget = min(config.export.faces, max(2 * len(faces), 10_000))
+    v_out, f_out, rec = make_printable(v_mm, faces, budget, thicken=config.export.min_wall_mm / 2,
+                                       thicken_cells=0.5)
+    path = write_mesh(path, v_out, f_out, config.export.format, force=True)
+    return path, {
+        "file": path.name,
+        "step": step,
+        "faces": int(len(f_out)),
+        "volume_mm3": round(rec.after.volume, 3),
+        "source_faces_kept": not any(a.startswith("remeshed") for a in rec.actions),
+        "repair": rec.actions,
+        "check_before_repair": rec.before.as_dict(),
+        "check": rec.after.as_dict(),
+        "seconds": round(time.perf_counter() - t, 3),
+    }
+
+
 def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> BlendResult:
     notify = progress or (lambda *a: None)
     timings: dict[str, float] = {}
@@ -277,42 +331,32 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
         sv, faces, tv, tgt.mesh.faces, config,
         progress=lambda i, n, loss: notify("fit", i, n, {"loss": loss}))
     timings["fit"] = time.perf_counter() - t1 - fit.apply_seconds
-    t2 = time.perf_counter()
-    learned = frame_metrics(sv, frames, faces)
-    learned["final_chamfer"] = surface_chamfer(frames[-1], faces, tv, tgt.mesh.faces, seed=config.fit.seed)
-    timings["frames"] = time.perf_counter() - t2 + fit.apply_seconds
 
-    baseline = None
-    if config.baseline:
-        t3 = time.perf_counter()
-        partners = naive_pairing(sv, tv, tgt.mesh.faces, seed=config.fit.seed)
-        nf = naive_frames(sv, partners, steps)
-        baseline = frame_metrics(sv, nf, faces)
-        baseline["final_chamfer"] = surface_chamfer(nf[-1], faces, tv, tgt.mesh.faces, seed=config.fit.seed)
-        baseline["pairing"] = "nearest"
-        timings["baseline"] = time.perf_counter() - t3
-
+    # Frames are repaired and written on a thread pool, the last (most deformed, most often
+    # rebuilt) first; the report's metrics run alongside. Running the baseline during the
+    # fit instead was measured to slow the fit by more than the baseline takes.
     t4 = time.perf_counter()
-    files, frame_records = [], []
-    for t, name in enumerate(names):
-        notify("export", t, steps, {})
-        v_mm = place_on_bed(frames[t], config.export.size_mm)
-        budget = min(config.export.faces, max(2 * len(faces), 10_000))
-        v_out, f_out, rec = make_printable(v_mm, faces, budget, thicken=config.export.min_wall_mm / 2,
-                                           thicken_cells=0.5)
-        path = write_mesh(out_dir / name, v_out, f_out, ext, force=True)
-        files.append(path)
-        frame_records.append({
-            "file": name,
-            "step": t + 1,
-            "faces": int(len(f_out)),
-            "volume_mm3": round(rec.after.volume, 3),
-            "source_faces_kept": not any(a.startswith("remeshed") for a in rec.actions),
-            "repair": rec.actions,
-            "check_before_repair": rec.before.as_dict(),
-            "check": rec.after.as_dict(),
-        })
-    notify("export", steps, steps, {})
+    pool = ThreadPoolExecutor(max_workers=export_workers(config.export.workers))
+    try:
+        jobs = {t: pool.submit(_export_frame, frames[t], faces, out_dir / names[t], t + 1, config)
+                for t in reversed(range(steps))}
+        learned_job = pool.submit(_timed, _learned_metrics, sv, frames, faces, tv, tgt.mesh.faces, config)
+        baseline_job = pool.submit(_timed, _naive_metrics, sv, faces, tv, tgt.mesh.faces, config) \
+            if config.baseline else None
+        files, frame_records = [], []
+        notify("export", 0, steps, {})
+        for t in range(steps):
+            path, record = jobs[t].result()
+            files.append(path)
+            frame_records.append(record)
+            notify("export", t + 1, steps, {})
+        learned, timings["frames"] = learned_job.result()
+        timings["frames"] += fit.apply_seconds
+        baseline = None
+        if baseline_job is not None:
+            baseline, timings["baseline"] = baseline_job.result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)  # on an error or Ctrl-C: no new frames
     timings["export"] = time.perf_counter() - t4
     timings["total"] = time.perf_counter() - t0
 
