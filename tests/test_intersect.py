@@ -79,3 +79,26 @@ def test_crossings_near_finds_the_pairs_of_the_hot_faces():
     near = crossings_near(m.vertices, m.faces, hot)
     expect = ref[np.isin(ref[:, 0], hot) | np.isin(ref[:, 1], hot)]
     assert np.array_equal(np.unique(near, axis=0), np.unique(expect, axis=0))
+
+
+def test_broad_phase_yields_every_overlapping_pair_exactly_once():
+    from sculpt_cli.printable.intersect import _candidate_pairs
+
+    rng = np.random.default_rng(3)
+    centers = rng.random((120, 3))
+    scale = rng.choice([0.02, 0.1, 0.3], size=(120, 1, 1))  # mixed sizes: boxes span 1..many cells
+    v = (centers[:, None, :] + rng.normal(0, 1, (120, 3, 3)) * scale).reshape(-1, 3)
+    f = np.arange(360).reshape(-1, 3)
+    f[0:-1:7, 0] = f[1::7, 1]  # some faces share a vertex with the next: never candidates
+    tri = v[f]
+    lo, hi = tri.min(axis=1), tri.max(axis=1)
+    i, j = np.triu_indices(len(f), k=1)
+    shares = (f[i][:, :, None] == f[j][:, None, :]).any(axis=(1, 2))
+    overlap = np.all((lo[i] <= hi[j]) & (lo[j] <= hi[i]), axis=1)
+    expected = {(a, b) for a, b in zip(i[overlap & ~shares], j[overlap & ~shares])}
+    assert len(expected) > 100
+    for cell in (0.01, 0.05, 0.2, 2.0):
+        pairs = _candidate_pairs(lo, hi, f, cell, 10**8)
+        got = [tuple(p) for p in pairs.tolist()]
+        assert len(got) == len(set(got))  # no pair twice
+        assert set(got) == expected

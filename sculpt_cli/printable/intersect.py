@@ -45,6 +45,41 @@ def triangles_intersect(tri_a: np.ndarray, tri_b: np.ndarray) -> np.ndarray:
     return hit
 
 
+def _grid_entries(clo: np.ndarray, span: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every (box, cell) incidence of boxes with low cells ``clo (B, 3)`` spanning ``span
+    (B, 3)`` cells: ``owner (E,)``, ``cells (E, 3)`` and a 3-bit tag per entry whose bit k says
+    the cell is the box's low cell along axis k (see :func:`_candidate_pairs`).
+
+    Boxes at most 2 cells wide on every axis (nearly all, with the cell at the median
+    triangle size) are expanded by the 8 corner offsets directly; wider ones in general.
+    """
+    index = np.arange(len(clo))
+    narrow = (span <= 2).all(axis=1)
+    owners, cell_parts, bit_parts = [], [], []
+    for dx in (0, 1):
+        for dy in (0, 1):
+            for dz in (0, 1):
+                off = np.array([dx, dy, dz])
+                sel = narrow & (span > off).all(axis=1)
+                owners.append(index[sel])
+                cell_parts.append(clo[sel] + off)
+                tag = (dx == 0) | ((dy == 0) << 1) | ((dz == 0) << 2)
+                bit_parts.append(np.full(int(sel.sum()), tag, dtype=np.uint8))
+    wide = index[~narrow]
+    if len(wide):
+        count = span[wide].prod(axis=1)
+        owner = np.repeat(wide, count)
+        start = np.repeat(np.cumsum(count) - count, count)
+        local = np.arange(len(owner)) - start
+        sx, sy = span[owner, 0], span[owner, 1]
+        cells = clo[owner] + np.stack([local % sx, (local // sx) % sy, local // (sx * sy)], axis=1)
+        low = cells == clo[owner]
+        owners.append(owner)
+        cell_parts.append(cells)
+        bit_parts.append((low[:, 0] | (low[:, 1] << 1) | (low[:, 2] << 2)).astype(np.uint8))
+    return np.concatenate(owners), np.concatenate(cell_parts), np.concatenate(bit_parts)
+
+
 def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, faces: np.ndarray, cell: float,
                      max_pairs: int) -> np.ndarray:
     """Unique ``(P, 2)`` pairs of faces that share no vertex and whose AABBs overlap, via a
@@ -52,8 +87,8 @@ def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, faces: np.ndarray, cell: fl
 
     Each box is entered in every cell it touches; a pair is kept only in the cell that
     holds the low corner of the two boxes' overlap, so no pair is produced twice. That cell
-    is the per-axis maximum of the two boxes' low cells (``floor`` is monotonic), found with
-    integer gathers. On a clean mesh nearly every raw pair is two faces around a shared
+    is the per-axis maximum of the two boxes' low cells (``floor`` is monotonic), found from
+    one 3-bit tag per entry. On a clean mesh nearly every raw pair is two faces around a shared
     vertex, so that test runs before the box-overlap test.
     """
     origin = lo.min(axis=0)
@@ -62,34 +97,25 @@ def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, faces: np.ndarray, cell: fl
     dims = chi.max(axis=0) + 1
 
     span = chi - clo + 1
-    count = span.prod(axis=1)
-    if count.sum() > max_pairs:
+    if span.prod(axis=1).sum() > max_pairs:
         raise MemoryError("too many grid entries")
-    owner = np.repeat(np.arange(len(lo)), count)
-    start = np.repeat(np.cumsum(count) - count, count)
-    local = np.arange(len(owner)) - start
-    sx, sy = span[owner, 0], span[owner, 1]
-    cells = clo[owner] + np.stack([local % sx, (local // sx) % sy, local // (sx * sy)], axis=1)
+    owner, cells, bits = _grid_entries(clo, span)
     key = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
     order = np.argsort(key, kind="stable")
-    key, owner = key[order], owner[order]
+    key, owner, bits = key[order], owner[order], bits[order]
     starts = np.concatenate([[0], np.flatnonzero(np.diff(key)) + 1])
     sizes = np.diff(np.concatenate([starts, [len(key)]]))
-    small = bool(dims.prod() < 2**31 and len(faces) < 2**31)
-    c_int = clo.astype(np.int32 if small else np.int64)
-    f_int = np.asarray(faces, dtype=np.int32 if small else np.int64)
+    f_int = np.asarray(faces, dtype=np.int32 if len(faces) < 2**31 else np.int64)
     box = np.concatenate([lo, hi], axis=1)
     pairs = []
     total = 0
     for size in np.unique(sizes[sizes > 1]):
         groups = starts[sizes == size]
         iu, ju = np.triu_indices(size, k=1)
-        members = owner[groups[:, None] + np.arange(size)[None, :]]
-        a, b = members[:, iu].ravel(), members[:, ju].ravel()
-        here = np.repeat(key[groups], len(iu))
-        corner = np.maximum(c_int[a], c_int[b]).astype(np.int64)
-        keep = ((corner[:, 0] * dims[1] + corner[:, 1]) * dims[2] + corner[:, 2]) == here
-        a, b = a[keep], b[keep]
+        slots = groups[:, None] + np.arange(size)[None, :]
+        members, member_bits = owner[slots], bits[slots]
+        keep = (member_bits[:, iu] | member_bits[:, ju]).ravel() == 7
+        a, b = members[:, iu].ravel()[keep], members[:, ju].ravel()[keep]
         fa, fb = f_int[a], f_int[b]
         shares = ((fa[:, 0:1] == fb) | (fa[:, 1:2] == fb) | (fa[:, 2:3] == fb)).any(axis=1)
         a, b = a[~shares], b[~shares]
