@@ -57,7 +57,13 @@ def _mesh(name: str):
 
 
 def _normalised(name):
+    """The mesh as ``sculpt blend`` fits it: refined if low-poly, in the common frame."""
+    from sculpt_cli.config import BlendConfig
+    from sculpt_cli.printable import refine_to_faces
+
     v, f = _mesh(name)
+    if len(f) < BlendConfig.min_source_faces:
+        v, f, _ = refine_to_faces(v, f, BlendConfig.min_source_faces)
     return normalize_frame(v).to_normalized(v), f
 
 

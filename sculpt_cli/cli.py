@@ -109,6 +109,9 @@ def blend(
                                    help="Rebuilt (folded) frames are thickened so folds print this thick, mm."),
     fmt: str = typer.Option("stl", "--format", help="stl, obj, ply or 3mf."),
     max_faces: int = typer.Option(BlendConfig.max_faces, help="Refuse inputs with more triangles."),
+    min_source_faces: int = typer.Option(
+        BlendConfig.min_source_faces, "--min-source-faces",
+        help="Refine sources with fewer triangles to about this many first (0 = never)."),
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON on stdout."),
     preview: bool = typer.Option(False, "--preview", help="Also write OUT/sheet.png of the frames."),
@@ -132,6 +135,7 @@ def blend(
                           area_weight=area_weight),
             export=ExportConfig(size_mm=size, faces=faces, format=fmt, force=force, min_wall_mm=min_wall),
             max_faces=max_faces, model=str(model) if model else None, refine=refine, baseline=baseline,
+            min_source_faces=min_source_faces,
         )
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
                       TimeElapsedColumn(), console=err, disable=not show, transient=False) as bar:

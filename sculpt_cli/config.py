@@ -231,9 +231,17 @@ class BlendConfig:
     baseline: bool = True
     """Also measure naive straight-line interpolation on the same pair, for the report."""
 
+    min_source_faces: int = 4000
+    """A source with fewer triangles is refined first: manifold3d splits every edge longer
+    than the length that gives about this many (the surface itself does not change), so
+    a low-poly part (a CAD cube has 12 triangles) has the vertices to take the target's
+    shape. Its frames reuse the refined triangles. 0 = never refine."""
+
     def validate(self) -> "BlendConfig":
         self.fit.validate()
         self.export.validate()
+        if self.min_source_faces < 0:
+            raise UsageError(f"--min-source-faces must be >= 0, got {self.min_source_faces}")
         if self.refine < 0:
             raise UsageError(f"--refine must be >= 0, got {self.refine}")
         if self.refine and not self.model:

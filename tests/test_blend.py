@@ -40,10 +40,11 @@ def test_blend_meets_quality_bounds(sphere_to_box):
 def test_blend_writes_t_printable_frames_reusing_source_faces(sphere_to_box):
     src, _, d, result = sphere_to_box
     assert [p.name for p in result.files] == [f"frame_{i:02d}.stl" for i in range(1, 7)]
-    source_faces = len(trimesh.load(src).faces)
+    refined = result.report["inputs"]["source_refined"]  # a 1,280-face ball is refined first
+    assert refined["from_faces"] == len(trimesh.load(src).faces) == 1280
     for p in result.files:
         m = trimesh.load(p)
-        assert len(m.faces) == source_faces  # no remeshing: the source's own triangles
+        assert len(m.faces) == refined["to_faces"]  # no remeshing: the (refined) source's own triangles
         c = check_solid(m.vertices, m.faces)
         assert c.printable and c.volume > 0 and c.genus == 0
         assert np.ptp(m.vertices, axis=0).max() == pytest.approx(100.0, rel=1e-5)
@@ -97,3 +98,28 @@ def test_small_source_large_target(tmp_path):
     r = blend(src, tgt, tmp_path / "out", BlendConfig(fit=FitConfig(steps=3, iterations=150), baseline=False))
     assert r.report["metrics"]["learned"]["final_chamfer"]["chamfer"] < 0.02
     assert len(r.files) == 3
+
+
+def test_low_poly_source_is_refined_so_it_can_take_the_targets_shape(tmp_path):
+    """A 12-triangle cube cannot become a ball with its 8 vertices; refined first, it can."""
+    from .conftest import write_obj
+
+    cube = trimesh.creation.box()
+    ball = trimesh.creation.icosphere(subdivisions=4)
+    src = write_obj(tmp_path / "cube.obj", cube.vertices, cube.faces)
+    tgt = write_obj(tmp_path / "ball.obj", ball.vertices, ball.faces)
+    chamfer = {}
+    for min_faces in (0, 2000):
+        cfg = BlendConfig(fit=FitConfig(steps=3, iterations=150), baseline=False, min_source_faces=min_faces)
+        r = blend(src, tgt, tmp_path / f"out{min_faces}", cfg)
+        chamfer[min_faces] = r.report["metrics"]["learned"]["final_chamfer"]["chamfer"]
+        refined = r.report["inputs"]["source_refined"]
+        if min_faces:
+            assert refined["from_faces"] == 12 and refined["to_faces"] >= 2000
+            kept = [f for f in r.report["frames"] if f["source_faces_kept"]]
+            assert kept and all(f["faces"] == refined["to_faces"] for f in kept)
+        else:
+            assert refined is None
+        assert all(f["check"]["printable"] for f in r.report["frames"])
+    assert chamfer[2000] < 0.015
+    assert chamfer[2000] < 0.5 * chamfer[0]

@@ -208,3 +208,34 @@ def test_widening_the_band_reuses_distances_without_changing_them():
     assert exact.sum() > first[1].sum()  # the wider band computed more points exactly
     clear = np.abs(r - 1.0) > 0.01  # the icosphere is within 0.002 of the unit sphere
     np.testing.assert_array_equal((wide > 0)[clear], (r < 1.0)[clear])
+
+
+@pytest.mark.parametrize("fmt", ["stl", "obj", "ply", "3mf"])
+def test_every_format_round_trips_through_check_and_is_reproducible(tmp_path, fmt):
+    s = _sphere(3)
+    src = write_obj(tmp_path / "ball.obj", s.vertices, s.faces)
+    a, b = tmp_path / f"a.{fmt}", tmp_path / f"b.{fmt}"
+    repair_file(src, a, faces=20_000, size_mm=40.0)
+    repair_file(src, b, faces=20_000, size_mm=40.0)
+    assert a.read_bytes() == b.read_bytes()  # no timestamps or random ids in any format
+    report = check_file(a)
+    assert report["printable"] and report["faces"] == len(s.faces)
+    assert max(report["bbox_mm"]) == pytest.approx(40.0, rel=1e-4)
+    # the ball of radius 20 mm, as a 320-face icosphere, is within 3 % of the sphere's volume
+    assert report["volume_mm3"] == pytest.approx(4 / 3 * np.pi * 20.0**3, rel=0.03)
+    if fmt == "3mf":
+        loaded = trimesh.load(a)
+        assert loaded.units == "millimeter"
+
+
+def test_genus_is_summed_over_bodies():
+    # two separate balls: each has genus 0 (manifold3d's Euler-characteristic genus of the
+    # pair would be -1, which means nothing to a user)
+    a, b = _sphere(2), _sphere(2, at=(3, 0, 0))
+    both = trimesh.util.concatenate([a, b])
+    c = check_solid(both.vertices, both.faces)
+    assert c.bodies == 2 and c.genus == 0
+    torus = trimesh.creation.torus(1.0, 0.3) if hasattr(trimesh.creation, "torus") else None
+    if torus is not None:
+        two = trimesh.util.concatenate([torus, _sphere(2, at=(4, 0, 0))])
+        assert check_solid(two.vertices, two.faces).genus == 1

@@ -319,6 +319,14 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
         if not rec.after.printable:
             raise InputError(f"{src.path}: not a closed solid and could not be rebuilt as one "
                              f"({rec.after.status}); a flat sheet or open surface encloses no volume")
+    source_refined = None
+    if 0 < len(src_faces) < config.min_source_faces:
+        from ..printable import refine_to_faces
+
+        n0 = len(src_faces)
+        src_vertices, src_faces, edge = refine_to_faces(src_vertices, src_faces, config.min_source_faces)
+        source_refined = {"from_faces": int(n0), "to_faces": int(len(src_faces)),
+                          "edge_length": round(edge, 6)}
     notify("load", 2, 2, {})
     timings["load"] = time.perf_counter() - t0
 
@@ -363,7 +371,8 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
     report = {
         "sculpt": "blend",
         "inputs": {"source": src.summary(), "target": tgt.summary(),
-                   "source_check": src_check.as_dict(), "source_rebuilt": source_rebuilt},
+                   "source_check": src_check.as_dict(), "source_rebuilt": source_rebuilt,
+                   "source_refined": source_refined},
         "config": config.as_dict(),
         "seed": config.fit.seed,
         "device": str(fit.device),

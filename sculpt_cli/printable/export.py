@@ -34,6 +34,50 @@ def _stl_bytes(vertices: np.ndarray, faces: np.ndarray) -> bytes:
     return header + np.uint32(len(faces)).tobytes() + record.tobytes()
 
 
+_3MF_CONTENT_TYPES = (
+    '<?xml version="1.0" encoding="UTF-8"?>\n'
+    '<Types xmlns="http://schemas.openxmlformats.org/package/2006/content-types">'
+    '<Default Extension="rels" ContentType="application/vnd.openxmlformats-package.relationships+xml"/>'
+    '<Default Extension="model" ContentType="application/vnd.ms-package.3dmanufacturing-3dmodel+xml"/>'
+    "</Types>\n")
+_3MF_RELS = (
+    '<?xml version="1.0" encoding="UTF-8"?>\n'
+    '<Relationships xmlns="http://schemas.openxmlformats.org/package/2006/relationships">'
+    '<Relationship Target="/3D/3dmodel.model" Id="rel0" '
+    'Type="http://schemas.microsoft.com/3dmanufacturing/2013/01/3dmodel"/>'
+    "</Relationships>\n")
+
+
+def _3mf_bytes(vertices: np.ndarray, faces: np.ndarray) -> bytes:
+    """A core-spec 3MF package (one object, millimetres) with fixed timestamps and no
+    UUIDs, so the same mesh always gives the same bytes (trimesh's writer adds random
+    production-extension UUIDs)."""
+    import io
+    import zipfile
+
+    v = np.asarray(vertices, dtype=np.float32)
+    f = np.asarray(faces, dtype=np.int64)
+    vert_xml = "".join(f'<vertex x="{x:.9g}" y="{y:.9g}" z="{z:.9g}"/>' for x, y, z in v.tolist())
+    tri_xml = "".join(f'<triangle v1="{a}" v2="{b}" v3="{c}"/>' for a, b, c in f.tolist())
+    model = (
+        '<?xml version="1.0" encoding="UTF-8"?>\n'
+        '<model unit="millimeter" xml:lang="en-US" '
+        'xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02">'
+        '<metadata name="Application">sculpt</metadata>'
+        f'<resources><object id="1" type="model"><mesh><vertices>{vert_xml}</vertices>'
+        f"<triangles>{tri_xml}</triangles></mesh></object></resources>"
+        '<build><item objectid="1"/></build></model>\n')
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        for name, text in (("[Content_Types].xml", _3MF_CONTENT_TYPES), ("_rels/.rels", _3MF_RELS),
+                           ("3D/3dmodel.model", model)):
+            info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            zf.writestr(info, text.encode("utf-8"))
+    return buf.getvalue()
+
+
 def write_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray, fmt: str,
                *, force: bool = True) -> Path:
     """Write a mesh in millimetres as ``fmt`` (``stl``, ``obj``, ``ply``, ``3mf``) atomically."""
@@ -41,6 +85,8 @@ def write_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray, fmt: s
     with write_atomic(path, force=force) as tmp:
         if fmt == "stl":
             tmp.write_bytes(_stl_bytes(vertices, faces))
+        elif fmt == "3mf":
+            tmp.write_bytes(_3mf_bytes(vertices, faces))
         else:
             mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
             mesh.units = "millimeters"

@@ -26,7 +26,7 @@ class SolidCheck:
         volume: enclosed volume in the mesh's units cubed (signed; > 0 when outward).
         bodies: connected bodies.
         min_body_volume: smallest volume of any body.
-        genus: manifold3d's genus of the whole solid.
+        genus: holes through the solid: the sum of each body's genus (0 for balls, 1 for a torus).
         faces: triangle count.
         self_intersections: pairs of non-adjacent triangles that cross each other.
     """
@@ -104,12 +104,34 @@ def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool 
         # manifold3d normalises orientation; the mesh's own signed volume says if it was inside-out
         body_volumes = [p.volume() for p in parts]
         bodies = len(parts)
-        genus = int(m.genus())
+        genus = int(sum(p.genus() for p in parts))
         min_body = float(min(body_volumes)) if volume > 0 else -abs(volume)
     else:
         bodies, genus, min_body = 0, 0, 0.0
     crossing = len(self_intersections(vertices, faces)) if intersections else 0
     return SolidCheck(status, ok, volume, bodies, min_body, genus, int(len(faces)), int(crossing))
+
+
+def refine_to_faces(vertices: np.ndarray, faces: np.ndarray, target_faces: int
+                    ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Split the edges of a closed solid until it has about ``target_faces`` triangles.
+
+    manifold3d splits every edge longer than ``L``, with ``L`` the edge of an equilateral
+    triangle of area ``surface area / target_faces``; new vertices lie on the old faces, so
+    the shape and volume do not change. Long thin triangles (CAD exports) are split along
+    their length first, so the result can have more triangles than asked.
+
+    Returns:
+        ``(vertices (V', 3) float64, faces (F', 3) int64, L)``; the input unchanged (and
+        ``L = 0``) when manifold3d does not accept it as a solid.
+    """
+    m = to_manifold(vertices, faces)
+    if m.status().name != "NoError" or m.is_empty():
+        return vertices, faces, 0.0
+    length = float(np.sqrt(m.surface_area() / (target_faces * np.sqrt(3) / 4)))
+    out = m.refine_to_length(length).to_mesh()
+    return (np.asarray(out.vert_properties[:, :3], dtype=np.float64), np.asarray(out.tri_verts, dtype=np.int64),
+            length)
 
 
 def simplify_solid(
