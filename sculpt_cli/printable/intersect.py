@@ -48,36 +48,15 @@ def triangles_intersect(tri_a: np.ndarray, tri_b: np.ndarray) -> np.ndarray:
 def _grid_entries(clo: np.ndarray, span: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every (box, cell) incidence of boxes with low cells ``clo (B, 3)`` spanning ``span
     (B, 3)`` cells: ``owner (E,)``, ``cells (E, 3)`` and a 3-bit tag per entry whose bit k says
-    the cell is the box's low cell along axis k (see :func:`_candidate_pairs`).
-
-    Boxes at most 2 cells wide on every axis (nearly all, with the cell at the median
-    triangle size) are expanded by the 8 corner offsets directly; wider ones in general.
-    """
-    index = np.arange(len(clo))
-    narrow = (span <= 2).all(axis=1)
-    owners, cell_parts, bit_parts = [], [], []
-    for dx in (0, 1):
-        for dy in (0, 1):
-            for dz in (0, 1):
-                off = np.array([dx, dy, dz])
-                sel = narrow & (span > off).all(axis=1)
-                owners.append(index[sel])
-                cell_parts.append(clo[sel] + off)
-                tag = (dx == 0) | ((dy == 0) << 1) | ((dz == 0) << 2)
-                bit_parts.append(np.full(int(sel.sum()), tag, dtype=np.uint8))
-    wide = index[~narrow]
-    if len(wide):
-        count = span[wide].prod(axis=1)
-        owner = np.repeat(wide, count)
-        start = np.repeat(np.cumsum(count) - count, count)
-        local = np.arange(len(owner)) - start
-        sx, sy = span[owner, 0], span[owner, 1]
-        cells = clo[owner] + np.stack([local % sx, (local // sx) % sy, local // (sx * sy)], axis=1)
-        low = cells == clo[owner]
-        owners.append(owner)
-        cell_parts.append(cells)
-        bit_parts.append((low[:, 0] | (low[:, 1] << 1) | (low[:, 2] << 2)).astype(np.uint8))
-    return np.concatenate(owners), np.concatenate(cell_parts), np.concatenate(bit_parts)
+    the cell is the box's low cell along axis k (see :func:`_candidate_pairs`)."""
+    count = span.prod(axis=1)
+    owner = np.repeat(np.arange(len(clo)), count)
+    local = np.arange(len(owner)) - np.repeat(np.cumsum(count) - count, count)
+    sx, sy = span[owner, 0], span[owner, 1]
+    offset = np.stack([local % sx, (local // sx) % sy, local // (sx * sy)], axis=1)
+    low = offset == 0
+    bits = (low[:, 0] | (low[:, 1] << 1) | (low[:, 2] << 2)).astype(np.uint8)
+    return owner, clo[owner] + offset, bits
 
 
 def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, faces: np.ndarray, cell: float,
