@@ -221,7 +221,7 @@ def test_every_format_round_trips_through_check_and_is_reproducible(tmp_path, fm
     report = check_file(a)
     assert report["printable"] and report["faces"] == len(s.faces)
     assert max(report["bbox_mm"]) == pytest.approx(40.0, rel=1e-4)
-    # the ball of radius 20 mm, as a 320-face icosphere, is within 3 % of the sphere's volume
+    # the ball of radius 20 mm, as a 1,280-face icosphere, is within 3 % of the sphere's volume
     assert report["volume_mm3"] == pytest.approx(4 / 3 * np.pi * 20.0**3, rel=0.03)
     if fmt == "3mf":
         loaded = trimesh.load(a)
@@ -239,3 +239,16 @@ def test_genus_is_summed_over_bodies():
     if torus is not None:
         two = trimesh.util.concatenate([torus, _sphere(2, at=(4, 0, 0))])
         assert check_solid(two.vertices, two.faces).genus == 1
+
+
+def test_refinement_keeps_shape_and_volume_far_from_the_origin():
+    from sculpt_cli.printable import refine_to_faces
+
+    box = trimesh.creation.box(extents=[40.0, 20.0, 5.0])
+    box.apply_translation([1e5 + 0.1234, 2e5 + 0.5678, 0.3])  # a CAD part in machine coordinates
+    v, f, length = refine_to_faces(box.vertices, box.faces, 2000)
+    assert len(f) >= 2000 and length > 0
+    c = check_solid(v, f)
+    assert c.printable and c.volume == pytest.approx(4000.0, rel=1e-6)
+    np.testing.assert_allclose(v.min(axis=0), box.bounds[0], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(v.max(axis=0), box.bounds[1], rtol=0, atol=1e-6)

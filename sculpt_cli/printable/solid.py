@@ -125,13 +125,14 @@ def refine_to_faces(vertices: np.ndarray, faces: np.ndarray, target_faces: int
         ``(vertices (V', 3) float64, faces (F', 3) int64, L)``; the input unchanged (and
         ``L = 0``) when manifold3d does not accept it as a solid.
     """
-    m = to_manifold(vertices, faces)
+    centre = np.asarray(vertices, dtype=np.float64).mean(axis=0)  # float32 inside manifold3d:
+    m = to_manifold(vertices - centre, faces)  # centred, a part far from the origin keeps its detail
     if m.status().name != "NoError" or m.is_empty():
         return vertices, faces, 0.0
     length = float(np.sqrt(m.surface_area() / (target_faces * np.sqrt(3) / 4)))
     out = m.refine_to_length(length).to_mesh()
-    return (np.asarray(out.vert_properties[:, :3], dtype=np.float64), np.asarray(out.tri_verts, dtype=np.int64),
-            length)
+    return (np.asarray(out.vert_properties[:, :3], dtype=np.float64) + centre,
+            np.asarray(out.tri_verts, dtype=np.int64), length)
 
 
 def simplify_solid(
