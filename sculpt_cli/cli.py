@@ -199,18 +199,27 @@ def check(
     if as_json:
         typer.echo(json.dumps(reports, indent=2))
     else:
-        table = Table(title="sculpt check")
-        for col in ("file", "printable", "watertight", "status", "self-int.", "bodies", "genus",
-                    "volume mm3", "bbox mm", "thinnest wall mm"):
-            table.add_column(col)
-        for r in reports:
-            table.add_row(
-                r["file"], "[green]yes[/green]" if r["printable"] else "[red]no[/red]",
-                str(r["watertight"]), r["manifold_status"], str(r["self_intersections"]),
-                str(r["bodies"]), str(r["genus"]), f"{r['volume_mm3']:.1f}",
-                " x ".join(f"{x:.1f}" for x in r["bbox_mm"]), str(r["thinnest_wall_mm"]),
-            )
-        Console().print(table)
+        columns = ("file", "printable", "watertight", "status", "self-int.", "bodies", "genus",
+                   "volume mm3", "bbox mm", "thinnest wall mm")
+        rows = [(r["file"], "yes" if r["printable"] else "no", str(r["watertight"]), r["manifold_status"],
+                 str(r["self_intersections"]), str(r["bodies"]), str(r["genus"]), f"{r['volume_mm3']:.1f}",
+                 " x ".join(f"{x:.1f}" for x in r["bbox_mm"]), str(r["thinnest_wall_mm"]))
+                for r in reports]
+        out = Console()
+        if not out.is_terminal:  # a pipe or a file: one tab-separated line per file, whole
+            typer.echo("\t".join(columns))
+            for row in rows:
+                typer.echo("\t".join(row))
+        else:
+            table = Table(title="sculpt check")
+            # the file name folds onto more lines rather than being cut short
+            table.add_column(columns[0], overflow="fold", min_width=16)
+            for col in columns[1:]:
+                table.add_column(col)
+            for row in rows:
+                ok = "[green]yes[/green]" if row[1] == "yes" else "[red]no[/red]"
+                table.add_row(row[0], ok, *row[2:])
+            out.print(table)
     if not all(r["printable"] for r in reports):
         raise typer.Exit(1)
 

@@ -4,6 +4,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -146,3 +147,18 @@ def test_cli_and_check_do_not_import_torch(tmp_path, sphere_obj):
             "assert r.exit_code == 0, r.output; assert 'torch' not in sys.modules, 'torch imported'")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
+
+
+def test_check_piped_prints_one_tab_separated_line_per_file(tmp_path, sphere_obj):
+    from .conftest import write_obj
+
+    holed = write_obj(tmp_path / "a_very_long_file_name_that_a_table_would_cut_short.obj",
+                      [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], [[0, 2, 1], [0, 1, 3], [0, 3, 2]])
+    r = runner.invoke(app, ["check", str(sphere_obj), str(holed)])  # CliRunner's stdout is no terminal
+    assert r.exit_code == 1  # one file is not printable
+    lines = r.stdout.strip().splitlines()
+    assert lines[0].split("\t")[:2] == ["file", "printable"]
+    rows = [line.split("\t") for line in lines[1:]]
+    assert [(Path(f).name, ok) for f, ok, *_ in rows] == [
+        (sphere_obj.name, "yes"), (holed.name, "no")]  # whole names, for grep and awk
+    assert all(len(row) == len(lines[0].split("\t")) for row in rows)
