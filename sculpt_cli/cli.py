@@ -368,7 +368,9 @@ def train(
     data_dir: Path = typer.Argument(..., help="Folder of meshes (any format sculpt reads)."),
     out: Path = typer.Option(..., "--out", "-o", help="Checkpoint path (.pt); a loss-curve PNG goes beside it."),
     steps: int = typer.Option(8, "--steps", "-n", help="T, the learned steps."),
-    iterations: int = typer.Option(3000, "--iterations", help="Training iterations."),
+    iterations: Optional[int] = typer.Option(
+        None, "--iterations",
+        help="Training iterations [default: 3000]; with --resume, a larger number extends the run."),
     pairs: int = typer.Option(4, "--pairs", help="(source, target) pairs per iteration."),
     lr: float = typer.Option(2e-3, "--lr", help="Peak learning rate (cosine decay)."),
     seed: int = typer.Option(0, help="Random seed."),
@@ -376,7 +378,8 @@ def train(
     val_every: int = typer.Option(250, help="Validate every N iterations."),
     checkpoint_every: int = typer.Option(500, help="Checkpoint every N iterations."),
     max_shapes: int = typer.Option(100_000, help="Use at most this many shapes."),
-    resume: bool = typer.Option(False, "--resume", help="Continue from the checkpoint at --out."),
+    resume: bool = typer.Option(False, "--resume",
+                                help="Continue from the checkpoint at --out, with its own settings."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing checkpoint."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress on stderr."),
@@ -390,6 +393,8 @@ def train(
     with _reported(debug):
         if out.exists() and not (force or resume):
             raise OutputError(f"{out}: already exists; pass --force to overwrite or --resume to continue")
+        extend_to = iterations if resume else None
+        iterations = iterations or 3000
         config = TrainConfig(fit=FitConfig(steps=steps, iterations=iterations, lr=lr, seed=seed, device=device),
                              pairs_per_iteration=pairs, val_every=val_every, checkpoint_every=checkpoint_every,
                              max_shapes=max_shapes)
@@ -399,9 +404,9 @@ def train(
 
             def on_progress(it: int, total: int, info: dict) -> None:
                 val = f", held-out Chamfer {info['val']:.4f}" if info.get("val") is not None else ""
-                bar.update(task, completed=it, info=f"loss {info['loss']:.4f}{val}")
+                bar.update(task, completed=it, total=total, info=f"loss {info['loss']:.4f}{val}")
 
-            summary = run_train(data_dir, out, config, resume=resume, progress=on_progress)
+            summary = run_train(data_dir, out, config, resume=resume, extend_to=extend_to, progress=on_progress)
     if summary.get("rank", 0) == 0:  # under torchrun only rank 0 reports
         typer.echo(json.dumps(summary, indent=2) if as_json else summary["checkpoint"])
 

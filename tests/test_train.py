@@ -125,3 +125,19 @@ def test_configs_written_before_the_activation_field_load_as_silu():
     assert cfg.activation == "silu"
     assert isinstance(build_model(cfg).step_nets[0].act, torch.nn.SiLU)
     assert TrainConfig.from_dict(asdict(TrainConfig())).fit.activation == TrainConfig().fit.activation
+
+
+def test_resume_with_more_iterations_extends_the_run(trained, tmp_path):
+    out, _ = trained
+    copy = tmp_path / "more.pt"
+    copy.write_bytes(out.read_bytes())
+    folder = load_checkpoint(copy)["data"]["folder"]
+    # the CLI: --resume keeps the checkpoint's settings, a larger --iterations extends it
+    r = runner.invoke(app, ["train", folder, "--out", str(copy), "--resume", "--iterations", "26", "--quiet"])
+    assert r.exit_code == 0, r.output
+    again = load_checkpoint(copy)
+    assert again["iteration"] == 26 and len(again["history"]["loss"]) == 26
+    assert again["config"]["fit"]["iterations"] == 26 and again["config"]["fit"]["hidden"] == 32
+    # and without --iterations it is already done: nothing more runs
+    r = runner.invoke(app, ["train", folder, "--out", str(copy), "--resume", "--quiet"])
+    assert r.exit_code == 0 and load_checkpoint(copy)["iteration"] == 26

@@ -153,9 +153,14 @@ def train(
     config: TrainConfig | None = None,
     *,
     resume: bool = False,
+    extend_to: int | None = None,
     progress: Callable[[int, int, dict], None] | None = None,
 ) -> dict:
     """Train on the meshes in ``data_dir``; write the checkpoint ``out`` and a loss curve.
+
+    With ``resume`` the run continues from ``out`` with the checkpoint's own settings
+    (``config`` is not used); ``extend_to`` raises its total iterations to that many (the
+    cosine schedule is then recomputed for the new total, a warm restart).
 
     Returns a summary (iterations, seconds, final validation Chamfer, paths).
     """
@@ -172,6 +177,8 @@ def train(
     if resume and out.exists():
         state = load_checkpoint(out, map_location=device)
         config = TrainConfig.from_dict(state["config"]).validate()
+        if extend_to is not None and extend_to > config.fit.iterations:
+            config.fit.iterations = int(extend_to)
         start_it = int(state["iteration"])
         history = state["history"]
 
