@@ -394,7 +394,7 @@ def train(
         if out.exists() and not (force or resume):
             raise OutputError(f"{out}: already exists; pass --force to overwrite or --resume to continue")
         extend_to = iterations if resume else None
-        iterations = iterations or 3000
+        iterations = 3000 if iterations is None else iterations
         config = TrainConfig(fit=FitConfig(steps=steps, iterations=iterations, lr=lr, seed=seed, device=device),
                              pairs_per_iteration=pairs, val_every=val_every, checkpoint_every=checkpoint_every,
                              max_shapes=max_shapes)
