@@ -200,10 +200,10 @@ def check(
         typer.echo(json.dumps(reports, indent=2))
     else:
         columns = ("file", "printable", "watertight", "status", "self-int.", "bodies", "genus",
-                   "volume mm3", "bbox mm", "thinnest wall mm")
+                   "volume mm3", "bbox mm", "thinnest wall mm", "notes")
         rows = [(r["file"], "yes" if r["printable"] else "no", str(r["watertight"]), r["manifold_status"],
-                 str(r["self_intersections"]), str(r["bodies"]), str(r["genus"]), f"{r['volume_mm3']:.1f}",
-                 " x ".join(f"{x:.1f}" for x in r["bbox_mm"]), str(r["thinnest_wall_mm"]))
+                 str(r["self_intersections"]), str(r["bodies"]), str(r["genus"]), _mm(r["volume_mm3"]),
+                 " x ".join(_mm(x) for x in r["bbox_mm"]), str(r["thinnest_wall_mm"]), "; ".join(r["notes"]) or "-")
                 for r in reports]
         out = Console()
         if not out.is_terminal:  # a pipe or a file: one tab-separated line per file, whole
@@ -222,6 +222,11 @@ def check(
             out.print(table)
     if not all(r["printable"] for r in reports):
         raise typer.Exit(1)
+
+
+def _mm(x: float) -> str:
+    """A length or volume for the table: one decimal, or significant figures when tiny."""
+    return f"{x:.1f}" if abs(x) >= 1 or x == 0 else f"{x:.3g}"
 
 
 @app.command(

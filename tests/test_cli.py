@@ -162,3 +162,17 @@ def test_check_piped_prints_one_tab_separated_line_per_file(tmp_path, sphere_obj
     assert [(Path(f).name, ok) for f, ok, *_ in rows] == [
         (sphere_obj.name, "yes"), (holed.name, "no")]  # whole names, for grep and awk
     assert all(len(row) == len(lines[0].split("\t")) for row in rows)
+
+
+def test_check_keeps_a_tiny_part_s_size_and_says_it_is_probably_in_other_units(tmp_path, sphere):
+    from .conftest import write_obj
+
+    tiny = write_obj(tmp_path / "in_metres.obj", sphere.vertices * 2e-5, sphere.faces)  # 40 micrometres
+    r = runner.invoke(app, ["check", str(tiny), "--json"])
+    report = json.loads(r.stdout)[0]
+    assert abs(max(report["bbox_mm"]) - 4e-5) < 1e-6  # not rounded away to 0
+    assert report["volume_mm3"] > 0
+    assert len(report["notes"]) == 1 and "--size" in report["notes"][0]
+    r = runner.invoke(app, ["check", str(tiny)])
+    header, row = r.stdout.strip().splitlines()
+    assert "4e-05" in row.split("\t")[header.split("\t").index("bbox mm")]

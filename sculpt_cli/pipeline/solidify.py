@@ -55,23 +55,38 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
     body_volumes = []
     m = to_manifold(v, f)
     if c.watertight:
-        body_volumes = sorted((round(p.volume(), 6) for p in m.decompose()), reverse=True)
+        body_volumes = sorted((_sig(p.volume()) for p in m.decompose()), reverse=True)
+    longest = float((hi - lo).max()) if len(v) else 0.0
+    notes = []
+    if 0 < longest < MIN_PLAUSIBLE_MM:
+        notes.append(f"longest side {longest:.3g} mm: is the file in metres or another unit? "
+                     "`sculpt repair --size MM` rescales it")
     return {
         "file": str(loaded.path),
         "printable": c.printable,
         "watertight": c.watertight,
         "winding_consistent": bool(loaded.mesh.is_winding_consistent),
         "manifold_status": c.status,
-        "volume_mm3": round(c.volume, 6),
+        "volume_mm3": _sig(c.volume),
         "body_volumes_mm3": body_volumes,
         "bodies": int(loaded.report.bodies),
         "genus": c.genus if c.watertight else None,
         "self_intersections": c.self_intersections,
         "faces": int(len(f)),
-        "bbox_mm": [round(float(x), 4) for x in (hi - lo)],
-        "thinnest_wall_mm": (round(t, 4) if (t := thinnest_wall(v, f)) is not None else None),
+        "bbox_mm": [_sig(x) for x in (hi - lo)],
+        "thinnest_wall_mm": (_sig(t) if (t := thinnest_wall(v, f)) is not None else None),
         "cleaning": loaded.report.as_dict(),
+        "notes": notes,
     }
+
+
+#: A part whose longest side is under this many millimetres is most likely in other units.
+MIN_PLAUSIBLE_MM = 1.0
+
+
+def _sig(x: float, digits: int = 6) -> float:
+    """``x`` to ``digits`` significant figures (tiny parts keep their size in the report)."""
+    return float(f"{float(x):.{digits}g}")
 
 
 def repair_file(
