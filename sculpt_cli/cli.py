@@ -378,6 +378,9 @@ def train(
         help="Training iterations [default: 3000]; with --resume, a larger number extends the run."),
     pairs: int = typer.Option(4, "--pairs", help="(source, target) pairs per iteration."),
     lr: float = typer.Option(2e-3, "--lr", help="Peak learning rate (cosine decay)."),
+    encode_source: bool = typer.Option(
+        True, "--encode-source/--target-code-only",
+        help="Steps also see the source's code E(X_a) (not in the paper; measured better zero-shot)."),
     seed: int = typer.Option(0, help="Random seed."),
     device: str = typer.Option("cpu", help="Torch device."),
     val_every: int = typer.Option(250, help="Validate every N iterations."),
@@ -400,7 +403,8 @@ def train(
             raise OutputError(f"{out}: already exists; pass --force to overwrite or --resume to continue")
         extend_to = iterations if resume else None
         iterations = 3000 if iterations is None else iterations
-        config = TrainConfig(fit=FitConfig(steps=steps, iterations=iterations, lr=lr, seed=seed, device=device),
+        config = TrainConfig(fit=FitConfig(steps=steps, iterations=iterations, lr=lr, seed=seed, device=device,
+                                           encode_source=encode_source),
                              pairs_per_iteration=pairs, val_every=val_every, checkpoint_every=checkpoint_every,
                              max_shapes=max_shapes)
         with Progress(TextColumn("train"), BarColumn(), TextColumn("{task.fields[info]}"), TimeElapsedColumn(),

@@ -37,6 +37,12 @@ class FitConfig:
     code_dim: int = 64
     """Size of the Deep Sets code ``z = E(X_b)``."""
 
+    encode_source: bool = False
+    """Also give every step the source's code ``E(X_a)`` (same encoder, box-aligned source
+    samples): ``h_t(p, [E(X_b), E(X_a)])``. Not in the paper, whose steps see only the
+    target's code. For one pair it changes nothing (both codes are constants); for a model
+    trained across a collection it tells the steps which shape the points come from."""
+
     iterations: int = 400
     """Most optimisation iterations; fitting may stop earlier on a plateau."""
 

@@ -81,3 +81,20 @@ def test_every_config_field_has_a_docstring():
         docs = field_docs(cls)
         missing = [f.name for f in fields(cls) if not docs.get(f.name)]
         assert not missing, (cls.__name__, missing)
+
+
+def test_source_conditioned_flow_sees_both_codes_and_needs_the_source():
+    torch.manual_seed(4)
+    flow = InterpolationFlow(steps=2, code_dim=8, hidden=16, encode_source=True)
+    target, source = torch.randn(50, 3), torch.randn(60, 3)
+    code = flow.encode(target, source)
+    assert code.shape == (16,)
+    assert torch.equal(code[:8], flow.encoder(target)) and torch.equal(code[8:], flow.encoder(source))
+    assert torch.allclose(flow.encode(target, source[torch.randperm(60)]), code, atol=1e-6)
+    for p in flow.parameters():
+        p.data.normal_(0, 0.3)
+    x = torch.randn(30, 3)
+    other = flow.encode(target, source * 2.0)
+    assert not torch.allclose(flow(x, flow.encode(target, source)), flow(x, other))  # the source matters
+    with pytest.raises(ValueError, match="source"):
+        flow.encode(target)

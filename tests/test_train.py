@@ -141,3 +141,26 @@ def test_resume_with_more_iterations_extends_the_run(trained, tmp_path):
     # and without --iterations it is already done: nothing more runs
     r = runner.invoke(app, ["train", folder, "--out", str(copy), "--resume", "--quiet"])
     assert r.exit_code == 0 and load_checkpoint(copy)["iteration"] == 26
+
+
+def test_a_source_conditioned_model_trains_saves_and_blends_zero_shot(collection, tmp_path, sphere_obj, box_obj):
+    out = tmp_path / "src.pt"
+    cfg = TrainConfig(fit=FitConfig(steps=3, iterations=6, hidden=16, code_dim=8, encode_source=True),
+                      pairs_per_iteration=2, val_every=6, checkpoint_every=6, val_pairs=1, val_fraction=0.25)
+    summary = train(collection, out, cfg)
+    assert 0 < summary["zero_shot_chamfer"] < 0.5
+    ck = load_checkpoint(out)
+    assert ck["config"]["fit"]["encode_source"] is True
+    assert ck["model"]["step_nets.0.code_in.weight"].shape == (16, 16)  # [E(X_b), E(X_a)]
+    r = runner.invoke(app, ["blend", str(sphere_obj), str(box_obj), "--model", str(out), "--out",
+                            str(tmp_path / "zs"), "--json"])
+    assert r.exit_code == 0, r.output
+    assert all(f["check"]["printable"] for f in json.loads(r.stdout)["frames"])
+
+
+def test_checkpoints_from_before_source_conditioning_load_without_it(trained):
+    out, _ = trained
+    ck = load_checkpoint(out)
+    fit = dict(ck["config"]["fit"])
+    fit.pop("encode_source", None)
+    assert TrainConfig.from_dict({**ck["config"], "fit": fit}).fit.encode_source is False

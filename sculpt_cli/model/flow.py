@@ -45,20 +45,31 @@ class InterpolationFlow(nn.Module):
         layers: hidden layers of each step MLP.
         input_scale: factor on point coordinates before each step MLP's first layer.
         act: activation of every MLP (``silu`` or ``tanh``).
+        encode_source: also condition every step on ``E(X_a)``, the source's code (the
+            same encoder), so the steps are ``h_t(p, [E(X_b), E(X_a)])``. Not in the paper,
+            whose steps see only the target's code; see ``FitConfig.encode_source``.
     """
 
     def __init__(self, steps: int = 8, code_dim: int = 64, hidden: int = 64, layers: int = 2,
-                 input_scale: float = 1.0, act: str = "silu"):
+                 input_scale: float = 1.0, act: str = "silu", encode_source: bool = False):
         super().__init__()
         self.steps = steps
+        self.encode_source = encode_source
         self.encoder = DeepSetsEncoder(hidden=hidden, code_dim=code_dim, act=act)
+        step_code = 2 * code_dim if encode_source else code_dim
         self.step_nets = nn.ModuleList(
-            StepMLP(code_dim, hidden, layers, input_scale, act) for _ in range(steps)
+            StepMLP(step_code, hidden, layers, input_scale, act) for _ in range(steps)
         )
 
-    def encode(self, target: torch.Tensor) -> torch.Tensor:
-        """``target (M, 3)`` to code ``(code_dim,)``."""
-        return self.encoder(target)
+    def encode(self, target: torch.Tensor, source: torch.Tensor | None = None) -> torch.Tensor:
+        """``target (M, 3)`` to the steps' code: ``(code_dim,)``, or ``(2 code_dim,)`` with
+        ``encode_source``, which then needs the (box-aligned) ``source (M', 3)`` samples."""
+        z = self.encoder(target)
+        if not self.encode_source:
+            return z
+        if source is None:
+            raise ValueError("this flow encodes the source too: pass source points to encode()")
+        return torch.cat([z, self.encoder(source)], dim=-1)
 
     def trajectory(self, points: torch.Tensor, code: torch.Tensor) -> list[torch.Tensor]:
         """Positions after each step: a list of ``T`` tensors ``(N, 3)``."""

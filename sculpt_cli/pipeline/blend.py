@@ -195,7 +195,11 @@ def learned_frames_from_model(flow, sv, faces, tv, target_faces, fit_cfg, *, ali
     stretch = box_stretch(sv, tv) if align_boxes else np.ones(3)
     rng = np.random.default_rng(seed)
     target = SurfaceSampler(tv, target_faces).sample(fit_cfg.target_points, rng)
-    code = flow.encode(torch.as_tensor(target, dtype=torch.float32, device=dev))
+    source = None
+    if flow.encode_source:  # the box-aligned source, as in training
+        source = torch.as_tensor(SurfaceSampler(sv, faces).sample(fit_cfg.target_points, rng) * stretch,
+                                 dtype=torch.float32, device=dev)
+    code = flow.encode(torch.as_tensor(target, dtype=torch.float32, device=dev), source)
     pts = torch.as_tensor(sv * stretch, dtype=torch.float32, device=dev)
     raw = flow.apply_chunked(pts, code).double().cpu().numpy()
     return raw * _undo(stretch, fit_cfg.steps)[:, None, :]

@@ -149,6 +149,16 @@ class PairData:
         """``(M, 3)`` the fixed target subset the encoder sees."""
         return self.target.pool[self.target.encode_idx]
 
+    def encode_source_points(self) -> torch.Tensor:
+        """``(M, 3)`` the fixed source subset, stretched as the steps see the source."""
+        return self.source.pool[self.source.encode_idx] * self.stretch
+
+    def code(self, model: InterpolationFlow) -> torch.Tensor:
+        """The steps' code for this pair (``E(X_b)``, and ``E(X_a)`` if the model uses it)."""
+        if model.encode_source:
+            return model.encode(self.encode_points(), self.encode_source_points())
+        return model.encode(self.encode_points())
+
 
 def pair_loss(model: InterpolationFlow, data: PairData, config: FitConfig, rng: np.random.Generator):
     """One stochastic evaluation of the training loss on a pair.
@@ -164,7 +174,7 @@ def pair_loss(model: InterpolationFlow, data: PairData, config: FitConfig, rng: 
     ne = 0 if face_edges or config.neighbourhood_weight == 0 else min(config.batch_edges, len(data.edges))
     pts = data.sample_source(k, rng)
     sel = torch.as_tensor(rng.choice(config.target_pool, config.target_points, replace=False), device=device)
-    code = model.encode(data.encode_points())
+    code = data.code(model)
     parts = [pts]
     if ne:
         e = torch.as_tensor(data.edges[rng.integers(0, len(data.edges), ne)], device=device)
@@ -227,7 +237,7 @@ def cosine_lr(config: FitConfig, it: int, total: int) -> float:
 def build_model(config: FitConfig) -> InterpolationFlow:
     """A fresh (identity) flow with ``config``'s architecture."""
     return InterpolationFlow(config.steps, config.code_dim, config.hidden, config.layers, config.input_scale,
-                             config.activation)
+                             config.activation, encode_source=config.encode_source)
 
 
 def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None) -> FitResult:
@@ -272,5 +282,5 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None) -> FitR
     seconds = time.perf_counter() - start
     model.eval()
     with torch.no_grad():
-        code = model.encode(data.encode_points())
+        code = data.code(model)
     return FitResult(model, code, device, it if config.iterations else 0, seconds, history, stopped_early)
