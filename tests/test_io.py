@@ -101,6 +101,30 @@ def test_too_many_faces(tmp_path, sphere_obj):
     _expect(sphere_obj, "over the limit", max_faces=100)
 
 
+@pytest.mark.parametrize("ext", ["stl", "ply", "off"])
+def test_header_face_count_over_the_limit_is_refused_before_reading(tmp_path, sphere, ext, monkeypatch):
+    path = tmp_path / f"ball.{ext}"
+    sphere.export(path)
+    monkeypatch.setattr("pathlib.Path.read_bytes", lambda self: pytest.fail("read the whole file"))
+    _expect(path, f"{len(sphere.faces):,} faces is over the limit of 100", max_faces=100)
+
+
+def test_huge_binary_stl_is_refused_at_once(tmp_path):
+    path = tmp_path / "scan.stl"  # a sparse 500 MB file: 10M triangles declared
+    with open(path, "wb") as fh:
+        fh.write(b"solid exported".ljust(80) + (10_000_000).to_bytes(4, "little"))
+        fh.truncate(84 + 50 * 10_000_000)
+    _expect(path, "10,000,000 faces is over the limit of 2,000,000")
+
+
+def test_file_far_too_large_for_the_limit_is_refused_by_size(tmp_path):
+    path = tmp_path / "scan.obj"
+    with open(path, "wb") as fh:
+        fh.write(b"v 0 0 0\n")
+        fh.truncate(2_000_000)  # 2 MB for at most 1,000 faces
+    _expect(path, "2 MB is too large for the limit of 1,000 faces", max_faces=1000)
+
+
 def test_textured_obj_with_seams_loads_as_one_closed_mesh(tmp_path, sphere):
     # every face gets its own UVs (worst-case seams) and a material library that is missing
     lines = ["mtllib missing.mtl", "usemtl skin"]

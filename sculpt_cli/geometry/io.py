@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import tempfile
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -89,6 +90,48 @@ def _read_trimesh(path: Path, data: bytes) -> trimesh.Trimesh:
     return loaded
 
 
+#: A file larger than this many bytes per allowed face is refused before it is read: even a
+#: textured OBJ with normals takes under 200 bytes a face (a 2M-face limit allows 1 GB).
+MAX_BYTES_PER_FACE = 512
+
+
+def _declared_faces(path: Path, size: int) -> int | None:
+    """The face count a binary STL, PLY or OFF header declares, without reading the rest."""
+    ext = path.suffix.lower()
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(4096)
+    except OSError:
+        return None  # reported by the read itself
+    if ext == ".stl" and len(head) >= 84:
+        count = int.from_bytes(head[80:84], "little")
+        return count if 84 + 50 * count == size else None  # binary (even if it starts "solid")
+    if ext == ".ply" and head.startswith(b"ply"):
+        match = re.search(rb"\belement\s+face\s+(\d+)", head.split(b"end_header")[0])
+        return int(match.group(1)) if match else None
+    if ext == ".off":
+        tokens = re.sub(rb"#[^\n]*", b"", head).split()
+        if len(tokens) >= 3 and tokens[0].endswith(b"OFF") and tokens[2].isdigit():
+            return int(tokens[2])  # "OFF", then "V F E"
+    return None
+
+
+def _refuse_oversized(path: Path, limit: int) -> None:
+    """Refuse a file over the face limit from its header or size, before reading it all
+    (a multi-gigabyte scan would otherwise be parsed whole, and may exhaust memory, first)."""
+    try:
+        size = path.stat().st_size
+    except OSError:
+        return
+    declared = _declared_faces(path, size)
+    if declared is not None and declared > limit:
+        raise InputError(f"{path}: {declared:,} faces is over the limit of {limit:,}; "
+                         "simplify it first or raise --max-faces")
+    if size > MAX_BYTES_PER_FACE * max(limit, 1000):
+        raise InputError(f"{path}: {size / 1e6:,.0f} MB is too large for the limit of {limit:,} faces; "
+                         "simplify it first or raise --max-faces")
+
+
 def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> LoadedMesh:
     """Read a mesh file, check it, and clean it into a usable triangle mesh.
 
@@ -115,6 +158,7 @@ def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> Loade
             f"{path}: unknown mesh extension {ext or '(none)'!r}; "
             f"expected one of {', '.join(SUPPORTED_INPUT)}"
         )
+    _refuse_oversized(path, limit)
     try:
         data = path.read_bytes()
     except OSError as exc:
