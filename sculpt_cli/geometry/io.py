@@ -93,6 +93,7 @@ def _read_trimesh(path: Path, data: bytes) -> trimesh.Trimesh:
 #: A file larger than this many bytes per allowed face is refused before it is read: even a
 #: textured OBJ with normals takes under 200 bytes a face (a 2M-face limit allows 1 GB).
 MAX_BYTES_PER_FACE = 512
+_GEOMETRY_ONLY = (".obj", ".stl", ".ply", ".off")
 
 
 def _declared_faces(path: Path, size: int) -> int | None:
@@ -127,7 +128,8 @@ def _refuse_oversized(path: Path, limit: int) -> None:
     if declared is not None and declared > limit:
         raise InputError(f"{path}: {declared:,} faces is over the limit of {limit:,}; "
                          "simplify it first or raise --max-faces")
-    if size > MAX_BYTES_PER_FACE * max(limit, 1000):
+    # (GLB and 3MF may carry textures of any size, so only the geometry-only formats)
+    if path.suffix.lower() in _GEOMETRY_ONLY and size > MAX_BYTES_PER_FACE * max(limit, 1000):
         raise InputError(f"{path}: {size / 1e6:,.0f} MB is too large for the limit of {limit:,} faces; "
                          "simplify it first or raise --max-faces")
 
