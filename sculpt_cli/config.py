@@ -43,6 +43,17 @@ class FitConfig:
     target's code. For one pair it changes nothing (both codes are constants); for a model
     trained across a collection it tells the steps which shape the points come from."""
 
+    encoder_width: int = 0
+    """Width of the encoder's MLPs; 0 = ``hidden``. Only a trained model's zero-shot codes
+    depend on the encoder's quality (a per-pair fit's code is one learned constant)."""
+
+    encoder_layers: int = 2
+    """``Linear`` layers of the encoder's per-point MLP ``phi``."""
+
+    encoder_input_scale: float = 1.0
+    """Factor on the coordinates entering the encoder (as ``input_scale`` for the steps), so
+    its per-point features can resolve thin parts, not only the overall proportions."""
+
     iterations: int = 400
     """Most optimisation iterations; fitting may stop earlier on a plateau."""
 

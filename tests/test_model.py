@@ -98,3 +98,26 @@ def test_source_conditioned_flow_sees_both_codes_and_needs_the_source():
     assert not torch.allclose(flow(x, flow.encode(target, source)), flow(x, other))  # the source matters
     with pytest.raises(ValueError, match="source"):
         flow.encode(target)
+
+
+def test_encoder_input_scale_is_the_same_encoder_on_scaled_points():
+    torch.manual_seed(5)
+    scaled = DeepSetsEncoder(hidden=16, code_dim=8, input_scale=10.0).double()
+    plain = DeepSetsEncoder(hidden=16, code_dim=8).double()
+    plain.load_state_dict(scaled.state_dict())
+    x = torch.randn(40, 3, dtype=torch.float64)
+    assert torch.allclose(scaled(x), plain(10.0 * x), atol=1e-12)
+    deep = DeepSetsEncoder(hidden=16, code_dim=8, layers=3)
+    assert sum(isinstance(m, torch.nn.Linear) for m in deep.phi) == 3
+
+
+def test_default_encoder_keeps_the_shipped_checkpoint_s_architecture():
+    from pathlib import Path
+
+    from sculpt_cli.model.checkpoint import load_checkpoint
+    from sculpt_cli.pipeline.fit import build_model
+    from sculpt_cli.pipeline.train import TrainConfig
+
+    ck = load_checkpoint(Path(__file__).resolve().parents[1] / "models" / "default.pt")
+    flow = build_model(TrainConfig.from_dict(ck["config"]).fit)
+    flow.load_state_dict(ck["model"])  # strict: every tensor name and shape matches

@@ -37,16 +37,20 @@ class DeepSetsEncoder(nn.Module):
         hidden: width of ``phi`` and ``rho``.
         code_dim: size of the code ``z``.
         act: activation name (see :data:`ACTIVATIONS`).
+        layers: ``Linear`` layers of the per-point ``phi``.
+        input_scale: factor on the coordinates entering ``phi`` (as ``StepMLP``'s).
     """
 
-    def __init__(self, hidden: int = 64, code_dim: int = 64, act: str = "silu"):
+    def __init__(self, hidden: int = 64, code_dim: int = 64, act: str = "silu", layers: int = 2,
+                 input_scale: float = 1.0):
         super().__init__()
-        self.phi = mlp([3, hidden, hidden], final_activation=True, act=act)
+        self.input_scale = input_scale
+        self.phi = mlp([3] + [hidden] * layers, final_activation=True, act=act)
         self.rho = mlp([2 * hidden, hidden, code_dim], act=act)
         self.code_dim = code_dim
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         """``points (M, 3)`` or ``(B, M, 3)`` to a code ``(code_dim,)`` or ``(B, code_dim)``."""
-        h = self.phi(points)
+        h = self.phi(points * self.input_scale if self.input_scale != 1.0 else points)
         pooled = torch.cat([h.mean(dim=-2), h.amax(dim=-2)], dim=-1)
         return self.rho(pooled)

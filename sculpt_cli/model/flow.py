@@ -48,14 +48,18 @@ class InterpolationFlow(nn.Module):
         encode_source: also condition every step on ``E(X_a)``, the source's code (the
             same encoder), so the steps are ``h_t(p, [E(X_b), E(X_a)])``. Not in the paper,
             whose steps see only the target's code; see ``FitConfig.encode_source``.
+        encoder_width, encoder_layers, encoder_input_scale: the encoder's width (0: ``hidden``),
+            per-point layers and coordinate factor (see :class:`DeepSetsEncoder`).
     """
 
     def __init__(self, steps: int = 8, code_dim: int = 64, hidden: int = 64, layers: int = 2,
-                 input_scale: float = 1.0, act: str = "silu", encode_source: bool = False):
+                 input_scale: float = 1.0, act: str = "silu", encode_source: bool = False,
+                 encoder_width: int = 0, encoder_layers: int = 2, encoder_input_scale: float = 1.0):
         super().__init__()
         self.steps = steps
         self.encode_source = encode_source
-        self.encoder = DeepSetsEncoder(hidden=hidden, code_dim=code_dim, act=act)
+        self.encoder = DeepSetsEncoder(hidden=encoder_width or hidden, code_dim=code_dim, act=act,
+                                       layers=encoder_layers, input_scale=encoder_input_scale)
         step_code = 2 * code_dim if encode_source else code_dim
         self.step_nets = nn.ModuleList(
             StepMLP(step_code, hidden, layers, input_scale, act) for _ in range(steps)

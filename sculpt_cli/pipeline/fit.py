@@ -237,7 +237,9 @@ def cosine_lr(config: FitConfig, it: int, total: int) -> float:
 def build_model(config: FitConfig) -> InterpolationFlow:
     """A fresh (identity) flow with ``config``'s architecture."""
     return InterpolationFlow(config.steps, config.code_dim, config.hidden, config.layers, config.input_scale,
-                             config.activation, encode_source=config.encode_source)
+                             config.activation, encode_source=config.encode_source,
+                             encoder_width=config.encoder_width, encoder_layers=config.encoder_layers,
+                             encoder_input_scale=config.encoder_input_scale)
 
 
 def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None) -> FitResult:
