@@ -4,7 +4,8 @@
     python benchmarks/sweep.py --pairs 4 base= small=hidden=48
 
 Each argument is ``NAME=FIELD=VALUE,FIELD=VALUE`` (``NAME=`` for the defaults) of
-:class:`~sculpt_cli.config.FitConfig`. Printed per setting: mean and worst final Chamfer,
+:class:`~sculpt_cli.config.FitConfig`, or ``model=PATH`` and ``refine=K`` for a trained
+checkpoint, zero-shot or fine-tuned (``warm=model=models/default.pt,refine=150``). Printed per setting: mean and worst final Chamfer,
 worst intermediate flipped and area-10x fractions, frames that self-intersect before repair,
 mean fit seconds. Fit seconds are only comparable within one run on an otherwise idle machine.
 """

@@ -381,6 +381,8 @@ def train(
     encode_source: bool = typer.Option(
         True, "--encode-source/--target-code-only",
         help="Steps also see the source's code E(X_a) (not in the paper; measured better zero-shot)."),
+    encoder_scale: float = typer.Option(
+        20.0, "--encoder-scale", help="Factor on the coordinates entering the encoder (1 = the first models')."),
     seed: int = typer.Option(0, help="Random seed."),
     device: str = typer.Option("cpu", help="Torch device."),
     val_every: int = typer.Option(250, help="Validate every N iterations."),
@@ -404,7 +406,7 @@ def train(
         extend_to = iterations if resume else None
         iterations = 3000 if iterations is None else iterations
         config = TrainConfig(fit=FitConfig(steps=steps, iterations=iterations, lr=lr, seed=seed, device=device,
-                                           encode_source=encode_source),
+                                           encode_source=encode_source, encoder_input_scale=encoder_scale),
                              pairs_per_iteration=pairs, val_every=val_every, checkpoint_every=checkpoint_every,
                              max_shapes=max_shapes)
         with Progress(TextColumn("train"), BarColumn(), TextColumn("{task.fields[info]}"), TimeElapsedColumn(),

@@ -35,9 +35,13 @@ from .fit import PairData, ShapeData, build_model, cosine_lr, pair_loss
 class TrainConfig:
     """How ``sculpt train`` learns across a collection."""
 
-    fit: FitConfig = field(default_factory=lambda: FitConfig(iterations=2000, lr=2e-3))
+    fit: FitConfig = field(default_factory=lambda: FitConfig(iterations=2000, lr=2e-3, encode_source=True,
+                                                             encoder_input_scale=20.0))
     """Architecture, losses and batch sizes (as in a per-pair fit); ``fit.iterations`` is
-    the number of training iterations and ``fit.lr`` the peak learning rate (cosine)."""
+    the number of training iterations and ``fit.lr`` the peak learning rate (cosine). The
+    encoder sees coordinates x20 and the steps see the source's code too: on 600 shapes,
+    2,000 iterations, held-out zero-shot Chamfer 0.0264 against 0.0383 for the first
+    models' encoder (x1, target code only); see models/README.md."""
 
     pairs_per_iteration: int = 4
     """(source, target) pairs averaged in each step."""
