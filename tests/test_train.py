@@ -164,3 +164,15 @@ def test_checkpoints_from_before_source_conditioning_load_without_it(trained):
     fit = dict(ck["config"]["fit"])
     fit.pop("encode_source", None)
     assert TrainConfig.from_dict({**ck["config"], "fit": fit}).fit.encode_source is False
+
+
+def test_training_is_reproducible_from_its_seed(collection, tmp_path):
+    cfg = lambda seed: TrainConfig(fit=FitConfig(steps=2, iterations=5, hidden=16, code_dim=8, seed=seed),  # noqa: E731
+                                   pairs_per_iteration=2, val_every=5, checkpoint_every=5, val_pairs=1,
+                                   val_fraction=0.25)
+    models = []
+    for name, seed in (("a", 0), ("b", 0), ("c", 1)):
+        train(collection, tmp_path / f"{name}.pt", cfg(seed))
+        models.append(load_checkpoint(tmp_path / f"{name}.pt")["model"])
+    assert all(torch.equal(models[0][k], models[1][k]) for k in models[0])  # same seed: same weights
+    assert not all(torch.equal(models[0][k], models[2][k]) for k in models[0])
