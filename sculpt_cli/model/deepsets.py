@@ -51,6 +51,6 @@ class DeepSetsEncoder(nn.Module):
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         """``points (M, 3)`` or ``(B, M, 3)`` to a code ``(code_dim,)`` or ``(B, code_dim)``."""
-        h = self.phi(points * self.input_scale if self.input_scale != 1.0 else points)
+        h = self.phi(points * self.input_scale)
         pooled = torch.cat([h.mean(dim=-2), h.amax(dim=-2)], dim=-1)
         return self.rho(pooled)
