@@ -123,3 +123,25 @@ def test_low_poly_source_is_refined_so_it_can_take_the_targets_shape(tmp_path):
         assert all(f["check"]["printable"] for f in r.report["frames"])
     assert chamfer[2000] < 0.015
     assert chamfer[2000] < 0.5 * chamfer[0]
+
+
+def test_frames_rebuilt_with_a_wall_are_still_size_mm_long(tmp_path):
+    """A flat target: the last frames are paper-thin, rebuilt thickened by half the minimum
+    wall on each side, and scaled back so every file is exactly --size long."""
+    from sculpt_cli.geometry import load_mesh
+
+    from .conftest import write_obj
+
+    ball = trimesh.creation.icosphere(subdivisions=3)
+    sheet = trimesh.creation.box(extents=[1.0, 0.8, 0.001])
+    src = write_obj(tmp_path / "ball.obj", ball.vertices, ball.faces)
+    tgt = write_obj(tmp_path / "sheet.obj", sheet.vertices, sheet.faces)
+    cfg = BlendConfig(fit=FitConfig(steps=3, iterations=120), baseline=False, export=ExportConfig(size_mm=60.0))
+    r = blend(src, tgt, tmp_path / "out", cfg)
+    frames = r.report["frames"]
+    assert any(not f["source_faces_kept"] for f in frames)  # something was rebuilt with a wall
+    for f, path in zip(frames, r.files):
+        m = load_mesh(path).mesh
+        assert np.ptp(m.vertices, axis=0).max() == pytest.approx(60.0, abs=1e-3)
+        assert m.vertices[:, 2].min() == pytest.approx(0.0, abs=1e-4)
+        assert f["check"]["printable"] and f["volume_mm3"] == pytest.approx(m.volume, rel=1e-3)

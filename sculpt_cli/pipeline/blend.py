@@ -280,6 +280,11 @@ def _export_frame(frame: np.ndarray, faces: np.ndarray, path: Path, step: int, c
     budget = min(config.export.faces, max(2 * len(faces), 10_000))
     v_out, f_out, rec = make_printable(v_mm, faces, budget, thicken=config.export.min_wall_mm / 2,
                                        thicken_cells=0.5)
+    if len(f_out):  # a thickened rebuild grows by its wall: back to --size (a uniform scale)
+        s = config.export.size_mm / float(np.ptp(v_out, axis=0).max())
+        v_out = place_on_bed(v_out, config.export.size_mm)
+        rec.after = replace(rec.after, volume=rec.after.volume * s ** 3,
+                            min_body_volume=rec.after.min_body_volume * s ** 3)
     path = write_mesh(path, v_out, f_out, config.export.format, force=True)
     return path, {
         "file": path.name,
