@@ -191,6 +191,33 @@ def test_winding_number_of_one_point_is_an_array():
     assert _far_signs(s.vertices, s.faces, far, 0.2).tolist() == [False, False]
 
 
+def test_banded_distances_are_exact_where_the_level_set_reads_them():
+    """The rebuild's band is 2 (edge + thicken): every grid point within edge + thicken of the
+    surface (the only ones a crossed grid edge can end at) must get the exact signed
+    distance, and every point its exact inside/outside sign, on a folded closed surface."""
+    import point_cloud_utils as pcu
+
+    from sculpt_cli.printable.repair import _signed_distance, winding_number
+
+    s = trimesh.creation.icosphere(subdivisions=5)  # > 5000 faces: the banded path
+    v = s.vertices * 50
+    top = v[:, 2] > 15
+    v[top, 2] -= 80
+    v[top, 0] += 1.5  # self-intersecting, closed and oriented
+    edge, thicken = 3.0, 1.5
+    axis = np.arange(-60.0, 60.0 + 1e-9, edge)
+    pts = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+    pts = pts + np.random.default_rng(1).uniform(-0.5, 0.5, pts.shape)  # off-lattice too
+    got, exact = _signed_distance(v, s.faces, pts, band=2.0 * (edge + thicken), spacing=edge)
+    d = np.asarray(pcu.closest_points_on_mesh(pts, v, s.faces)[0]).reshape(-1)
+    inside = winding_number(v, s.faces, pts) > 0.5
+    want = np.where(inside, d, -d)
+    read = d <= edge + thicken
+    assert read.sum() > 1000 and exact[read].all()
+    np.testing.assert_allclose(got[read], want[read], atol=1e-9)
+    np.testing.assert_array_equal(got > 0, inside)
+
+
 def test_widening_the_band_reuses_distances_without_changing_them():
     """The repair ladder rebuilds at growing thickening on one grid; the second distance
     pass reuses the first's exact values and signs and must equal a fresh computation."""

@@ -124,7 +124,10 @@ def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: flo
     if np.isfinite(band) and len(f) > 5000:
         sampler = SurfaceSampler(v, f)
         area = float(face_areas(v, f).sum())
-        n = int(np.clip(area / (band / 4.0) ** 2, 10_000, 400_000))  # spacing ~ band / 4
+        # spacing ~ band / 6: a surface point farther than band / 2 from every sample is
+        # then vanishingly unlikely (about e^-28 per band-sized patch), so a point is taken
+        # for far (approx >= band) only if it is at least band / 2 from the surface
+        n = int(np.clip(area / (band / 6.0) ** 2, 10_000, 400_000))
         samples = sampler.sample(n, np.random.default_rng(0))
         # far points only need a sign; their magnitude is capped at the band
         approx = cKDTree(samples).query(points, distance_upper_bound=band, workers=1)[0]
@@ -144,7 +147,7 @@ def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: flo
     far = ~near
     if far.any() and known is not None:
         out[far] = np.where(known[0][far] > 0, approx[far], -approx[far])
-    elif far.any() and spacing is not None and band > 2.0 * spacing and _closed_oriented(f):
+    elif far.any() and spacing is not None and band >= 2.0 * spacing and _closed_oriented(f):
         out[far] = np.where(_far_signs(v, f, points[far], spacing), approx[far], -approx[far])
     elif far.any():
         import fast_simplification
@@ -203,7 +206,12 @@ def winding_remesh(
     edge = grid_edge(v, f, target_faces, max_grid_points)
     pad = max(0.05 * float(ext.max()), 2.0 * edge) + max(thicken, pad_for)
     bounds = [*(lo - pad), *(hi + pad)]
-    band = 3.0 * edge + thicken
+    # Exact values matter only at the ends of grid edges the level set crosses: within
+    # thicken + edge of the surface (a distance changes by at most the edge's length along
+    # it). Points are taken as near when their sampled distance is under the band, which
+    # it is for those (samples lie within band / 2 of every surface point); far points are
+    # then more than band / 2 >= edge from the surface, as the far-sign shortcut needs.
+    band = 2.0 * (edge + thicken)
     cache = {} if cache is None else cache
     grid = (tuple(bounds), edge, v.shape, f.shape, float(v.sum()))  # the grid, for this mesh
     if cache.get("grid") != grid:
