@@ -256,9 +256,10 @@ def _tidy(v: np.ndarray, f: np.ndarray, passes: int = 3) -> tuple[np.ndarray, np
     repeat while either changes something."""
     for _ in range(passes):
         v, f, fixed = weld_fins(v, f)
+        welded = v
         v, left = untangle(v, f)
-        if not fixed and not left:
-            break
+        if not left and (not fixed or np.array_equal(v, welded)):
+            break  # nothing crosses, and nothing moved since the weld: another pass finds nothing
     return v, f
 
 
