@@ -176,3 +176,18 @@ def test_training_is_reproducible_from_its_seed(collection, tmp_path):
         models.append(load_checkpoint(tmp_path / f"{name}.pt")["model"])
     assert all(torch.equal(models[0][k], models[1][k]) for k in models[0])  # same seed: same weights
     assert not all(torch.equal(models[0][k], models[2][k]) for k in models[0])
+
+
+def test_train_cli_architecture_flags_reach_the_checkpoint(collection, tmp_path):
+    out = tmp_path / "paper.pt"
+    r = runner.invoke(app, ["train", str(collection), "--out", str(out), "--iterations", "2", "--steps", "2",
+                            "--target-code-only", "--encoder-scale", "1", "--quiet"])
+    assert r.exit_code == 0, r.output
+    fit = load_checkpoint(out)["config"]["fit"]
+    assert fit["encode_source"] is False and fit["encoder_input_scale"] == 1.0
+    r = runner.invoke(app, ["train", str(collection), "--out", str(tmp_path / "new.pt"), "--iterations", "2",
+                            "--steps", "2", "--quiet"])
+    assert r.exit_code == 0, r.output
+    fit = load_checkpoint(tmp_path / "new.pt")["config"]["fit"]
+    default = TrainConfig().fit
+    assert (fit["encode_source"], fit["encoder_input_scale"]) == (default.encode_source, default.encoder_input_scale)
