@@ -35,6 +35,7 @@ from ..geometry import (
 from ..geometry.io import check_writable_dir, write_atomic
 from ..geometry.metrics import unique_edges
 from ..printable import check_solid, make_printable, place_on_bed, write_mesh
+from ..printable.repair import place_repaired
 from .device import resolve_device
 from .fit import FitResult, empty_history, fit_flow
 from .naive import naive_frames, naive_pairing
@@ -280,11 +281,7 @@ def _export_frame(frame: np.ndarray, faces: np.ndarray, path: Path, step: int, c
     budget = min(config.export.faces, max(2 * len(faces), 10_000))
     v_out, f_out, rec = make_printable(v_mm, faces, budget, thicken=config.export.min_wall_mm / 2,
                                        thicken_cells=0.5)
-    if len(f_out):  # a thickened rebuild grows by its wall: back to --size (a uniform scale)
-        s = config.export.size_mm / float(np.ptp(v_out, axis=0).max())
-        v_out = place_on_bed(v_out, config.export.size_mm)
-        rec.after = replace(rec.after, volume=rec.after.volume * s ** 3,
-                            min_body_volume=rec.after.min_body_volume * s ** 3)
+    v_out = place_repaired(v_out, rec, config.export.size_mm)  # a thickened rebuild grew by its wall
     path = write_mesh(path, v_out, f_out, config.export.format, force=True)
     return path, {
         "file": path.name,

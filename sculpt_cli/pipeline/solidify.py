@@ -12,6 +12,7 @@ from ..geometry import load_mesh
 from ..geometry.sampling import SurfaceSampler
 from ..geometry.io import check_format
 from ..printable import check_solid, make_printable, place_on_bed, write_mesh
+from ..printable.repair import place_repaired
 from ..printable.solid import to_manifold
 
 
@@ -137,7 +138,7 @@ def repair_file(
         raise InputError(f"{loaded.path}: could not be made a printable solid "
                          f"(status {rec.after.status}, volume {rec.after.volume:.3g})")
     if size_mm is not None:
-        v2 = place_on_bed(v2, size_mm)
+        v2 = place_repaired(v2, rec, size_mm)
     write_mesh(out, v2, f2, fmt, force=True)
     return {"input": loaded.summary(), "output": str(out), "format": fmt,
             "faces": int(len(f2)), "repair": rec.as_dict()}

@@ -437,6 +437,24 @@ def make_printable(
     return v, f, rec
 
 
+def place_repaired(vertices: np.ndarray, record: RepairRecord, size_mm: float) -> np.ndarray:
+    """Place a repaired mesh ``(V, 3)`` on the bed with its longest extent ``size_mm`` (a
+    rebuild thickened by a wall grew past it) and scale ``record.after``'s volumes with it."""
+    from dataclasses import replace
+
+    from .export import place_on_bed
+
+    v = np.asarray(vertices, dtype=np.float64)
+    longest = float(np.ptp(v, axis=0).max()) if len(v) else 0.0
+    if longest == 0:
+        return v
+    s = size_mm / longest
+    if record.after is not None:
+        record.after = replace(record.after, volume=record.after.volume * s ** 3,
+                               min_body_volume=record.after.min_body_volume * s ** 3)
+    return place_on_bed(v, size_mm)
+
+
 def weld_fins(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     """Weld coincident vertices, then remove collapsed faces and both faces of every
     duplicated pair (back-to-back "fins"), and let manifold3d rebuild the solid."""
