@@ -176,3 +176,16 @@ def test_check_keeps_a_tiny_part_s_size_and_says_it_is_probably_in_other_units(t
     r = runner.invoke(app, ["check", str(tiny)])
     header, row = r.stdout.strip().splitlines()
     assert "4e-05" in row.split("\t")[header.split("\t").index("bbox mm")]
+
+
+def test_check_notes_a_wall_too_thin_to_print(tmp_path):
+    import trimesh
+
+    from .conftest import write_obj
+
+    plate = trimesh.creation.box(extents=[40.0, 30.0, 0.05])  # a closed solid, 0.05 mm thick
+    path = write_obj(tmp_path / "foil.obj", plate.vertices, plate.faces)
+    report = json.loads(runner.invoke(app, ["check", str(path), "--json"]).stdout)[0]
+    assert report["printable"]  # a valid solid: the note warns, it does not fail the file
+    assert report["thinnest_wall_mm"] < 0.1
+    assert any("thinnest wall" in n for n in report["notes"])

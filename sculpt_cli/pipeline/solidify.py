@@ -62,6 +62,10 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
     if 0 < longest < MIN_PLAUSIBLE_MM:
         notes.append(f"longest side {longest:.3g} mm: is the file in metres or another unit? "
                      "`sculpt repair --size MM` rescales it")
+    wall = thinnest_wall(v, f)
+    if wall is not None and longest >= MIN_PLAUSIBLE_MM and wall < MIN_WALL_NOTE_MM:
+        notes.append(f"thinnest wall about {wall:.3g} mm: under {MIN_WALL_NOTE_MM} mm most printers "
+                     "leave it out or break it")
     return {
         "file": str(loaded.path),
         "printable": c.printable,
@@ -75,7 +79,7 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
         "self_intersections": c.self_intersections,
         "faces": int(len(f)),
         "bbox_mm": [_sig(x) for x in (hi - lo)],
-        "thinnest_wall_mm": (_sig(t) if (t := thinnest_wall(v, f)) is not None else None),
+        "thinnest_wall_mm": _sig(wall) if wall is not None else None,
         "cleaning": loaded.report.as_dict(),
         "notes": notes,
     }
@@ -83,6 +87,9 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
 
 #: A part whose longest side is under this many millimetres is most likely in other units.
 MIN_PLAUSIBLE_MM = 1.0
+
+#: Walls thinner than this (a common 0.4 mm nozzle's line width) get a note in the report.
+MIN_WALL_NOTE_MM = 0.4
 
 
 def _sig(x: float, digits: int = 6) -> float:
