@@ -292,7 +292,7 @@ def batch(
                                           "'-' reads stdin; a folder with --all-pairs."),
     out: Path = typer.Option(..., "--out", "-o", help="Output folder; one sub-folder per row."),
     all_pairs_: bool = typer.Option(False, "--all-pairs", help="PAIRS is a folder: blend every ordered pair."),
-    workers: int = typer.Option(0, "--workers", "-j", help="Parallel processes (0: one per two cores)."),
+    workers: int = typer.Option(0, "--workers", "-j", help="Parallel processes (0: one per core, at most 8; each then uses one torch thread)."),
     resume: bool = typer.Option(False, "--resume", help="Skip rows whose outputs and report are complete."),
     dask: Optional[str] = typer.Option(None, "--dask", help="Run rows on this Dask scheduler address instead."),
     steps: int = typer.Option(8, "--steps", "-n", help="Default steps per blend."),
@@ -406,7 +406,8 @@ def train(
         extend_to = iterations if resume else None
         iterations = 3000 if iterations is None else iterations
         config = TrainConfig(fit=FitConfig(steps=steps, iterations=iterations, lr=lr, seed=seed, device=device,
-                                           encode_source=encode_source, encoder_input_scale=encoder_scale),
+                                           encode_source=encode_source, encoder_input_scale=encoder_scale,
+                                           encoder_points=0),
                              pairs_per_iteration=pairs, val_every=val_every, checkpoint_every=checkpoint_every,
                              max_shapes=max_shapes)
         with Progress(TextColumn("train"), BarColumn(), TextColumn("{task.fields[info]}"), TimeElapsedColumn(),

@@ -163,7 +163,26 @@ def test_checkpoints_from_before_source_conditioning_load_without_it(trained):
     ck = load_checkpoint(out)
     fit = dict(ck["config"]["fit"])
     fit.pop("encode_source", None)
-    assert TrainConfig.from_dict({**ck["config"], "fit": fit}).fit.encode_source is False
+    fit.pop("encoder_points", None)
+    old = TrainConfig.from_dict({**ck["config"], "fit": fit}).fit
+    assert old.encode_source is False
+    assert old.encoder_points == 0  # trained models encode target_points, as they were trained
+
+
+def test_per_pair_fits_encode_a_small_subset_and_trained_models_the_full_one():
+    import numpy as np
+
+    from sculpt_cli.pipeline.fit import ShapeData
+
+    rng = np.random.default_rng(0)
+    v = rng.normal(size=(50, 3))
+    f = np.array([[0, 1, 2], [0, 2, 3], [1, 2, 3], [0, 1, 3]])
+    per_pair = ShapeData(v, f, FitConfig(), rng, "cpu")
+    assert len(per_pair.encode_idx) == FitConfig().encoder_points == 256
+    trained = ShapeData(v, f, TrainConfig().fit, rng, "cpu")
+    assert len(trained.encode_idx) == TrainConfig().fit.target_points
+    tiny = ShapeData(v, f, FitConfig(target_points=32, target_pool=64), rng, "cpu")
+    assert len(tiny.encode_idx) == 64  # at most the whole pool
 
 
 def test_training_is_reproducible_from_its_seed(collection, tmp_path):
@@ -191,3 +210,4 @@ def test_train_cli_architecture_flags_reach_the_checkpoint(collection, tmp_path)
     fit = load_checkpoint(tmp_path / "new.pt")["config"]["fit"]
     default = TrainConfig().fit
     assert (fit["encode_source"], fit["encoder_input_scale"]) == (default.encode_source, default.encoder_input_scale)
+    assert fit["encoder_points"] == default.encoder_points == 0

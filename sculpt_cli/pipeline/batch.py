@@ -153,9 +153,32 @@ def run_row(row: BatchRow, out_dir: str, defaults: BlendConfig, threads: int = 1
     return result
 
 
+def _usable_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _memory_gb() -> float:
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") / 2**30
+    except (AttributeError, ValueError, OSError):  # not on a POSIX system
+        return 16.0
+
+
+#: Memory one blend may take (the 160k-vertex benchmark source peaks at 1.5 GB).
+_GB_PER_WORKER = 2.0
+
+
 def default_workers() -> int:
-    """One worker per two cores (each blend uses two torch threads), at least one."""
-    return max(1, (os.cpu_count() or 1) // 2)
+    """One single-threaded worker per usable core, at most 8 and one per 2 GB of memory.
+
+    A fit is a chain of small matrix products that two torch threads speed up by only about
+    15 %, so two one-thread blends side by side finish a batch about 1.6x sooner than one
+    two-thread blend at a time (benchmarks/RESULTS.md, "batch throughput").
+    """
+    return max(1, min(_usable_cores(), 8, int(_memory_gb() // _GB_PER_WORKER)))
 
 
 def run_batch(
@@ -180,7 +203,7 @@ def run_batch(
     workers = workers or default_workers()
     if workers < 1:
         raise UsageError(f"--workers must be at least 1, got {workers}")
-    threads = max(1, min(4, (os.cpu_count() or 1) // workers))
+    threads = max(1, min(4, _usable_cores() // workers))
     results: dict[str, dict] = {}
     todo = []
     for row in rows:

@@ -195,10 +195,11 @@ def learned_frames_from_model(flow, sv, faces, tv, target_faces, fit_cfg, *, ali
     flow = flow.to(dev).eval()
     stretch = box_stretch(sv, tv) if align_boxes else np.ones(3)
     rng = np.random.default_rng(seed)
-    target = SurfaceSampler(tv, target_faces).sample(fit_cfg.target_points, rng)
+    n = fit_cfg.encoder_points or fit_cfg.target_points
+    target = SurfaceSampler(tv, target_faces).sample(n, rng)
     source = None
     if flow.encode_source:  # the box-aligned source, as in training
-        source = torch.as_tensor(SurfaceSampler(sv, faces).sample(fit_cfg.target_points, rng) * stretch,
+        source = torch.as_tensor(SurfaceSampler(sv, faces).sample(n, rng) * stretch,
                                  dtype=torch.float32, device=dev)
     code = flow.encode(torch.as_tensor(target, dtype=torch.float32, device=dev), source)
     pts = torch.as_tensor(sv * stretch, dtype=torch.float32, device=dev)
@@ -384,7 +385,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
         "device": str(fit.device),
         "versions": _versions(),
         "fit": {"iterations": fit.iterations, "seconds": round(fit.seconds, 3),
-                "stopped_early": fit.stopped_early,
+                "stopped_early": fit.stopped_early, "threads": fit.threads,
                 "final_loss": fit.history["loss"][-1] if fit.history["loss"] else None,
                 "box_stretch": [round(float(s), 6) for s in stretch]},
         "frames": frame_records,

@@ -40,6 +40,8 @@ class FitResult:
         seconds: wall time of the optimisation.
         history: loss per iteration (total, chamfer, neighbourhood).
         stopped_early: whether a plateau ended the fit before ``iterations``.
+        apply_seconds: time spent applying the flow to every vertex (set by the caller).
+        threads: CPU threads torch used (results are reproducible for one thread count).
     """
 
     model: InterpolationFlow
@@ -50,6 +52,7 @@ class FitResult:
     history: dict = field(default_factory=dict)
     stopped_early: bool = False
     apply_seconds: float = 0.0
+    threads: int = 0
 
     @torch.no_grad()
     def frames(self, vertices: np.ndarray) -> np.ndarray:
@@ -88,9 +91,12 @@ def fit_flow(
     previous_threads = torch.get_num_threads()
     import os
 
-    torch.set_num_threads(config.threads or min(4, os.cpu_count() or 1))
+    threads = config.threads or min(4, os.cpu_count() or 1)
+    torch.set_num_threads(threads)
     try:
-        return _fit(source_vertices, source_faces, target_vertices, target_faces, config, device, progress, init)
+        result = _fit(source_vertices, source_faces, target_vertices, target_faces, config, device, progress, init)
+        result.threads = threads
+        return result
     finally:
         torch.set_num_threads(previous_threads)
 
@@ -113,7 +119,9 @@ class ShapeData:
         self.v = torch.as_tensor(vertices, dtype=torch.float32, device=device)
         self.pool = torch.as_tensor(pool, dtype=torch.float32, device=device)
         self.encode_idx = torch.as_tensor(
-            rng.choice(config.target_pool, config.target_points, replace=False), device=device)
+            rng.choice(config.target_pool, min(config.encoder_points or config.target_points, config.target_pool),
+                       replace=False),
+            device=device)
         self.device = device
 
 

@@ -36,7 +36,7 @@ class TrainConfig:
     """How ``sculpt train`` learns across a collection."""
 
     fit: FitConfig = field(default_factory=lambda: FitConfig(iterations=2000, lr=2e-3, encode_source=True,
-                                                             encoder_input_scale=20.0))
+                                                             encoder_input_scale=20.0, encoder_points=0))
     """Architecture, losses and batch sizes (as in a per-pair fit); ``fit.iterations`` is
     the number of training iterations and ``fit.lr`` the peak learning rate (cosine). The
     encoder sees coordinates x20 and the steps see the source's code too: on 600 shapes,
@@ -76,7 +76,8 @@ class TrainConfig:
     def from_dict(d: dict) -> "TrainConfig":
         d = dict(d)
         fit_d = dict(d.pop("fit"))
-        fit_d.setdefault("activation", "silu")  # configs written before the field existed
+        fit_d.setdefault("activation", "silu")  # configs written before the fields existed
+        fit_d.setdefault("encoder_points", 0)
         fit = FitConfig(**fit_d)
         return TrainConfig(fit=fit, **d)
 
