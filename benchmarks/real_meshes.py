@@ -119,7 +119,7 @@ def main() -> int:
            "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for rep in _check([meshes / n for n in names]):
         out.append(f"| {Path(rep['file']).name} | {rep['faces']} | {'yes' if rep['printable'] else 'no'} | "
-                   f"{rep['watertight']} | {rep['status']} | {rep['self_intersections']} | {rep['bodies']} | "
+                   f"{rep['watertight']} | {rep['manifold_status']} | {rep['self_intersections']} | {rep['bodies']} | "
                    f"{max(rep['bbox_mm']):.4g} |")
         print(out[-1], flush=True)
 
@@ -135,12 +135,12 @@ def main() -> int:
         rep = json.loads(proc.stdout)
         r = rep["repair"]
         before, after = r["before"], r["after"]
-        scale = (100.0 / max(_check([meshes / n])[0]["bbox_mm"])) ** 3
-        change = (after["volume"] / (before["volume"] * scale) - 1) if before["volume"] > 0 else float("nan")
+        # the report's volumes are both at --size; an open input's "volume" means nothing
+        change = f"{after['volume'] / before['volume'] - 1:+.1%}" if before["watertight"] else "(was open)"
         ok = _check([dst])[0]["printable"]
         actions = "; ".join(a.split(" (")[0] for a in r["actions"]) or "kept as is"
         out.append(f"| {n} | 0 | {secs:.1f} | {peak / 1024:.0f} | {actions} | {rep['faces']} | "
-                   f"{change:+.1%} | {'passes' if ok else 'FAILS'} |")
+                   f"{change} | {'passes' if ok else 'FAILS'} |")
         print(out[-1], flush=True)
 
     out += ["", "## `sculpt blend A B --out DIR` (8 frames, 100 mm)", "",
