@@ -279,3 +279,31 @@ def test_refinement_keeps_shape_and_volume_far_from_the_origin():
     assert c.printable and c.volume == pytest.approx(4000.0, rel=1e-6)
     np.testing.assert_allclose(v.min(axis=0), box.bounds[0], rtol=0, atol=1e-6)
     np.testing.assert_allclose(v.max(axis=0), box.bounds[1], rtol=0, atol=1e-6)
+
+
+def test_a_rebuild_that_cannot_be_simplified_is_redone_on_a_coarser_grid(monkeypatch):
+    """An open scan-like sheet rebuilds two-sided, about twice the faces its grid was sized
+    for; when decimation cannot keep that a solid (seen on a real range scan: 162k faces
+    for a 50k budget, every simplification self-intersecting), the rebuild is redone on a
+    grid coarse enough to meet the budget instead of writing the oversized mesh."""
+    from sculpt_cli.printable import repair
+
+    # a bumpy open cap: a range scan of one side of a ball
+    s = _sphere(4, 40.0)
+    keep = s.vertices[s.faces].mean(axis=1)[:, 2] > -5.0
+    cap = trimesh.Trimesh(s.vertices, s.faces[keep])
+    cap.vertices += 0.8 * np.sin(cap.vertices / 4.0)
+    budget = 3000
+    first = repair.make_printable(cap.vertices, cap.faces, budget)
+    assert first[2].after.printable and len(first[1]) <= repair.BUDGET_SLACK * budget
+
+    def refuse(v, f, target_faces):  # decimation that always breaks the solid
+        if len(f) <= target_faces:
+            return v, f, {"simplified": False}, None
+        return v, f, {"simplified": False, "reason": "every simplification broke the solid"}, None
+
+    monkeypatch.setattr(repair, "simplify_checked", refuse)
+    v, f, rec = repair.make_printable(cap.vertices, cap.faces, budget)
+    assert rec.after.printable and check_solid(v, f).printable
+    assert len(f) <= repair.BUDGET_SLACK * budget, rec.actions
+    assert any("coarser grid" in a for a in rec.actions), rec.actions

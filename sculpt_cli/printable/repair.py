@@ -396,20 +396,44 @@ def make_printable(
                 rec.actions.append(f"simplified to {len(f)} faces")
             rec.after = checked or after
             return v, f, rec
-    edge = grid_edge(v0, f0, target_faces)
+    v, f, rec.actions, rec.after, rec.simplify = _rebuild(v0, f0, target_faces, target_faces, thicken,
+                                                          thicken_cells)
+    if rec.after.printable and len(f) > BUDGET_SLACK * target_faces:
+        # The level set came out over budget (an open sheet's has two sides, so twice the
+        # area the grid was sized for) and decimation could not keep it a solid (thin slabs
+        # cross themselves when decimated): rebuild once on a grid coarse enough for it.
+        grid_faces = max(100, int(0.9 * target_faces * target_faces / len(f)))
+        v2, f2, actions2, after2, simplify2 = _rebuild(v0, f0, target_faces, grid_faces, thicken, thicken_cells)
+        if after2.printable and len(f2) < len(f):
+            actions2.append(f"rebuilt on a coarser grid: the first rebuild had {len(f)} faces for a "
+                            f"budget of {target_faces} and could not be simplified as a solid")
+            v, f, rec.actions, rec.after, rec.simplify = v2, f2, actions2, after2, simplify2
+    return v, f, rec
+
+
+#: A rebuild over this multiple of the face budget is redone on a coarser grid.
+BUDGET_SLACK = 1.05
+
+
+def _rebuild(v0: np.ndarray, f0: np.ndarray, target_faces: int, grid_faces: int, thicken: float,
+             thicken_cells: float):
+    """The rebuild ladder of :func:`make_printable`, its grid sized for ``grid_faces``.
+
+    Returns ``(vertices, faces, actions, after (SolidCheck), simplify record)``.
+    """
+    edge = grid_edge(v0, f0, grid_faces)
     ladder = sorted({max(thicken, thicken_cells * edge), max(thicken, 0.5 * edge), max(thicken, 1.0 * edge)})
     attempt = 0
     grid_cache: dict = {}  # the rungs share one grid and its distances
-    while attempt < len(ladder):
+    simplify: dict = {}
+    while True:
         actions: list[str] = []
-        v, f, edge = winding_remesh(v0, f0, target_faces, thicken=ladder[attempt], pad_for=ladder[-1],
+        v, f, edge = winding_remesh(v0, f0, grid_faces, thicken=ladder[attempt], pad_for=ladder[-1],
                                     cache=grid_cache)
         actions.append(f"remeshed (winding-number level set, edge {edge:.4g}"
                        + (f", thickened {ladder[attempt]:.3g})" if ladder[attempt] else ")"))
         if len(f) == 0:  # nothing encloses any volume: a flat sheet, a line, ...
-            rec.actions = actions
-            rec.after = SolidCheck("NoVolume", False, 0.0, 0, 0.0, 0, 0, 0)
-            return v, f, rec
+            return v, f, actions, SolidCheck("NoVolume", False, 0.0, 0, 0.0, 0, 0, 0), simplify
         v, f, dropped = drop_specks(v, f)
         if dropped:
             actions.append(f"dropped {dropped} speck bod{'y' if dropped == 1 else 'ies'} under "
@@ -426,15 +450,13 @@ def make_printable(
                     v, f, after = v2, f2, after2
                     actions.append(f"welded coincident vertices, removed {fixed} fin face(s)")
         if after.printable:
-            v, f, rec.simplify, checked = simplify_checked(v, f, target_faces)
-            if rec.simplify.get("simplified"):
+            v, f, simplify, checked = simplify_checked(v, f, target_faces)
+            if simplify.get("simplified"):
                 actions.append(f"simplified to {len(f)} faces")
             after = checked or after
-        rec.actions, rec.after = actions, after
-        if after.printable:
-            break
         attempt += 1
-    return v, f, rec
+        if after.printable or attempt == len(ladder):
+            return v, f, actions, after, simplify
 
 
 def place_repaired(vertices: np.ndarray, record: RepairRecord, size_mm: float) -> np.ndarray:
