@@ -84,10 +84,10 @@ def test_batch_all_pairs_in_two_processes(tmp_path, sphere, box_obj):
     assert sorted(row["name"] for row in report["rows"]) == ["ball__box", "box__ball"]
     assert all(row["status"] == "ok" for row in report["rows"])
     # the cores are shared out: two workers never run more torch threads than there are cores
-    from sculpt_cli.pipeline.batch import _usable_cores
+    from sculpt_cli.pipeline.device import usable_cores
 
     threads = [json.loads(Path(row["report"]).read_text())["fit"]["threads"] for row in report["rows"]]
-    assert all(t == max(1, min(4, _usable_cores() // 2)) for t in threads)
+    assert all(t == max(1, min(4, usable_cores() // 2)) for t in threads)
 
 
 def test_batch_on_a_dask_local_cluster(meshes):

@@ -19,6 +19,7 @@ from typing import Callable
 from ..config import BlendConfig, ExportConfig, FitConfig
 from ..errors import InputError, SculptError, UsageError
 from ..geometry.io import SUPPORTED_INPUT, check_writable_dir, write_atomic
+from .device import usable_cores
 
 OPTIONAL = {"steps": int, "size": float, "faces": int, "seed": int, "name": str, "format": str}
 
@@ -153,13 +154,6 @@ def run_row(row: BatchRow, out_dir: str, defaults: BlendConfig, threads: int = 1
     return result
 
 
-def _usable_cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
 def _memory_gb() -> float:
     try:
         return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") / 2**30
@@ -178,7 +172,7 @@ def default_workers() -> int:
     15 %, so two one-thread blends side by side finish a batch about 1.6x sooner than one
     two-thread blend at a time (benchmarks/RESULTS.md, "batch throughput").
     """
-    return max(1, min(_usable_cores(), 8, int(_memory_gb() // _GB_PER_WORKER)))
+    return max(1, min(usable_cores(), 8, int(_memory_gb() // _GB_PER_WORKER)))
 
 
 def run_batch(
@@ -203,7 +197,7 @@ def run_batch(
     workers = workers or default_workers()
     if workers < 1:
         raise UsageError(f"--workers must be at least 1, got {workers}")
-    threads = max(1, min(4, _usable_cores() // workers))
+    threads = max(1, min(4, usable_cores() // workers))
     results: dict[str, dict] = {}
     todo = []
     for row in rows:

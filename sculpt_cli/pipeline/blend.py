@@ -36,7 +36,7 @@ from ..geometry.io import check_writable_dir, write_atomic
 from ..geometry.metrics import unique_edges
 from ..printable import check_solid, make_printable, place_on_bed, write_mesh
 from ..printable.repair import place_repaired
-from .device import resolve_device
+from .device import resolve_device, usable_cores
 from .fit import FitResult, empty_history, fit_flow
 from .naive import naive_frames, naive_pairing
 
@@ -245,13 +245,7 @@ def blend(
 
 def export_workers(requested: int = 0) -> int:
     """Threads for writing frames: ``requested``, or one per usable CPU core (at most 8)."""
-    if requested:
-        return requested
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(8, cores))
+    return requested or max(1, min(8, usable_cores()))
 
 
 def _timed(fn, *args):

@@ -1,17 +1,40 @@
-"""Choosing the torch device and threads, and seeding every random source."""
+"""Choosing the torch device and threads, and seeding every random source.
+
+torch is imported inside the functions that need it, so that :func:`usable_cores` costs
+nothing in processes that never fit (``sculpt batch``'s parent, ``sculpt check``).
+"""
 
 from __future__ import annotations
 
+import os
 import random
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from ..errors import UsageError
 
+if TYPE_CHECKING:
+    import torch
 
-def resolve_device(name: str) -> torch.device:
+
+def usable_cores() -> int:
+    """CPU cores this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def default_threads() -> int:
+    """torch threads for a fit when none are asked for: one per usable core, at most 4."""
+    return min(4, usable_cores())
+
+
+def resolve_device(name: str) -> "torch.device":
     """``cpu``, ``cuda``, ``cuda:N``, ``mps`` or ``auto`` to a usable :class:`torch.device`."""
+    import torch
+
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     try:
@@ -29,6 +52,8 @@ def resolve_device(name: str) -> torch.device:
 
 def seed_everything(seed: int) -> np.random.Generator:
     """Seed Python, numpy and torch (all devices); return a numpy generator for sampling."""
+    import torch
+
     random.seed(seed)
     np.random.seed(seed % (2**32))
     torch.manual_seed(seed)

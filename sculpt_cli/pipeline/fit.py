@@ -22,7 +22,7 @@ from ..geometry.sampling import SurfaceSampler
 from ..losses import chamfer_distance, fold_area_loss, neighbourhood_loss
 from ..model import InterpolationFlow
 from ..model.optim import Adam
-from .device import resolve_device, seed_everything
+from .device import default_threads, resolve_device, seed_everything
 
 #: ``progress(iteration, max_iterations, loss)`` callback type.
 ProgressFn = Callable[[int, int, float], None]
@@ -89,9 +89,7 @@ def fit_flow(
     config.validate()
     device = resolve_device(config.device)
     previous_threads = torch.get_num_threads()
-    import os
-
-    threads = config.threads or min(4, os.cpu_count() or 1)
+    threads = config.threads or default_threads()
     torch.set_num_threads(threads)
     try:
         result = _fit(source_vertices, source_faces, target_vertices, target_faces, config, device, progress, init)

@@ -27,7 +27,7 @@ from ..geometry import load_mesh, normalize_frame, surface_chamfer
 from ..geometry.io import SUPPORTED_INPUT
 from ..model.checkpoint import load_checkpoint, save_checkpoint
 from ..model.optim import Adam
-from .device import resolve_device, seed_everything
+from .device import default_threads, resolve_device, seed_everything
 from .fit import PairData, ShapeData, build_model, cosine_lr, pair_loss
 
 
@@ -175,7 +175,7 @@ def train(
     device = resolve_device(config.fit.device)
     if device.type == "cuda" and world > 1:
         device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
-    torch.set_num_threads(config.fit.threads or min(4, os.cpu_count() or 1))
+    torch.set_num_threads(config.fit.threads or default_threads())
     shapes = _load_shapes(Path(data_dir), config.max_shapes)
 
     start_it, history, state = 0, {"iteration": [], "loss": [], "chamfer": [], "val": []}, None

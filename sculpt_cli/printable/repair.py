@@ -332,6 +332,9 @@ def _only_crossings(check: SolidCheck, faces: int) -> bool:
 #: Bodies smaller than this fraction of the total volume are specks left by folds.
 SPECK_FRACTION = 1e-3
 
+#: A rebuild over this multiple of the face budget is redone on a coarser grid.
+BUDGET_SLACK = 1.05
+
 
 def drop_specks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     """Remove bodies under :data:`SPECK_FRACTION` of the total volume; return the count."""
@@ -405,14 +408,10 @@ def make_printable(
         grid_faces = max(100, int(0.9 * target_faces * target_faces / len(f)))
         v2, f2, actions2, after2, simplify2 = _rebuild(v0, f0, target_faces, grid_faces, thicken, thicken_cells)
         if after2.printable and len(f2) < len(f):
-            actions2.append(f"rebuilt on a coarser grid: the first rebuild had {len(f)} faces for a "
-                            f"budget of {target_faces} and could not be simplified as a solid")
+            actions2.append(f"rebuilt on a coarser grid (the first rebuild: {len(f)} faces for a budget "
+                            f"of {target_faces}, which no simplification kept a solid)")
             v, f, rec.actions, rec.after, rec.simplify = v2, f2, actions2, after2, simplify2
     return v, f, rec
-
-
-#: A rebuild over this multiple of the face budget is redone on a coarser grid.
-BUDGET_SLACK = 1.05
 
 
 def _rebuild(v0: np.ndarray, f0: np.ndarray, target_faces: int, grid_faces: int, thicken: float,
