@@ -78,6 +78,11 @@ def test_face_index_out_of_range(tmp_path):
     with pytest.raises(InputError) as info:
         load_mesh(p)
     assert str(p) in str(info.value)
+    obj = tmp_path / "bad.obj"
+    obj.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n")
+    with pytest.raises(InputError, match="refers to a vertex the file does not have") as info:
+        load_mesh(obj)
+    assert str(obj) in str(info.value)
 
 
 def test_vertices_without_faces(tmp_path):

@@ -82,6 +82,8 @@ def _read_trimesh(path: Path, data: bytes) -> trimesh.Trimesh:
         raise
     except Exception as exc:  # parsers raise anything from ValueError to IndexError
         detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if isinstance(exc, IndexError) and "out of bounds" in detail:
+            detail = f"a face refers to a vertex the file does not have: {detail}"
         raise InputError(f"{path}: not a readable {ext[1:].upper()} mesh ({detail[:120]})") from exc
     if isinstance(loaded, trimesh.Scene):  # an empty scene: nothing with faces inside
         raise InputError(f"{path}: no faces; a point cloud or empty file cannot be used")
