@@ -244,12 +244,16 @@ def repair(
     force: bool = typer.Option(False, "--force", help="Overwrite an existing output."),
     as_json: bool = typer.Option(False, "--json", help="Print what was done as JSON."),
     max_faces: int = typer.Option(BlendConfig.max_faces, help="Refuse inputs with more triangles."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress on stderr."),
     debug: bool = typer.Option(False, "--debug", help="Show tracebacks."),
 ) -> None:
     """Turn any mesh into a printable solid: clean, rebuild if needed, simplify, scale."""
+    from contextlib import nullcontext
+
     from .pipeline.solidify import repair_file
 
-    with _reported(debug):
+    show = not quiet and err.is_terminal  # a rebuild of a large scan takes tens of seconds
+    with _reported(debug), (err.status(f"repairing {source.name}") if show else nullcontext()):
         result = repair_file(source, out, faces=faces, size_mm=size or None, force=force,
                              max_faces=max_faces)
     typer.echo(json.dumps(result, indent=2) if as_json else result["output"])

@@ -307,3 +307,20 @@ def test_a_rebuild_that_cannot_be_simplified_is_redone_on_a_coarser_grid(monkeyp
     assert rec.after.printable and check_solid(v, f).printable
     assert len(f) <= repair.BUDGET_SLACK * budget, rec.actions
     assert any("coarser grid" in a for a in rec.actions), rec.actions
+
+
+def test_repair_shows_a_spinner_on_a_terminal_only_and_never_on_stdout(tmp_path, sphere_obj, monkeypatch):
+    import io
+
+    from rich.console import Console
+
+    from sculpt_cli import cli
+
+    for quiet, expect_spinner in ((False, True), (True, False)):
+        buf = io.StringIO()
+        monkeypatch.setattr(cli, "err", Console(file=buf, force_terminal=True))
+        out = tmp_path / f"q{quiet}.stl"
+        r = runner.invoke(app, ["repair", str(sphere_obj), "--out", str(out)] + (["--quiet"] if quiet else []))
+        assert r.exit_code == 0, r.output
+        assert r.stdout.strip() == str(out)  # stdout: the path only, for pipelines
+        assert ("repairing" in buf.getvalue()) is expect_spinner
