@@ -324,3 +324,19 @@ def test_repair_shows_a_spinner_on_a_terminal_only_and_never_on_stdout(tmp_path,
         assert r.exit_code == 0, r.output
         assert r.stdout.strip() == str(out)  # stdout: the path only, for pipelines
         assert ("repairing" in buf.getvalue()) is expect_spinner
+
+
+def test_thinnest_wall_on_shapes_with_known_thickness():
+    from sculpt_cli.pipeline.solidify import thinnest_wall
+
+    slab = trimesh.creation.box([10, 10, 2])
+    assert thinnest_wall(slab.vertices, slab.faces) == pytest.approx(2.0, rel=1e-3)
+    # the same slab far from the origin (CAD coordinates): the float32 ray caster is centred
+    assert thinnest_wall(slab.vertices + 1e4, slab.faces) == pytest.approx(2.0, rel=1e-3)
+    outer, inner = _sphere(4, 10.0), _sphere(4, 9.0)
+    shell = _cat(outer, trimesh.Trimesh(inner.vertices, inner.faces[:, ::-1], process=False))
+    assert thinnest_wall(shell.vertices, shell.faces) == pytest.approx(1.0, abs=0.02)
+    ball = _sphere(4, 10.0)
+    assert thinnest_wall(ball.vertices, ball.faces) == pytest.approx(20.0, rel=0.01)
+    open_cap = (ball.vertices, ball.faces[10:])
+    assert thinnest_wall(*open_cap) is None  # not a solid: no wall to speak of

@@ -16,12 +16,19 @@ from ..printable.repair import place_repaired
 from ..printable.solid import to_manifold
 
 
-def thinnest_wall(vertices: np.ndarray, faces: np.ndarray, samples: int = 256, seed: int = 0) -> float | None:
-    """Estimate the thinnest wall: from surface samples, cast a ray inward along the
-    normal and measure the distance to the next surface; return the 2nd percentile.
+def thinnest_wall(vertices: np.ndarray, faces: np.ndarray, samples: int = 2048, seed: int = 0) -> float | None:
+    """Estimate the thinnest wall: from area-uniform surface samples, cast a ray inward
+    along the face normal and measure the distance to the next surface; return the 2nd
+    percentile (the thinnest 2 % of the surface, not one stray sample).
+
+    Rays are cast all at once (point-cloud-utils' Embree intersector): 2,048 rays take a
+    few milliseconds, so the estimate is stable from seed to seed (with the 256 rays cast one
+    by one before, frame 8 of the README pair read 0.08-0.27 mm over five seeds).
 
     ``None`` when the mesh is not a valid solid.
     """
+    import point_cloud_utils as pcu
+
     m = to_manifold(vertices, faces)
     if m.status().name != "NoError" or m.is_empty():
         return None
@@ -33,14 +40,15 @@ def thinnest_wall(vertices: np.ndarray, faces: np.ndarray, samples: int = 256, s
     pts = np.einsum("nk,nkd->nd", w, tri)
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    centre = v.mean(axis=0)  # Embree works in float32: intersect near the origin
     size = float(np.ptp(v, axis=0).max())
-    eps = 1e-6 * size
-    out = []
-    for p, d in zip(pts, n):
-        hits = m.ray_cast((p - eps * d).tolist(), (p - 2.0 * size * d).tolist())
-        if hits:  # RayHit.distance is a fraction of the segment; use the position
-            out.append(float(np.linalg.norm(np.asarray(hits[0].position) - p)))
-    return float(np.percentile(out, 2)) if out else None
+    eps = 1e-5 * size
+    hit_face, _, t = pcu.ray_mesh_intersection(
+        np.ascontiguousarray(v - centre, dtype=np.float32), np.ascontiguousarray(f, dtype=np.int32),
+        np.ascontiguousarray(pts - centre - eps * n, dtype=np.float32), np.ascontiguousarray(-n, dtype=np.float32))
+    t = np.asarray(t, dtype=np.float64).reshape(-1)
+    ok = np.isfinite(t) & (np.asarray(hit_face).reshape(-1) >= 0)
+    return float(np.percentile(t[ok] + eps, 2)) if ok.any() else None
 
 
 def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict:
