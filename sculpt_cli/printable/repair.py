@@ -254,8 +254,11 @@ def _tidy(v: np.ndarray, f: np.ndarray, passes: int = 3) -> tuple[np.ndarray, np
     """Level-set clean-up: weld the coincident vertices it leaves at folds (dropping the
     collapsed and back-to-back faces that exposes), then smooth away crossing folds;
     repeat while either changes something."""
+    left = None
     for _ in range(passes):
         v, f, fixed = weld_fins(v, f)
+        if left == 0 and not fixed:
+            break  # the last smoothing left nothing crossing and this weld changed nothing
         welded = v
         v, left = untangle(v, f)
         if not left and (not fixed or np.array_equal(v, welded)):
