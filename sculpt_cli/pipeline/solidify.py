@@ -16,7 +16,8 @@ from ..printable.repair import place_repaired
 from ..printable.solid import to_manifold
 
 
-def thinnest_wall(vertices: np.ndarray, faces: np.ndarray, samples: int = 2048, seed: int = 0) -> float | None:
+def thinnest_wall(vertices: np.ndarray, faces: np.ndarray, samples: int = 2048, seed: int = 0,
+                  manifold=None) -> float | None:
     """Estimate the thinnest wall: from area-uniform surface samples, cast a ray inward
     along the face normal and measure the distance to the next surface; return the 2nd
     percentile (the thinnest 2 % of the surface, not one stray sample).
@@ -25,11 +26,12 @@ def thinnest_wall(vertices: np.ndarray, faces: np.ndarray, samples: int = 2048, 
     few milliseconds, so the estimate is stable from seed to seed (with the 256 rays cast one
     by one before, frame 8 of the README pair read 0.08-0.27 mm over five seeds).
 
-    ``None`` when the mesh is not a valid solid.
+    ``None`` when the mesh is not a valid solid. ``manifold`` is the mesh's
+    :func:`~sculpt_cli.printable.solid.to_manifold`, when the caller already has it.
     """
     import point_cloud_utils as pcu
 
-    m = to_manifold(vertices, faces)
+    m = manifold if manifold is not None else to_manifold(vertices, faces)
     if m.status().name != "NoError" or m.is_empty():
         return None
     v = np.asarray(vertices, dtype=np.float64)
@@ -70,7 +72,7 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
     if 0 < longest < MIN_PLAUSIBLE_MM:
         notes.append(f"longest side {longest:.3g} mm: is the file in metres or another unit? "
                      "`sculpt repair --size MM` rescales it")
-    wall = thinnest_wall(v, f)
+    wall = thinnest_wall(v, f, manifold=m)
     if wall is not None and longest >= MIN_PLAUSIBLE_MM and wall < MIN_WALL_NOTE_MM:
         notes.append(f"thinnest wall about {wall:.3g} mm: under {MIN_WALL_NOTE_MM} mm most printers "
                      "leave it out or break it")
