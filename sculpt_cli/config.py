@@ -153,6 +153,11 @@ class FitConfig:
     """CPU threads torch may use; 0 = as many as the machine has, at most 4. Measured on
     2 cores: 2 threads take 11 ms per forward+backward of 1024 points where 1 takes 15."""
 
+    @property
+    def encoder_point_count(self) -> int:
+        """How many target points ``E`` reads: ``encoder_points``, or ``target_points`` for 0."""
+        return self.encoder_points or self.target_points
+
     def validate(self) -> "FitConfig":
         """Raise :class:`UsageError` for values that cannot work; return self."""
         positive = ["steps", "hidden", "layers", "code_dim", "batch_points", "target_points",

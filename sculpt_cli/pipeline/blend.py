@@ -195,7 +195,7 @@ def learned_frames_from_model(flow, sv, faces, tv, target_faces, fit_cfg, *, ali
     flow = flow.to(dev).eval()
     stretch = box_stretch(sv, tv) if align_boxes else np.ones(3)
     rng = np.random.default_rng(seed)
-    n = fit_cfg.encoder_points or fit_cfg.target_points
+    n = fit_cfg.encoder_point_count
     target = SurfaceSampler(tv, target_faces).sample(n, rng)
     source = None
     if flow.encode_source:  # the box-aligned source, as in training

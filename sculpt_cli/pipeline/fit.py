@@ -117,7 +117,7 @@ class ShapeData:
         self.v = torch.as_tensor(vertices, dtype=torch.float32, device=device)
         self.pool = torch.as_tensor(pool, dtype=torch.float32, device=device)
         self.encode_idx = torch.as_tensor(
-            rng.choice(config.target_pool, min(config.encoder_points or config.target_points, config.target_pool),
+            rng.choice(config.target_pool, min(config.encoder_point_count, config.target_pool),
                        replace=False),
             device=device)
         self.device = device
