@@ -42,6 +42,21 @@ def test_surface_chamfer_known_offset(sphere):
     assert same["chamfer"] < 0.002  # the estimator's noise floor
 
 
+def test_surface_chamfer_with_a_prebuilt_target_gives_the_same_numbers(sphere):
+    from sculpt_cli.geometry.metrics import SurfaceReference
+
+    big = sphere.vertices * 1.1
+    target = SurfaceReference(big, sphere.faces, samples=2000, reference_samples=20_000, seed=4)
+    for va in (sphere.vertices, sphere.vertices * 0.9):
+        fresh = surface_chamfer(va, sphere.faces, big, sphere.faces, samples=2000, reference_samples=20_000, seed=3)
+        shared = surface_chamfer(va, sphere.faces, big, sphere.faces, samples=2000, reference_samples=20_000, seed=3,
+                                 target=target)
+        assert shared == fresh
+    with pytest.raises(ValueError, match="expected"):  # built for another seed: refused, not silently different
+        surface_chamfer(sphere.vertices, sphere.faces, big, sphere.faces, samples=2000, reference_samples=20_000,
+                        seed=0, target=target)
+
+
 def test_clean_mesh_welds_noisy_soup_and_fixes_winding(sphere):
     rng = np.random.default_rng(0)
     soup_v = sphere.vertices[sphere.faces].reshape(-1, 3) + rng.normal(0, 1e-9, (len(sphere.faces) * 3, 3))

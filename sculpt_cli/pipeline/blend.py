@@ -33,7 +33,7 @@ from ..geometry import (
     surface_chamfer,
 )
 from ..geometry.io import check_writable_dir, write_atomic
-from ..geometry.metrics import unique_edges
+from ..geometry.metrics import SurfaceReference, unique_edges
 from ..printable import check_solid, make_printable, place_on_bed, write_mesh
 from ..printable.repair import place_repaired
 from .device import resolve_device, usable_cores
@@ -254,17 +254,19 @@ def _timed(fn, *args):
     return out, time.perf_counter() - t
 
 
-def _learned_metrics(sv, frames, faces, tv, target_faces, config: BlendConfig) -> dict:
+def _learned_metrics(sv, frames, faces, tv, target_faces, config: BlendConfig, target_job) -> dict:
     learned = frame_metrics(sv, frames, faces)
-    learned["final_chamfer"] = surface_chamfer(frames[-1], faces, tv, target_faces, seed=config.fit.seed)
+    learned["final_chamfer"] = surface_chamfer(frames[-1], faces, tv, target_faces, seed=config.fit.seed,
+                                               target=target_job.result())
     return learned
 
 
-def _naive_metrics(sv, faces, tv, target_faces, config: BlendConfig) -> dict:
+def _naive_metrics(sv, faces, tv, target_faces, config: BlendConfig, target_job) -> dict:
     partners = naive_pairing(sv, tv, target_faces, seed=config.fit.seed)
     nf = naive_frames(sv, partners, config.fit.steps)
     baseline = frame_metrics(sv, nf, faces)
-    baseline["final_chamfer"] = surface_chamfer(nf[-1], faces, tv, target_faces, seed=config.fit.seed)
+    baseline["final_chamfer"] = surface_chamfer(nf[-1], faces, tv, target_faces, seed=config.fit.seed,
+                                                target=target_job.result())
     baseline["pairing"] = "nearest"
     return baseline
 
@@ -341,17 +343,25 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
         progress=lambda i, n, loss: notify("fit", i, n, {"loss": loss}))
     timings["fit"] = time.perf_counter() - t1 - fit.apply_seconds
 
-    # Frames are repaired and written on a thread pool, the last (most deformed, most often
-    # rebuilt) first; the report's metrics run alongside. Running the baseline during the
+    # Frames are repaired and written on a thread pool alongside the report's metrics, the
+    # longest jobs first so that no long one is left running alone at the end: the last
+    # frame (the most deformed, most often rebuilt), the target's Chamfer reference (shared
+    # by both metrics jobs; submitted before them, so a worker is already building it when
+    # they wait for it), the baseline, the learned metrics, then frames T-1 .. 1. On the
+    # README's pair this took the export from 1.6 s to 0.9-1.1 s. Running the baseline during the
     # fit instead was measured to slow the fit by more than the baseline takes.
     t4 = time.perf_counter()
     pool = ThreadPoolExecutor(max_workers=export_workers(config.export.workers))
     try:
-        jobs = {t: pool.submit(_export_frame, frames[t], faces, out_dir / names[t], t + 1, config)
-                for t in reversed(range(steps))}
-        learned_job = pool.submit(_timed, _learned_metrics, sv, frames, faces, tv, tgt.mesh.faces, config)
-        baseline_job = pool.submit(_timed, _naive_metrics, sv, faces, tv, tgt.mesh.faces, config) \
+        last = steps - 1
+        jobs = {last: pool.submit(_export_frame, frames[last], faces, out_dir / names[last], steps, config)}
+        target_job = pool.submit(SurfaceReference, tv, tgt.mesh.faces, seed=config.fit.seed + 1)
+        baseline_job = pool.submit(_timed, _naive_metrics, sv, faces, tv, tgt.mesh.faces, config, target_job) \
             if config.baseline else None
+        learned_job = pool.submit(_timed, _learned_metrics, sv, frames, faces, tv, tgt.mesh.faces, config,
+                                  target_job)
+        for t in reversed(range(last)):
+            jobs[t] = pool.submit(_export_frame, frames[t], faces, out_dir / names[t], t + 1, config)
         files, frame_records = [], []
         notify("export", 0, steps, {})
         for t in range(steps):

@@ -267,7 +267,7 @@ def _tidy(v: np.ndarray, f: np.ndarray, passes: int = 3) -> tuple[np.ndarray, np
 
 
 def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
-             patience: int = 8) -> tuple[np.ndarray, int]:
+             patience: int = 8, pairs: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Smooth away small local folds: while triangles cross, move the vertices around each
     crossing pair (and a ring of neighbours that widens every few rounds) halfway to their
     neighbours' mean.
@@ -276,6 +276,7 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
     vertices involved move, and after the first full search only faces next to moved
     vertices are re-tested. Smoothing can also make a fold worse: the state with the fewest
     crossings is kept, and the search stops after ``patience`` rounds without a new best.
+    ``pairs``: the mesh's crossing pairs ``(P, 2)`` when the caller has already searched.
     Returns ``(vertices, crossing pairs left)``.
     """
     from ..geometry.metrics import unique_edges
@@ -287,7 +288,7 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
     src = np.concatenate([edges[:, 0], edges[:, 1]])
     dst = np.concatenate([edges[:, 1], edges[:, 0]])
     deg = np.bincount(src, minlength=len(v)).astype(np.float64)
-    pairs = self_intersections(v, f)
+    pairs = self_intersections(v, f) if pairs is None else np.asarray(pairs, dtype=np.int64)
     best_v, best_n, since = v.copy(), len(pairs), 0
     for r in range(rounds):
         if len(pairs) == 0 or since >= patience:
@@ -388,7 +389,7 @@ def make_printable(
         rec.after = checked or rec.before  # a failed simplification returns the input unchanged
         return v, f, rec
     if keep_if_valid and _only_crossings(rec.before, len(f0)):
-        v1, left = untangle(v0, f0, rounds=LOCAL_ROUNDS)
+        v1, left = untangle(v0, f0, rounds=LOCAL_ROUNDS, pairs=rec.before.crossing_pairs)
         diag = float(np.linalg.norm(np.ptp(v0, axis=0)))
         small = float(np.linalg.norm(v1 - v0, axis=1).max()) <= LOCAL_MAX_MOVE * diag
         after = check_solid(v1, f0) if left == 0 and small else None

@@ -7,7 +7,7 @@ as well.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import fast_simplification
 import manifold3d
@@ -29,6 +29,8 @@ class SolidCheck:
         genus: holes through the solid: the sum of each body's genus (0 for balls, 1 for a torus).
         faces: triangle count.
         self_intersections: pairs of non-adjacent triangles that cross each other.
+        crossing_pairs: ``(P, 2)`` those pairs' face indices, when they were searched (kept
+            so a repair can start from them instead of searching again; not in ``as_dict``).
     """
 
     status: str
@@ -39,6 +41,7 @@ class SolidCheck:
     genus: int
     faces: int
     self_intersections: int = 0
+    crossing_pairs: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def printable(self) -> bool:
@@ -48,6 +51,7 @@ class SolidCheck:
 
     def as_dict(self) -> dict:
         d = asdict(self)
+        d.pop("crossing_pairs")
         d["printable"] = self.printable
         return d
 
@@ -108,8 +112,9 @@ def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool 
         min_body = float(min(body_volumes)) if volume > 0 else -abs(volume)
     else:
         bodies, genus, min_body = 0, 0, 0.0
-    crossing = len(self_intersections(vertices, faces)) if intersections else 0
-    return SolidCheck(status, ok, volume, bodies, min_body, genus, int(len(faces)), int(crossing))
+    pairs = self_intersections(vertices, faces) if intersections else None
+    return SolidCheck(status, ok, volume, bodies, min_body, genus, int(len(faces)),
+                      0 if pairs is None else int(len(pairs)), pairs)
 
 
 def refine_to_faces(vertices: np.ndarray, faces: np.ndarray, target_faces: int
