@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from .deepsets import DeepSetsEncoder, activation, mlp
+
+#: The function each activation module applies.
+_FUNCTIONS = {nn.SiLU: F.silu, nn.Tanh: torch.tanh}
 
 
 class StepMLP(nn.Module):
@@ -15,6 +19,8 @@ class StepMLP(nn.Module):
     z``), and ``W_z z`` is computed once per call instead of once per point: the same
     function as an MLP on the concatenation, at half the cost. The last layer starts at
     zero, so an untrained flow is the identity map and fitting starts from the source.
+    ``forward`` calls the layers' functions directly instead of each submodule (the same
+    operations, without module-call overhead, which is a few percent of a fit's time).
     """
 
     def __init__(self, code_dim: int, hidden: int, layers: int = 2, input_scale: float = 1.0,
@@ -31,8 +37,13 @@ class StepMLP(nn.Module):
 
     def forward(self, points: torch.Tensor, code: torch.Tensor) -> torch.Tensor:
         """``points (N, 3)``, ``code (code_dim,)`` to a displacement ``(N, 3)``."""
-        h = self.act(self.point_in(points * self.input_scale) + self.code_in(code))
-        return self.body(h)
+        act = _FUNCTIONS[type(self.act)]
+        h = act(F.linear(points * self.input_scale, self.point_in.weight, self.point_in.bias)
+                + F.linear(code, self.code_in.weight))
+        linears = self.body[::2]  # Linear, act, Linear, act, ..., Linear
+        for layer in linears[:-1]:
+            h = act(F.linear(h, layer.weight, layer.bias))
+        return F.linear(h, linears[-1].weight, linears[-1].bias)
 
 
 class InterpolationFlow(nn.Module):
