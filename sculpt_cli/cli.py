@@ -103,6 +103,10 @@ def blend(
         help="Weight of the term against faces growing or shrinking over 4x (0 = off)."),
     seed: int = typer.Option(0, help="Random seed; the same seed gives the same files."),
     device: str = typer.Option("cpu", help="Torch device: cpu, cuda, cuda:N or auto."),
+    threads: int = typer.Option(
+        FitConfig.threads, "--threads", min=0,
+        help="CPU threads for the fit (0: OMP_NUM_THREADS if set, else one per core, at most 4). "
+             "Use 1 when several sculpt commands share the cores."),
     size: float = typer.Option(ExportConfig.size_mm, "--size", help="Longest extent of each part in mm."),
     faces: int = typer.Option(ExportConfig.faces, "--faces", help="Simplify frames above this many triangles."),
     min_wall: float = typer.Option(ExportConfig.min_wall_mm, "--min-wall",
@@ -130,7 +134,7 @@ def blend(
             if model is not None:
                 steps = _model_steps(model)
         config = BlendConfig(
-            fit=FitConfig(steps=steps, iterations=iterations, seed=seed, device=device,
+            fit=FitConfig(steps=steps, iterations=iterations, seed=seed, device=device, threads=threads,
                           neighbourhood_weight=neighbourhood_weight, fold_weight=fold_weight,
                           area_weight=area_weight),
             export=ExportConfig(size_mm=size, faces=faces, format=fmt, force=force, min_wall_mm=min_wall),

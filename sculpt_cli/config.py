@@ -150,8 +150,12 @@ class FitConfig:
     """Torch device: ``cpu``, ``cuda``, ``cuda:1``, ... or ``auto`` (CUDA when available)."""
 
     threads: int = 0
-    """CPU threads torch may use; 0 = as many as the machine has, at most 4. Measured on
-    2 cores: 2 threads take 11 ms per forward+backward of 1024 points where 1 takes 15."""
+    """CPU threads torch may use; 0 = ``OMP_NUM_THREADS`` where set, otherwise as many as
+    the machine has, at most 4. Measured on 2 cores: the README pair's fit alone took
+    5.5-6.7 s with 2 threads and 5.8-7.6 s with 1 (four runs each), but two 2-thread fits
+    sharing the 2 cores took 93-97 ms an iteration each against 13 ms alone (the threads spin
+    waiting for each other), two 1-thread fits 15-20 ms: use 1 for jobs run side by side
+    (``sculpt batch`` does)."""
 
     @property
     def encoder_point_count(self) -> int:

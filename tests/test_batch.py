@@ -73,6 +73,19 @@ def test_batch_from_stdin_jsonl(meshes):
     assert len(report["rows"][0]["files"]) == 3  # the row's own steps win
 
 
+def test_default_threads_follow_omp_num_threads(monkeypatch):
+    from sculpt_cli.pipeline.device import default_threads, usable_cores
+
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    assert default_threads() == min(4, usable_cores())
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")  # a shell pipeline limiting every job
+    assert default_threads() == 1
+    monkeypatch.setenv("OMP_NUM_THREADS", "64")  # never more than the cores
+    assert default_threads() == usable_cores()
+    monkeypatch.setenv("OMP_NUM_THREADS", "lots")  # unreadable: as if unset
+    assert default_threads() == min(4, usable_cores())
+
+
 def test_batch_all_pairs_in_two_processes(tmp_path, sphere, box_obj):
     folder = tmp_path / "meshes"
     folder.mkdir()

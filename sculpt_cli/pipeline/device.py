@@ -27,8 +27,14 @@ def usable_cores() -> int:
 
 
 def default_threads() -> int:
-    """torch threads for a fit when none are asked for: one per usable core, at most 4."""
-    return min(4, usable_cores())
+    """torch threads for a fit when none are asked for: ``OMP_NUM_THREADS`` where it is set
+    to a positive number (the usual way to limit every job of a shell pipeline), otherwise
+    one per usable core, at most 4; never more than the usable cores."""
+    try:
+        asked = int(os.environ.get("OMP_NUM_THREADS", "").split(",")[0])
+    except ValueError:
+        asked = 0
+    return max(1, min(asked if asked > 0 else 4, usable_cores()))
 
 
 def resolve_device(name: str) -> "torch.device":
