@@ -81,6 +81,19 @@ def _has_duplicate_faces(faces: np.ndarray, n_vertices: int) -> bool:
     return len(np.unique(key, axis=0)) < len(key)
 
 
+def _has_shared_edges(faces: np.ndarray, n_vertices: int) -> bool:
+    """Whether an edge is used by more than two faces: bodies that touch along an edge.
+
+    manifold3d pairs such an edge's half-edges two by two and accepts the mesh, but a slicer
+    sees a zero-width joint there (and most mesh checkers call it a non-manifold edge).
+    """
+    f = np.asarray(faces, dtype=np.int64)
+    u, w = f.ravel(), f[:, [1, 2, 0]].ravel()  # every face's three edges
+    key = np.minimum(u, w) * int(n_vertices) + np.maximum(u, w)
+    key.sort()
+    return bool((key[2:] == key[:-2]).any())
+
+
 def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool = True) -> SolidCheck:
     """Check a mesh: manifold3d status, signed volumes (whole and per body), and crossing
     triangle pairs (skipped with ``intersections=False``).
@@ -101,6 +114,8 @@ def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool 
         status = "CollapsedFaces"
     elif status == "NoError" and _has_duplicate_faces(wf, len(wv)):
         status = "DuplicateFaces"
+    elif status == "NoError" and _has_shared_edges(wf, len(wv)):
+        status = "NonManifoldEdges"
     ok = status == "NoError" and not m.is_empty()
     volume = _signed_volume(vertices, faces)
     if ok:
