@@ -268,22 +268,23 @@ def test_genus_is_summed_over_bodies():
         assert check_solid(two.vertices, two.faces).genus == 1
 
 
-def test_cubes_touching_along_an_edge_are_not_printable_until_repaired(tmp_path):
-    # manifold3d pairs the shared edge's four half-edges and accepts the mesh; a slicer sees
-    # a zero-width joint, so check must refuse it and repair must make one solid of it
+def test_cubes_touching_along_an_edge_get_a_note(tmp_path):
+    # manifold3d pairs the shared edge's four half-edges and accepts the mesh, as most
+    # slicers do; check says where the surface touches itself with zero width
+    from sculpt_cli.printable.solid import shared_edges
+
     a = trimesh.creation.box((10, 10, 10))
     b = trimesh.creation.box((10, 10, 10))
     b.apply_translation((10, 10, 0))
     pair = trimesh.util.concatenate([a, b])
-    c = check_solid(pair.vertices, pair.faces)
-    assert c.status == "NonManifoldEdges" and not c.printable
+    assert shared_edges(pair.vertices, pair.faces) == 1
     apart = trimesh.util.concatenate([a, b.copy().apply_translation((1, 0, 0))])
-    assert check_solid(apart.vertices, apart.faces).printable  # a 1-unit gap is two fine bodies
-    src = write_obj(tmp_path / "edge.obj", pair.vertices, pair.faces)
-    assert runner.invoke(app, ["check", str(src)]).exit_code == 1
-    v, f, rec = make_printable(pair.vertices, pair.faces, 20_000)
-    after = check_solid(v, f)
-    assert after.printable and after.bodies == 1 and after.volume >= 2000
+    assert shared_edges(apart.vertices, apart.faces) == 0
+    r = runner.invoke(app, ["check", str(write_obj(tmp_path / "edge.obj", pair.vertices, pair.faces)), "--json"])
+    report = json.loads(r.stdout)[0]
+    assert report["shared_edges"] == 1 and any("shared by more than two faces" in n for n in report["notes"])
+    r = runner.invoke(app, ["check", str(write_obj(tmp_path / "apart.obj", apart.vertices, apart.faces)), "--json"])
+    assert json.loads(r.stdout)[0]["shared_edges"] == 0 and r.exit_code == 0
 
 
 def test_refinement_keeps_shape_and_volume_far_from_the_origin():

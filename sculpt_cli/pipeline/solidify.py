@@ -13,7 +13,7 @@ from ..geometry.sampling import SurfaceSampler
 from ..geometry.io import check_format
 from ..printable import check_solid, make_printable, place_on_bed, write_mesh
 from ..printable.repair import place_repaired
-from ..printable.solid import to_manifold
+from ..printable.solid import shared_edges, to_manifold
 
 
 def thinnest_wall(vertices: np.ndarray, faces: np.ndarray, samples: int = 2048, seed: int = 0,
@@ -72,6 +72,10 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
     if 0 < longest < MIN_PLAUSIBLE_MM:
         notes.append(f"longest side {longest:.3g} mm: is the file in metres or another unit? "
                      "`sculpt repair --size MM` rescales it")
+    joints = shared_edges(v, f)
+    if joints:
+        notes.append(f"{joints} edge(s) shared by more than two faces: parts touch along an edge "
+                     "with zero width there (most slicers accept it; the joint may print fused or apart)")
     wall = thinnest_wall(v, f, manifold=m)
     if wall is not None and longest >= MIN_PLAUSIBLE_MM and wall < MIN_WALL_NOTE_MM:
         notes.append(f"thinnest wall about {wall:.3g} mm: under {MIN_WALL_NOTE_MM} mm most printers "
@@ -87,6 +91,7 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
         "bodies": int(loaded.report.bodies),
         "genus": c.genus if c.watertight else None,
         "self_intersections": c.self_intersections,
+        "shared_edges": joints,
         "faces": int(len(f)),
         "bbox_mm": [_sig(x) for x in (hi - lo)],
         "thinnest_wall_mm": _sig(wall) if wall is not None else None,

@@ -81,17 +81,23 @@ def _has_duplicate_faces(faces: np.ndarray, n_vertices: int) -> bool:
     return len(np.unique(key, axis=0)) < len(key)
 
 
-def _has_shared_edges(faces: np.ndarray, n_vertices: int) -> bool:
-    """Whether an edge is used by more than two faces: bodies that touch along an edge.
+def shared_edges(vertices: np.ndarray, faces: np.ndarray) -> int:
+    """Edges used by more than two faces once coincident vertices are welded: places where
+    parts of the surface touch along an edge, with zero width there.
 
-    manifold3d pairs such an edge's half-edges two by two and accepts the mesh, but a slicer
-    sees a zero-width joint there (and most mesh checkers call it a non-manifold edge).
+    manifold3d pairs such an edge's half-edges two by two and accepts the mesh (so does
+    :func:`check_solid`); most slicers do too, but other mesh checkers call these
+    non-manifold edges, and a joint of zero width may print fused or apart.
     """
-    f = np.asarray(faces, dtype=np.int64)
-    u, w = f.ravel(), f[:, [1, 2, 0]].ravel()  # every face's three edges
-    key = np.minimum(u, w) * int(n_vertices) + np.maximum(u, w)
-    key.sort()
-    return bool((key[2:] == key[:-2]).any())
+    from ..geometry.clean import weld
+
+    if len(faces) == 0:
+        return 0
+    wv, wf = weld(vertices, faces)
+    u, w = wf.ravel().astype(np.int64), wf[:, [1, 2, 0]].ravel().astype(np.int64)
+    key = np.minimum(u, w) * len(wv) + np.maximum(u, w)
+    _, count = np.unique(key, return_counts=True)
+    return int((count > 2).sum())
 
 
 def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool = True) -> SolidCheck:
@@ -114,8 +120,7 @@ def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool 
         status = "CollapsedFaces"
     elif status == "NoError" and _has_duplicate_faces(wf, len(wv)):
         status = "DuplicateFaces"
-    elif status == "NoError" and _has_shared_edges(wf, len(wv)):
-        status = "NonManifoldEdges"
+
     ok = status == "NoError" and not m.is_empty()
     volume = _signed_volume(vertices, faces)
     if ok:
