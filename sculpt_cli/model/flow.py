@@ -37,7 +37,7 @@ class StepMLP(nn.Module):
 
     def forward(self, points: torch.Tensor, code: torch.Tensor) -> torch.Tensor:
         """``points (N, 3)``, ``code (code_dim,)`` to a displacement ``(N, 3)``."""
-        act = _FUNCTIONS[type(self.act)]
+        act = _FUNCTIONS.get(type(self.act), self.act)
         h = act(F.linear(points * self.input_scale, self.point_in.weight, self.point_in.bias)
                 + F.linear(code, self.code_in.weight))
         linears = self.body[::2]  # Linear, act, Linear, act, ..., Linear

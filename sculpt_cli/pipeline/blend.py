@@ -348,7 +348,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
     # frame (the most deformed, most often rebuilt), the target's Chamfer reference (shared
     # by both metrics jobs; submitted before them, so a worker is already building it when
     # they wait for it), the baseline, the learned metrics, then frames T-1 .. 1. On the
-    # README's pair this took the export from 1.6 s to 0.9-1.1 s. Running the baseline during the
+    # README's pair this took the export from 1.6 s to 0.8-1.1 s. Running the baseline during the
     # fit instead was measured to slow the fit by more than the baseline takes.
     t4 = time.perf_counter()
     pool = ThreadPoolExecutor(max_workers=export_workers(config.export.workers))
