@@ -166,12 +166,27 @@ class PairData:
         return model.encode(self.encode_points())
 
 
-def pair_loss(model: InterpolationFlow, data: PairData, config: FitConfig, rng: np.random.Generator):
-    """One stochastic evaluation of the training loss on a pair.
+@dataclass
+class Batch:
+    """One iteration's draw (see :func:`draw_batch`).
 
-    Returns ``(loss, chamfer, neighbourhood, fold)`` scalar tensors; ``loss`` has gradients;
-    ``fold`` is the weighted sum of the folding and area terms (0 when both are off).
+    Attributes:
+        points: ``(N, 3)`` the points mapped through the steps: ``k`` area-uniform source
+            samples, then the ends of ``ne`` edges (first ends, then second ends), then the
+            ``3 nf`` corners of the followed faces.
+        sel: ``(target_points,)`` indices into the target pool for the coverage half.
     """
+
+    points: torch.Tensor
+    sel: torch.Tensor
+    k: int
+    ne: int
+    nf: int
+    face_edges: bool
+
+
+def draw_batch(data: PairData, config: FitConfig, rng: np.random.Generator) -> Batch:
+    """The random part of an iteration; it does not depend on the network."""
     device = data.device
     use_faces = (config.fold_weight > 0 or config.area_weight > 0) and len(data.faces) > 0
     nf = config.batch_faces if use_faces else 0
@@ -180,7 +195,6 @@ def pair_loss(model: InterpolationFlow, data: PairData, config: FitConfig, rng: 
     ne = 0 if face_edges or config.neighbourhood_weight == 0 else min(config.batch_edges, len(data.edges))
     pts = data.sample_source(k, rng)
     sel = torch.as_tensor(rng.choice(config.target_pool, config.target_points, replace=False), device=device)
-    code = data.code(model)
     parts = [pts]
     if ne:
         e = torch.as_tensor(data.edges[rng.integers(0, len(data.edges), ne)], device=device)
@@ -188,21 +202,37 @@ def pair_loss(model: InterpolationFlow, data: PairData, config: FitConfig, rng: 
     if nf:
         f = torch.as_tensor(data.faces[rng.integers(0, len(data.faces), nf)], device=device)
         parts.append(data.source_vertices(f.reshape(-1)))
-    batch = torch.cat(parts) if len(parts) > 1 else pts
-    traj = model.trajectory(batch, code)
+    return Batch(torch.cat(parts) if len(parts) > 1 else pts, sel, k, ne, nf, face_edges)
+
+
+def pair_loss(model: InterpolationFlow, data: PairData, config: FitConfig, rng: np.random.Generator):
+    """One stochastic evaluation of the training loss on a pair.
+
+    Returns ``(loss, chamfer, neighbourhood, fold)`` scalar tensors; ``loss`` has gradients;
+    ``fold`` is the weighted sum of the folding and area terms (0 when both are off).
+    """
+    b = draw_batch(data, config, rng)
+    return batch_loss(b, model.trajectory(b.points, data.code(model)), data, config)
+
+
+def batch_loss(b: Batch, traj: list[torch.Tensor], data: PairData, config: FitConfig):
+    """The loss of a drawn batch given its positions after every step, ``traj``: ``T``
+    tensors ``(N, 3)`` (see :func:`pair_loss` for what it returns)."""
+    device = data.device
+    batch, k, ne, nf = b.points, b.k, b.ne, b.nf
     out = traj[-1]
     if config.chamfer_target == "pool":
         cd = chamfer_distance(out[:k], data.pool, target_tree=data.pool_tree, form=config.chamfer_form,
-                              coverage_weight=config.coverage_weight, coverage_subset=sel)
+                              coverage_weight=config.coverage_weight, coverage_subset=b.sel)
     else:
-        target = data.pool[sel]
+        target = data.pool[b.sel]
         cd = chamfer_distance(out[:k], target, target_tree=cKDTree(target.detach().cpu().numpy()),
                               form=config.chamfer_form, coverage_weight=config.coverage_weight)
     e1 = k + 2 * ne
     corners = None
     if nf:
         corners = torch.stack([batch[e1:]] + [p[e1:] for p in traj]).reshape(len(traj) + 1, nf, 3, 3)
-    if face_edges:
+    if b.face_edges:
         # edges (0,1), (1,2), (2,0) of every followed face: (T + 1, 3 nf, 3) per end
         ends_i = corners.reshape(len(traj) + 1, 3 * nf, 3)
         ends_j = corners[:, :, [1, 2, 0]].reshape(len(traj) + 1, 3 * nf, 3)
