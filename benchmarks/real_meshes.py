@@ -152,35 +152,36 @@ def main() -> int:
         print(out[-1], flush=True)
 
     out += ["", "## `sculpt repair FILE --out FILE.stl` (100 mm, 50k-face budget)", "",
-            "| file | exit | seconds | peak MB | what was done | faces out | volume change | check |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+            "| file | exit | seconds | peak MB | what was done | faces out | volume change | check "
+            "| edges with 4+ faces |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for n in names:
         dst = work / f"{Path(n).stem}.stl"
         proc, secs, peak = _sculpt("repair", str(meshes / n), "--out", str(dst), "--json")
         if proc.returncode != 0:
-            out.append(f"| {n} | {proc.returncode} | {secs:.1f} | {peak / 1024:.0f} | {proc.stderr.strip()[-80:]} | | | |")
+            out.append(f"| {n} | {proc.returncode} | {secs:.1f} | {peak / 1024:.0f} | {proc.stderr.strip()[-80:]} | | | | |")
             continue
         rep = json.loads(proc.stdout)
         r = rep["repair"]
         before, after = r["before"], r["after"]
         # the report's volumes are both at --size; an open input's "volume" means nothing
         change = f"{after['volume'] / before['volume'] - 1:+.1%}" if before["watertight"] else "(was open)"
-        ok = _check([dst])[0]["printable"]
+        written = _check([dst])[0]
         actions = "; ".join(a.split(" (")[0] for a in r["actions"]) or "kept as is"
         out.append(f"| {n} | 0 | {secs:.1f} | {peak / 1024:.0f} | {actions} | {rep['faces']} | "
-                   f"{change} | {'passes' if ok else 'FAILS'} |")
+                   f"{change} | {'passes' if written['printable'] else 'FAILS'} | {written['shared_edges']} |")
         print(out[-1], flush=True)
 
     out += ["", "## `sculpt blend A B --out DIR` (8 frames, 100 mm)", "",
             "| pair | exit | seconds | peak MB | source rebuilt | Chamfer | naive | flipped (mid) | area 10x (mid) "
-            "| frames keeping A's faces | frames passing check |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+            "| frames keeping A's faces | frames passing check | edges with 4+ faces (all frames) |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for a, b in blends:
         d = work / f"{Path(a).stem}__{Path(b).stem}"
         proc, secs, peak = _sculpt("blend", str(meshes / a), str(meshes / b), "--out", str(d), "--quiet")
         if proc.returncode != 0:
             out.append(f"| {a} -> {b} | {proc.returncode} | {secs:.1f} | {peak / 1024:.0f} | "
-                       f"{proc.stderr.strip()[-80:]} | | | | | | |")
+                       f"{proc.stderr.strip()[-80:]} | | | | | | | |")
             continue
         rep = json.loads((d / "blend.json").read_text())
         learned, naive = rep["metrics"]["learned"], rep["metrics"]["naive"]
@@ -190,7 +191,8 @@ def main() -> int:
                    f"{'yes' if rep['inputs']['source_rebuilt'] else 'no'} | "
                    f"{learned['final_chamfer']['chamfer']:.4f} | {naive['final_chamfer']['chamfer']:.4f} | "
                    f"{learned['max_flipped_intermediate']:.2%} | {learned['max_area_10x_intermediate']:.2%} | "
-                   f"{kept}/{len(rep['frames'])} | {sum(c['printable'] for c in checks)}/{len(checks)} |")
+                   f"{kept}/{len(rep['frames'])} | {sum(c['printable'] for c in checks)}/{len(checks)} | "
+                   f"{sum(c['shared_edges'] for c in checks)} |")
         print(out[-1], flush=True)
     args.out.write_text("\n".join(out) + "\n")
     print(f"wrote {args.out}")

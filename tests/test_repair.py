@@ -287,6 +287,32 @@ def test_cubes_touching_along_an_edge_get_a_note(tmp_path):
     assert json.loads(r.stdout)[0]["shared_edges"] == 0 and r.exit_code == 0
 
 
+def test_pinched_vertices_are_separated_so_no_edge_has_four_faces():
+    # two cubes meeting along an edge, each with its own vertices there (as a level set
+    # leaves where its surface touches itself): a reader welds them into a four-face edge
+    from sculpt_cli.printable.repair import PINCH_SEPARATION, separate_pinches
+    from sculpt_cli.printable.solid import shared_edges
+
+    a = trimesh.creation.box((10, 10, 10))
+    b = trimesh.creation.box((10, 10, 10))
+    b.apply_translation((10, 10, 0))
+    pair = trimesh.util.concatenate([a, b])
+    v, f = np.asarray(pair.vertices), np.asarray(pair.faces)
+    assert shared_edges(v, f) == 1
+    v2, moved = separate_pinches(v, f)
+    assert moved == 4  # both cubes' two vertices on the shared edge
+    assert shared_edges(v2, f) == 0
+    step = np.linalg.norm(v2 - v, axis=1)
+    diag = np.linalg.norm(np.ptp(v, axis=0))
+    assert np.count_nonzero(step) == 4 and np.allclose(step[step > 0], PINCH_SEPARATION * diag)
+    after = check_solid(v2, f)
+    assert after.printable and after.bodies == 2 and after.volume == pytest.approx(2000, rel=1e-3)
+    assert separate_pinches(v2, f)[1] == 0  # nothing left to separate
+    # and a repair that rebuilds such a mesh writes no four-face edge either
+    rv, rf, rec = make_printable(v, f, 20_000, keep_if_valid=False)
+    assert rec.after.printable and shared_edges(rv, rf) == 0
+
+
 def test_refinement_keeps_shape_and_volume_far_from_the_origin():
     from sculpt_cli.printable import refine_to_faces
 

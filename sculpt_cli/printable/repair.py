@@ -340,6 +340,69 @@ SPECK_FRACTION = 1e-3
 BUDGET_SLACK = 1.05
 
 
+#: How far :func:`separate_pinches` moves each copy of a pinched vertex, as a fraction of
+#: the bounding-box diagonal: ten times the distance within which a reader welds vertices
+#: (:data:`~sculpt_cli.geometry.clean.MERGE_TOLERANCE`), about 2 um on a 100 mm part.
+PINCH_SEPARATION = 1e-5
+
+
+def separate_pinches(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, int]:
+    """Move apart distinct vertices that lie at one position: ``(vertices, moved)``.
+
+    Where a level set's surface touches itself (two sheets meeting at a grid point), it gives
+    each sheet its own vertex there, at the same coordinates. A file stores positions only,
+    so a reader welds the copies and sees an edge shared by four faces (a non-manifold edge
+    that print services refuse). Each copy is moved :data:`PINCH_SEPARATION` of the diagonal
+    away from the others, along the line from their neighbours' mean to its own neighbours'
+    mean (into its own sheet), so the copies stay apart in float32 and every edge keeps two
+    faces. A group whose move would make triangles cross is left as it was.
+    """
+    from ..geometry.clean import MERGE_TOLERANCE, _merge_close
+    from ..geometry.metrics import unique_edges
+    from .intersect import crossings_near
+
+    v0 = np.array(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    if len(f) == 0:
+        return v0, 0
+    v32 = v0.astype(np.float32).astype(np.float64)
+    diag = float(np.linalg.norm(np.ptp(v32, axis=0)))
+    _, remap = _merge_close(v32, MERGE_TOLERANCE * diag)
+    sizes = np.bincount(remap)
+    pinched = np.flatnonzero(sizes[remap] > 1)
+    if len(pinched) == 0:
+        return v0, 0
+    edges = unique_edges(f)
+    src = np.concatenate([edges[:, 0], edges[:, 1]])
+    dst = np.concatenate([edges[:, 1], edges[:, 0]])
+    ring = np.zeros_like(v0)
+    np.add.at(ring, src, v0[dst])
+    ring = ring[pinched] / np.maximum(np.bincount(src, minlength=len(v0))[pinched], 1)[:, None]
+    group = remap[pinched]
+    total = np.zeros((len(sizes), 3))
+    np.add.at(total, group, ring)
+    others = (total[group] - ring) / (sizes[group] - 1)[:, None]
+    away = ring - others
+    weak = np.linalg.norm(away, axis=1) < 1e-9 * diag  # symmetric copies: into its own ring
+    away[weak] = ring[weak] - v0[pinched][weak]
+    away /= np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-300)
+    v = v0.copy()
+    v[pinched] += PINCH_SEPARATION * diag * away
+    keep = np.ones(len(pinched), dtype=bool)
+    for _ in range(2):  # undo the groups whose move made triangles cross, then check again
+        hot = np.flatnonzero(np.isin(f, pinched[keep]).any(axis=1))
+        crossing = crossings_near(v, f, hot)
+        if len(crossing) == 0:
+            break
+        bad = np.isin(group, np.unique(remap[f[crossing.ravel()].ravel()]))
+        keep &= ~bad
+        v[pinched[~keep]] = v0[pinched[~keep]]
+    else:
+        if len(crossings_near(v, f, np.flatnonzero(np.isin(f, pinched).any(axis=1)))):
+            return v0, 0
+    return v, int(keep.sum())
+
+
 def drop_specks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     """Remove bodies under :data:`SPECK_FRACTION` of the total volume; return the count."""
     m = manifold3d.Manifold(manifold3d.Mesh(
@@ -441,6 +504,9 @@ def _rebuild(v0: np.ndarray, f0: np.ndarray, target_faces: int, grid_faces: int,
         if dropped:
             actions.append(f"dropped {dropped} speck bod{'y' if dropped == 1 else 'ies'} under "
                            f"{SPECK_FRACTION:.1%} of the volume")
+        v, pinched = separate_pinches(v, f)
+        if pinched:
+            actions.append(f"separated {pinched} vertices where the surface touched itself")
         # Fix the rebuild before simplifying it: simplification of a broken mesh fails every
         # attempt (and costs a check each), and the fixed mesh must still meet the budget.
         after = check_solid(v, f)
