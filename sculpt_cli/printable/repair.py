@@ -266,6 +266,26 @@ def _tidy(v: np.ndarray, f: np.ndarray, passes: int = 3) -> tuple[np.ndarray, np
     return v, f
 
 
+class _Rings:
+    """The one-rings of a mesh's vertices: ``src -> dst`` over every edge both ways."""
+
+    def __init__(self, faces: np.ndarray, n_vertices: int):
+        from ..geometry.metrics import unique_edges
+
+        edges = unique_edges(faces)
+        self.src = np.concatenate([edges[:, 0], edges[:, 1]])
+        self.dst = np.concatenate([edges[:, 1], edges[:, 0]])
+        self.degree = np.bincount(self.src, minlength=n_vertices).astype(np.float64)
+
+    def means(self, v: np.ndarray) -> np.ndarray:
+        """``(V, 3)`` the mean of every vertex's neighbours in ``v`` (itself if it has none)."""
+        total = np.zeros_like(v)
+        np.add.at(total, self.src, v[self.dst])
+        alone = self.degree == 0
+        total[alone] = v[alone]
+        return total / np.maximum(self.degree, 1)[:, None]
+
+
 def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
              patience: int = 8, pairs: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Smooth away small local folds: while triangles cross, move the vertices around each
@@ -279,15 +299,12 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
     ``pairs``: the mesh's crossing pairs ``(P, 2)`` when the caller has already searched.
     Returns ``(vertices, crossing pairs left)``.
     """
-    from ..geometry.metrics import unique_edges
     from .intersect import crossings_near, self_intersections
 
     v = np.array(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
-    edges = unique_edges(f)
-    src = np.concatenate([edges[:, 0], edges[:, 1]])
-    dst = np.concatenate([edges[:, 1], edges[:, 0]])
-    deg = np.bincount(src, minlength=len(v)).astype(np.float64)
+    rings = _Rings(f, len(v))
+    src, dst = rings.src, rings.dst
     pairs = self_intersections(v, f) if pairs is None else np.asarray(pairs, dtype=np.int64)
     best_v, best_n, since = v.copy(), len(pairs), 0
     for r in range(rounds):
@@ -299,9 +316,7 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
             grow = np.zeros(len(v), dtype=bool)
             grow[dst[hot[src]]] = True
             hot |= grow
-        mean = np.zeros_like(v)
-        np.add.at(mean, src, v[dst])
-        mean /= np.maximum(deg, 1)[:, None]
+        mean = rings.means(v)
         v[hot] = 0.5 * v[hot] + 0.5 * mean[hot]
         moved_faces = np.flatnonzero(hot[f].any(axis=1))
         pairs = crossings_near(v, f, moved_faces)  # every crossing left involves a moved face
@@ -358,7 +373,6 @@ def separate_pinches(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
     faces. A group whose move would make triangles cross is left as it was.
     """
     from ..geometry.clean import MERGE_TOLERANCE, _merge_close
-    from ..geometry.metrics import unique_edges
     from .intersect import crossings_near
 
     v0 = np.array(vertices, dtype=np.float64)
@@ -372,12 +386,7 @@ def separate_pinches(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
     pinched = np.flatnonzero(sizes[remap] > 1)
     if len(pinched) == 0:
         return v0, 0
-    edges = unique_edges(f)
-    src = np.concatenate([edges[:, 0], edges[:, 1]])
-    dst = np.concatenate([edges[:, 1], edges[:, 0]])
-    ring = np.zeros_like(v0)
-    np.add.at(ring, src, v0[dst])
-    ring = ring[pinched] / np.maximum(np.bincount(src, minlength=len(v0))[pinched], 1)[:, None]
+    ring = _Rings(f, len(v0)).means(v0)[pinched]
     group = remap[pinched]
     total = np.zeros((len(sizes), 3))
     np.add.at(total, group, ring)
