@@ -19,8 +19,11 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from . import __version__
-from .config import BlendConfig, ExportConfig, FitConfig
+from .config import BlendConfig, ExportConfig, FitConfig, train_fit_defaults
 from .errors import InputError, SculptError, UsageError
+
+#: ``sculpt train``'s defaults for the fit settings it exposes (the same as ``TrainConfig``'s).
+_TRAIN = train_fit_defaults()
 
 app = typer.Typer(
     name="sculpt",
@@ -383,14 +386,14 @@ def train(
     steps: int = typer.Option(8, "--steps", "-n", help="T, the learned steps."),
     iterations: Optional[int] = typer.Option(
         None, "--iterations",
-        help="Training iterations [default: 3000]; with --resume, a larger number extends the run."),
+        help=f"Training iterations [default: {_TRAIN.iterations}]; with --resume, a larger number extends the run."),
     pairs: int = typer.Option(4, "--pairs", help="(source, target) pairs per iteration."),
-    lr: float = typer.Option(2e-3, "--lr", help="Peak learning rate (cosine decay)."),
+    lr: float = typer.Option(_TRAIN.lr, "--lr", help="Peak learning rate (cosine decay)."),
     encode_source: bool = typer.Option(
-        True, "--encode-source/--target-code-only",
+        _TRAIN.encode_source, "--encode-source/--target-code-only",
         help="Steps also see the source's code E(X_a) (not in the paper; measured better zero-shot)."),
     encoder_scale: float = typer.Option(
-        20.0, "--encoder-scale", help="Factor on the coordinates entering the encoder (1 = the first models')."),
+        _TRAIN.encoder_input_scale, "--encoder-scale", help="Factor on the coordinates entering the encoder (1 = the first models')."),
     seed: int = typer.Option(0, help="Random seed."),
     device: str = typer.Option("cpu", help="Torch device."),
     val_every: int = typer.Option(250, help="Validate every N iterations."),
@@ -412,10 +415,10 @@ def train(
         if out.exists() and not (force or resume):
             raise OutputError(f"{out}: already exists; pass --force to overwrite or --resume to continue")
         extend_to = iterations if resume else None
-        iterations = 3000 if iterations is None else iterations
-        config = TrainConfig(fit=FitConfig(steps=steps, iterations=iterations, lr=lr, seed=seed, device=device,
-                                           encode_source=encode_source, encoder_input_scale=encoder_scale,
-                                           encoder_points=0),
+        iterations = _TRAIN.iterations if iterations is None else iterations
+        config = TrainConfig(fit=train_fit_defaults(steps=steps, iterations=iterations, lr=lr, seed=seed,
+                                                    device=device, encode_source=encode_source,
+                                                    encoder_input_scale=encoder_scale),
                              pairs_per_iteration=pairs, val_every=val_every, checkpoint_every=checkpoint_every,
                              max_shapes=max_shapes)
         with Progress(TextColumn("train"), BarColumn(), TextColumn("{task.fields[info]}"), TimeElapsedColumn(),

@@ -201,6 +201,16 @@ class FitConfig:
         return self
 
 
+def train_fit_defaults(**overrides) -> FitConfig:
+    """The :class:`FitConfig` of training across a collection (``sculpt train``,
+    ``TrainConfig``): the per-pair defaults but for what learning many shapes needs, measured
+    in models/README.md: 3,000 iterations at a peak rate of 2e-3, the encoder seeing
+    coordinates x20 and all ``target_points``, and every step seeing the source's code too."""
+    values = {"iterations": 3000, "lr": 2e-3, "encode_source": True, "encoder_input_scale": 20.0,
+              "encoder_points": 0}
+    return FitConfig(**{**values, **overrides})
+
+
 @dataclass
 class ExportConfig:
     """How each frame becomes a file for a slicer."""

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..config import FitConfig
+from ..config import FitConfig, train_fit_defaults
 from ..errors import InputError, UsageError
 from ..geometry import load_mesh, normalize_frame, surface_chamfer
 from ..geometry.io import SUPPORTED_INPUT
@@ -35,8 +35,7 @@ from .fit import PairData, ShapeData, build_model, cosine_lr, pair_loss
 class TrainConfig:
     """How ``sculpt train`` learns across a collection."""
 
-    fit: FitConfig = field(default_factory=lambda: FitConfig(iterations=2000, lr=2e-3, encode_source=True,
-                                                             encoder_input_scale=20.0, encoder_points=0))
+    fit: FitConfig = field(default_factory=train_fit_defaults)
     """Architecture, losses and batch sizes (as in a per-pair fit); ``fit.iterations`` is
     the number of training iterations and ``fit.lr`` the peak learning rate (cosine). The
     encoder sees coordinates x20 and the steps see the source's code too: on 600 shapes,
