@@ -91,7 +91,7 @@ def blend(
     source: Path = typer.Argument(..., help="Mesh whose faces every frame reuses."),
     target: Path = typer.Argument(..., help="Mesh the last frame should match."),
     out: Path = typer.Option(Path("blends"), "--out", "-o", help="Output folder."),
-    steps: Optional[int] = typer.Option(None, "--steps", "-n", help="Learned steps = frames written [default: 8, or the model's T]."),
+    steps: Optional[int] = typer.Option(None, "--steps", "-n", help="Learned steps = frames written \\[default: 8, or the model's T]."),
     iterations: int = typer.Option(FitConfig.iterations, help="Most fitting iterations."),
     model: Optional[Path] = typer.Option(None, "--model", help="Checkpoint from `sculpt train`: blend zero-shot."),
     refine: int = typer.Option(0, "--refine", help="With --model: fine-tune this many iterations on the pair."),
@@ -299,7 +299,7 @@ def preview(
     )
 )
 def batch(
-    pairs: str = typer.Argument(..., help="CSV or JSON Lines of source,target[,steps,size,faces,seed,name,format]; "
+    pairs: str = typer.Argument(..., help="CSV or JSON Lines of source,target\\[,steps,size,faces,seed,name,format]; "
                                           "'-' reads stdin; a folder with --all-pairs."),
     out: Path = typer.Option(..., "--out", "-o", help="Output folder; one sub-folder per row."),
     all_pairs_: bool = typer.Option(False, "--all-pairs", help="PAIRS is a folder: blend every ordered pair."),
@@ -386,7 +386,7 @@ def train(
     steps: int = typer.Option(8, "--steps", "-n", help="T, the learned steps."),
     iterations: Optional[int] = typer.Option(
         None, "--iterations",
-        help=f"Training iterations [default: {_TRAIN.iterations}]; with --resume, a larger number extends the run."),
+        help=f"Training iterations \\[default: {_TRAIN.iterations}]; with --resume, a larger number extends the run."),
     pairs: int = typer.Option(4, "--pairs", help="(source, target) pairs per iteration."),
     lr: float = typer.Option(_TRAIN.lr, "--lr", help="Peak learning rate (cosine decay)."),
     encode_source: bool = typer.Option(

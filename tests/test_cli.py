@@ -27,6 +27,14 @@ def test_blend_help_shows_examples():
     assert "sculpt blend" in r.output and "--steps" in r.output
 
 
+def test_bracketed_help_text_is_not_eaten_as_markup():
+    # rich reads "[default: ...]" as a style tag and drops it unless escaped
+    wide = {"COLUMNS": "240"}
+    assert "[default: 8, or the model's T]" in runner.invoke(app, ["blend", "--help"], env=wide).output
+    assert "Training iterations [default: 3000]" in runner.invoke(app, ["train", "--help"], env=wide).output
+    assert "source,target[,steps," in runner.invoke(app, ["batch", "--help"], env=wide).output
+
+
 def test_missing_file_is_one_red_line_exit_3(tmp_path, sphere_obj):
     r = runner.invoke(app, ["blend", str(sphere_obj), str(tmp_path / "cow.obj"), "--out", str(tmp_path / "o")])
     assert r.exit_code == 3
