@@ -142,19 +142,18 @@ def main() -> int:
            f"`python benchmarks/real_meshes.py` on {dt.date.today()} ({_machine()}); meshes from the npm registry "
            "and a PyPI wheel (see the script's docstring). Every command is run as a user runs it, in a "
            "subprocess, so seconds include start-up (imports ~2-3 s).", "",
-           "## The files as downloaded (`sculpt check`)", "",
-           "| file | faces | printable | watertight | status | self-int. pairs | bodies | longest side mm |",
-           "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+           *_table("The files as downloaded (`sculpt check`)",
+                   ["file", "faces", "printable", "watertight", "status", "self-int. pairs", "bodies",
+                    "longest side mm"])]
     for rep in _check([meshes / n for n in names]):
         out.append(f"| {Path(rep['file']).name} | {rep['faces']} | {'yes' if rep['printable'] else 'no'} | "
                    f"{rep['watertight']} | {rep['manifold_status']} | {rep['self_intersections']} | {rep['bodies']} | "
                    f"{max(rep['bbox_mm']):.4g} |")
         print(out[-1], flush=True)
 
-    out += ["", "## `sculpt repair FILE --out FILE.stl` (100 mm, 50k-face budget)", "",
-            "| file | exit | seconds | peak MB | what was done | faces out | volume change | check "
-            "| edges with 4+ faces |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    out += ["", *_table("`sculpt repair FILE --out FILE.stl` (100 mm, 50k-face budget)",
+                        ["file", "exit", "seconds", "peak MB", "what was done", "faces out", "volume change",
+                         "check", "edges with 4+ faces"])]
     for n in names:
         dst = work / f"{Path(n).stem}.stl"
         proc, secs, peak = _sculpt("repair", str(meshes / n), "--out", str(dst), "--json")
@@ -172,10 +171,10 @@ def main() -> int:
                    f"{change} | {'passes' if written['printable'] else 'FAILS'} | {written['shared_edges']} |")
         print(out[-1], flush=True)
 
-    out += ["", "## `sculpt blend A B --out DIR` (8 frames, 100 mm)", "",
-            "| pair | exit | seconds | peak MB | source rebuilt | Chamfer | naive | flipped (mid) | area 10x (mid) "
-            "| frames keeping A's faces | frames passing check | edges with 4+ faces (all frames) |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    out += ["", *_table("`sculpt blend A B --out DIR` (8 frames, 100 mm)",
+                        ["pair", "exit", "seconds", "peak MB", "source rebuilt", "Chamfer", "naive", "flipped (mid)",
+                         "area 10x (mid)", "frames keeping A's faces", "frames passing check",
+                         "edges with 4+ faces (all frames)"])]
     for a, b in blends:
         d = work / f"{Path(a).stem}__{Path(b).stem}"
         proc, secs, peak = _sculpt("blend", str(meshes / a), str(meshes / b), "--out", str(d), "--quiet")
@@ -197,6 +196,11 @@ def main() -> int:
     args.out.write_text("\n".join(out) + "\n")
     print(f"wrote {args.out}")
     return 0
+
+
+def _table(title: str, columns: list[str]) -> list[str]:
+    """A section heading and a Markdown table header with ``columns``."""
+    return [f"## {title}", "", "| " + " | ".join(columns) + " |", "|" + " --- |" * len(columns)]
 
 
 def _machine() -> str:

@@ -120,7 +120,6 @@ def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool 
         status = "CollapsedFaces"
     elif status == "NoError" and _has_duplicate_faces(wf, len(wv)):
         status = "DuplicateFaces"
-
     ok = status == "NoError" and not m.is_empty()
     volume = _signed_volume(vertices, faces)
     if ok:
