@@ -102,3 +102,24 @@ def test_broad_phase_yields_every_overlapping_pair_exactly_once():
         got = [tuple(p) for p in pairs.tolist()]
         assert len(got) == len(set(got))  # no pair twice
         assert set(got) == expected
+
+
+def test_plane_rejection_agrees_with_the_six_segment_tests():
+    """The quick plane test may only skip pairs the exact tests would also call apart:
+    random pairs, pairs nearly in one plane, pairs touching at a corner or along an edge."""
+    from sculpt_cli.printable.intersect import _edges_cross
+
+    rng = np.random.default_rng(11)
+    n = 20_000
+    a = rng.normal(size=(n, 3, 3))
+    b = a.mean(axis=1, keepdims=True) + rng.normal(size=(n, 3, 3)) * rng.choice([0.3, 1.0, 3.0], (n, 1, 1))
+    flat = rng.random(n) < 0.3  # b's corners within 1e-9 .. 1e-3 of a's plane
+    nrm = np.cross(a[:, 1] - a[:, 0], a[:, 2] - a[:, 0])
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    off = np.einsum("kij,kj->ki", b - a[:, :1], nrm)
+    b[flat] -= (off[flat] * (1 - 10.0 ** rng.uniform(-9, -3, (flat.sum(), 1))))[:, :, None] * nrm[flat, None]
+    touch = rng.random(n) < 0.2  # share a corner's position (not its index)
+    b[touch, 0] = a[touch, rng.integers(0, 3, touch.sum())]
+    hit = triangles_intersect(a, b)
+    assert np.array_equal(hit, _edges_cross(a, b))
+    assert 0.05 < hit.mean() < 0.95  # both outcomes well represented

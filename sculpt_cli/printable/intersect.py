@@ -37,12 +37,43 @@ def _segment_hits_triangle(s0, s1, a, b, c) -> np.ndarray:
 
 
 def triangles_intersect(tri_a: np.ndarray, tri_b: np.ndarray) -> np.ndarray:
-    """``(K,) bool`` for pairs of triangles ``tri_a (K, 3, 3)`` and ``tri_b (K, 3, 3)``."""
+    """``(K,) bool`` for pairs of triangles ``tri_a (K, 3, 3)`` and ``tri_b (K, 3, 3)``.
+
+    Pairs where one triangle lies clearly on one side of the other's plane cannot cross and
+    skip the six segment tests (on a clean mesh that is nearly every candidate pair).
+    """
     hit = np.zeros(len(tri_a), dtype=bool)
+    todo = np.flatnonzero(~(_separated(tri_a, tri_b) | _separated(tri_b, tri_a)))
+    if len(todo) == 0:
+        return hit
+    hit[todo] = _edges_cross(tri_a[todo], tri_b[todo])
+    return hit
+
+
+def _edges_cross(tri_a: np.ndarray, tri_b: np.ndarray) -> np.ndarray:
+    """``(K,) bool``: an edge of one triangle crosses the other (the six exact tests)."""
+    found = np.zeros(len(tri_a), dtype=bool)
     for s, t in ((tri_a, tri_b), (tri_b, tri_a)):
         for i, j in ((0, 1), (1, 2), (2, 0)):
-            hit |= _segment_hits_triangle(s[:, i], s[:, j], t[:, 0], t[:, 1], t[:, 2])
-    return hit
+            found |= _segment_hits_triangle(s[:, i], s[:, j], t[:, 0], t[:, 1], t[:, 2])
+    return found
+
+
+#: Relative margin of the plane test: a corner nearer the other plane than this (times the
+#: pair's size) leaves the pair to the exact segment tests.
+_PLANE_MARGIN = 1e-7
+
+
+def _separated(tri: np.ndarray, other: np.ndarray) -> np.ndarray:
+    """``(K,) bool``: all corners of ``other (K, 3, 3)`` lie strictly on one side of the
+    plane of ``tri (K, 3, 3)``, by more than a relative margin, so no edge of either can
+    cross the other's interior. Degenerate ``tri`` (no plane) never counts as separated."""
+    a = tri[:, 0]
+    n = np.cross(tri[:, 1] - a, tri[:, 2] - a)
+    d = np.einsum("kij,kj->ki", other - a[:, None, :], n)  # (K, 3) signed, times |n|
+    size = np.abs(other - a[:, None, :]).max(axis=(1, 2))
+    tol = _PLANE_MARGIN * np.sqrt(np.einsum("ij,ij->i", n, n)) * size
+    return (tol > 0) & ((d.min(axis=1) > tol) | (d.max(axis=1) < -tol))
 
 
 def _grid_entries(clo: np.ndarray, span: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -67,8 +98,10 @@ def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, faces: np.ndarray, cell: fl
     Each box is entered in every cell it touches; a pair is kept only in the cell that
     holds the low corner of the two boxes' overlap, so no pair is produced twice. That cell
     is the per-axis maximum of the two boxes' low cells (``floor`` is monotonic), found from
-    one 3-bit tag per entry. On a clean mesh nearly every raw pair is two faces around a shared
-    vertex, so that test runs before the box-overlap test.
+    one 3-bit tag per entry. All of a cell's pairs are formed at once (in chunks); the
+    box-overlap test runs first, one axis at a time, and the shared-vertex test last, on the
+    few pairs left (on an 8.6k-face frame: 355k raw pairs, 210k in their own cell, 70k
+    overlapping, 14k not neighbours).
     """
     origin = lo.min(axis=0)
     clo = np.floor((lo - origin) / cell).astype(np.int64)
@@ -82,32 +115,42 @@ def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, faces: np.ndarray, cell: fl
     key = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
     order = np.argsort(key, kind="stable")
     key, owner, bits = key[order], owner[order], bits[order]
-    starts = np.concatenate([[0], np.flatnonzero(np.diff(key)) + 1])
-    sizes = np.diff(np.concatenate([starts, [len(key)]]))
+    # every entry is paired with the entries after it in its cell: ``later`` of them
+    run_start = np.concatenate([[0], np.flatnonzero(np.diff(key)) + 1])
+    run_size = np.diff(np.concatenate([run_start, [len(key)]]))
+    later = np.repeat(run_start + run_size, run_size) - np.arange(len(key)) - 1
+    if int(later.sum()) > 20 * max_pairs:
+        raise MemoryError("too many faces in one grid cell")
     f_int = np.asarray(faces, dtype=np.int32 if len(faces) < 2**31 else np.int64)
-    box = np.concatenate([lo, hi], axis=1)
+    elo, ehi = lo[owner], hi[owner]  # each entry's box, in entry order
     pairs = []
     total = 0
-    for size in np.unique(sizes[sizes > 1]):
-        groups = starts[sizes == size]
-        iu, ju = np.triu_indices(size, k=1)
-        slots = groups[:, None] + np.arange(size)[None, :]
-        members, member_bits = owner[slots], bits[slots]
-        keep = (member_bits[:, iu] | member_bits[:, ju]).ravel() == 7
-        a, b = members[:, iu].ravel()[keep], members[:, ju].ravel()[keep]
+    cum = np.cumsum(later)
+    chunk = 2_000_000  # raw pairs at a time, so memory stays bounded on dense cells
+    first = 0
+    while first < len(key):
+        last = int(np.searchsorted(cum, (cum[first - 1] if first else 0) + chunk, side="right"))
+        last = max(last, first + 1)
+        n_after = later[first:last]
+        i = np.repeat(np.arange(first, last), n_after)
+        j = i + 1 + np.arange(len(i)) - np.repeat(np.cumsum(n_after) - n_after, n_after)
+        keep = (bits[i] | bits[j]) == 7
+        i, j = i[keep], j[keep]
+        for k in range(3):  # box overlap, one axis at a time on the survivors
+            keep = (elo[i, k] <= ehi[j, k]) & (elo[j, k] <= ehi[i, k])
+            i, j = i[keep], j[keep]
+        a, b = owner[i], owner[j]
         fa, fb = f_int[a], f_int[b]
         shares = ((fa[:, 0:1] == fb) | (fa[:, 1:2] == fb) | (fa[:, 2:3] == fb)).any(axis=1)
         a, b = a[~shares], b[~shares]
-        ba, bb = box[a], box[b]
-        overlap = np.all((ba[:, :3] <= bb[:, 3:]) & (bb[:, :3] <= ba[:, 3:]), axis=1)
-        a, b = a[overlap], b[overlap]
         total += len(a)
         if total > max_pairs:
             raise MemoryError("too many candidate pairs")
         pairs.append(np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1))
+        first = last
     if not pairs:
         return np.empty((0, 2), dtype=np.int64)
-    return np.concatenate(pairs)
+    return np.concatenate(pairs).astype(np.int64, copy=False)
 
 
 def self_intersections(vertices: np.ndarray, faces: np.ndarray, *, max_pairs: int = 50_000_000) -> np.ndarray:
