@@ -39,16 +39,30 @@ def test_apply_chunked_equals_trajectory():
     assert torch.allclose(full, chunked, atol=1e-6)
 
 
-def test_step_mlp_split_layer_equals_mlp_on_concatenation():
+@pytest.mark.parametrize("scale", [1.0, 10.0])
+def test_step_mlp_split_layer_equals_mlp_on_concatenation(scale):
+    """The folded code bias and the scaled weights are the plain MLP on ``[s p, z]``, in
+    value and in gradient (float64 gradcheck on points, code and weights)."""
     torch.manual_seed(2)
-    flow = InterpolationFlow(steps=1, code_dim=4, hidden=8)
+    flow = InterpolationFlow(steps=1, code_dim=4, hidden=8, input_scale=scale).double()
     step = flow.step_nets[0]
     for p in step.parameters():
         p.data.normal_()
-    x, z = torch.randn(20, 3), torch.randn(4)
-    w = torch.cat([step.point_in.weight, step.code_in.weight], dim=1)
-    h = torch.nn.functional.silu(torch.cat([x, z.expand(20, 4)], 1) @ w.T + step.point_in.bias)
-    assert torch.allclose(step(x, z), step.body(h), atol=1e-6)
+    x, z = torch.randn(20, 3, dtype=torch.float64), torch.randn(4, dtype=torch.float64)
+
+    def reference(x, z):
+        w = torch.cat([step.point_in.weight, step.code_in.weight], dim=1)
+        h = torch.nn.functional.silu(torch.cat([x * scale, z.expand(len(x), 4)], 1) @ w.T + step.point_in.bias)
+        return step.body(h)
+
+    assert torch.allclose(step(x, z), reference(x, z), atol=1e-12)
+    x.requires_grad_(True)
+    z.requires_grad_(True)
+    assert torch.autograd.gradcheck(step, (x, z))
+    out = step(x, z).pow(2).sum()
+    grads = torch.autograd.grad(out, list(step.parameters()))
+    ref_grads = torch.autograd.grad(reference(x, z).pow(2).sum(), list(step.parameters()))
+    assert all(torch.allclose(g, r, atol=1e-10) for g, r in zip(grads, ref_grads))
 
 
 @pytest.mark.parametrize("flat", [False, True])

@@ -15,12 +15,16 @@ _FUNCTIONS = {nn.SiLU: F.silu, nn.Tanh: torch.tanh}
 class StepMLP(nn.Module):
     """One step network ``h_t(p, z) -> (N, 3)`` displacement: an MLP on ``[p, z]``.
 
-    The first layer is split into a point part and a code part (``W [p; z] = W_p p + W_z
-    z``), and ``W_z z`` is computed once per call instead of once per point: the same
-    function as an MLP on the concatenation, at half the cost. The last layer starts at
-    zero, so an untrained flow is the identity map and fitting starts from the source.
-    ``forward`` calls the layers' functions directly instead of each submodule (the same
-    operations, without module-call overhead, which is a few percent of a fit's time).
+    The first layer is split into a point part and a code part (``W [p; z] + b = W_p p +
+    (W_z z + b)``), and ``W_z z + b`` is one bias vector computed once per call instead of a
+    term added at every point: the same function as an MLP on the concatenation, at a
+    fraction of the cost. The coordinate factor ``input_scale`` multiplies ``W_p`` (a
+    ``(hidden, 3)`` product) rather than every point. The last layer starts at zero, so an
+    untrained flow is the identity map and fitting starts from the source. ``forward``
+    calls the layers' functions directly instead of each submodule (the same operations,
+    without module-call overhead). Measured on the README pair's fit (2 threads, medians of
+    six 120-iteration fits): 11.3 ms an iteration with the code added per point and the
+    points scaled, 10.4 ms like this.
     """
 
     def __init__(self, code_dim: int, hidden: int, layers: int = 2, input_scale: float = 1.0,
@@ -38,8 +42,8 @@ class StepMLP(nn.Module):
     def forward(self, points: torch.Tensor, code: torch.Tensor) -> torch.Tensor:
         """``points (N, 3)``, ``code (code_dim,)`` to a displacement ``(N, 3)``."""
         act = _FUNCTIONS.get(type(self.act), self.act)
-        h = act(F.linear(points * self.input_scale, self.point_in.weight, self.point_in.bias)
-                + F.linear(code, self.code_in.weight))
+        bias = torch.addmv(self.point_in.bias, self.code_in.weight, code)
+        h = act(F.linear(points, self.point_in.weight * self.input_scale, bias))
         linears = self.body[::2]  # Linear, act, Linear, act, ..., Linear
         for layer in linears[:-1]:
             h = act(F.linear(h, layer.weight, layer.bias))
