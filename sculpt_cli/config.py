@@ -118,6 +118,14 @@ class FitConfig:
     """Weight of the target-to-source half of the Chamfer distance relative to the other
     half; above 1 it pulls harder on target parts the source does not reach yet."""
 
+    terms_in_written_frames: bool = True
+    """Measure the neighbourhood, folding and area terms on the frames as ``blend`` writes
+    them. With ``align_boxes`` the fit runs on the source stretched per axis onto the
+    target's box, and frame t undoes the fraction ``1 - t/T`` of that stretch; a per-axis
+    scaling changes faces' areas and angles by their orientation (by up to 6x between faces
+    for the README pair's stretch), which the terms did not see when they watched the
+    stretched states. Off: the stretched states, as before the eighth session."""
+
     chamfer_target: str = "pool"
     """``pool``: source points are matched against the whole ``target_pool`` (KD-tree built
     once) and a fresh ``target_points`` sample pulls back; ``subset``: both halves use only

@@ -173,3 +173,42 @@ def test_pair_loss_neighbourhood_term_sees_the_mesh_edges(edges_from_faces, wher
     _, _, nb, _ = pair_loss(model, data, cfg, rng)
     expected = 9.0 if where == "every_step" else (1 - 4.0 ** cfg.steps) ** 2
     assert float(nb) == pytest.approx(expected, rel=1e-5)
+
+
+@pytest.mark.parametrize("edges_from_faces", [True, False])
+def test_shape_terms_see_the_frames_as_written_not_the_stretched_fit_frame(edges_from_faces):
+    """With blend's box alignment the fit runs on a stretched source and frame t undoes the
+    fraction 1 - t/T of the stretch. An identity flow then writes frames that stretch
+    progressively (source * stretch^(t/T)): the area and edge terms must see that (and
+    nothing when told to watch the stretched states, or when there is no stretch)."""
+    import numpy as np
+    import trimesh
+
+    from sculpt_cli.config import FitConfig
+    from sculpt_cli.pipeline.fit import PairData, build_model, pair_loss
+
+    ico = trimesh.creation.icosphere(subdivisions=2)
+    stretch = np.array([1.0, 1.0, 30.0])
+    base = dict(steps=4, batch_points=16, target_points=32, target_pool=64, batch_edges=40, batch_faces=60,
+                edges_from_faces=edges_from_faces, fold_weight=0.0)
+    model = build_model(FitConfig(**base))  # untrained: the identity map
+    results = {}
+    for written in (True, False):
+        for pre in (stretch, None):
+            cfg = FitConfig(**base, terms_in_written_frames=written)
+            rng = np.random.default_rng(0)
+            sv = ico.vertices * (stretch if pre is not None else 1.0)
+            data = PairData.from_meshes(sv, ico.faces, ico.vertices, ico.faces, cfg, rng, torch.device("cpu"),
+                                        prestretch=pre)
+            _, _, nb, fa = pair_loss(model, data, cfg, rng)
+            results[written, pre is not None] = (float(nb.detach()), float(fa.detach()))
+    assert results[True, True][0] > 1.0 and results[True, True][1] > 1e-4  # written frames stretch
+    for key in [(False, True), (True, False), (False, False)]:
+        assert results[key] == (0.0, 0.0)
+    scales = data.frame_scales(4)
+    assert scales is None  # the last data had no stretch
+    with_stretch = PairData.from_meshes(ico.vertices * stretch, ico.faces, ico.vertices, ico.faces, cfg,
+                                        np.random.default_rng(0), torch.device("cpu"), prestretch=stretch)
+    s = with_stretch.frame_scales(4)
+    assert torch.allclose(s[0], torch.tensor(1 / stretch, dtype=torch.float32))  # state 0: the source
+    assert torch.allclose(s[-1], torch.ones(3))  # the last frame is the fitted shape itself

@@ -142,7 +142,8 @@ def learned_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_fac
         if config.refine > 0:
             cfg = replace(fit_cfg, iterations=config.refine, seed=config.fit.seed, device=config.fit.device,
                           threads=config.fit.threads, lr=min(config.fit.lr, fit_cfg.lr), patience=10**9)
-            fit = fit_flow(sv * stretch, faces, tv, target_faces, cfg, progress=progress, init=flow)
+            fit = fit_flow(sv * stretch, faces, tv, target_faces, cfg, progress=progress, init=flow,
+                           source_stretch=stretch)
         else:
             t = time.perf_counter()
             frames = learned_frames_from_model(flow, sv, faces, tv, target_faces, fit_cfg,
@@ -153,7 +154,8 @@ def learned_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_fac
             fit.apply_seconds = time.perf_counter() - t
             return frames, fit, stretch
     else:
-        fit = fit_flow(sv * stretch, faces, tv, target_faces, config.fit, progress=progress)
+        fit = fit_flow(sv * stretch, faces, tv, target_faces, config.fit, progress=progress,
+                       source_stretch=stretch)
     t = time.perf_counter()
     raw = fit.frames(sv * stretch)  # (T, V, 3) in the fit frame
     fit.apply_seconds = time.perf_counter() - t

@@ -70,6 +70,7 @@ def fit_flow(
     progress: ProgressFn | None = None,
     *,
     init: InterpolationFlow | None = None,
+    source_stretch: np.ndarray | None = None,
 ) -> FitResult:
     """Fit E and h_1..h_T so the source surface flows onto the target surface.
 
@@ -82,6 +83,9 @@ def fit_flow(
         progress: called after every iteration.
         init: start from this network (e.g. a trained checkpoint) instead of the identity;
             its architecture must match ``config``.
+        source_stretch: ``(3,)`` per-axis factors already applied to ``source_vertices``
+            (``blend``'s box alignment), which the written frames undo step by step; see
+            ``FitConfig.terms_in_written_frames``.
 
     Returns:
         The fitted model and its training record.
@@ -92,7 +96,8 @@ def fit_flow(
     threads = config.threads or default_threads()
     torch.set_num_threads(threads)
     try:
-        result = _fit(source_vertices, source_faces, target_vertices, target_faces, config, device, progress, init)
+        result = _fit(source_vertices, source_faces, target_vertices, target_faces, config, device, progress, init,
+                      source_stretch)
         result.threads = threads
         return result
     finally:
@@ -129,20 +134,40 @@ class PairData:
     Args:
         source, target: their :class:`ShapeData`.
         stretch: ``(3,)`` per-axis factors applied to the source (the fit frame).
+        prestretch: ``(3,)`` factors the source's vertices already carry (``blend``'s box
+            alignment). Frames are written with ``stretch * prestretch`` undone gradually
+            (see :meth:`frame_scales`).
     """
 
-    def __init__(self, source: ShapeData, target: ShapeData, stretch=None):
+    def __init__(self, source: ShapeData, target: ShapeData, stretch=None, prestretch=None):
         self.source, self.target = source, target
         self.device = source.device
         self.stretch_np = np.ones(3) if stretch is None else np.asarray(stretch, dtype=np.float64)
         self.stretch = torch.as_tensor(self.stretch_np, dtype=torch.float32, device=self.device)
+        self.box_stretch = self.stretch_np * (1.0 if prestretch is None else np.asarray(prestretch, np.float64))
+        self._frame_scales: dict[int, torch.Tensor | None] = {}
         self.edges = source.edges
         self.faces = source.faces
         self.pool, self.pool_tree = target.pool, target.pool_tree
 
     @classmethod
-    def from_meshes(cls, sv, sf, tv, tf, config: FitConfig, rng, device) -> "PairData":
-        return cls(ShapeData(sv, sf, config, rng, device), ShapeData(tv, tf, config, rng, device))
+    def from_meshes(cls, sv, sf, tv, tf, config: FitConfig, rng, device, prestretch=None) -> "PairData":
+        return cls(ShapeData(sv, sf, config, rng, device), ShapeData(tv, tf, config, rng, device),
+                   prestretch=prestretch)
+
+    def frame_scales(self, steps: int) -> torch.Tensor | None:
+        """``(T + 1, 3)`` per-axis factors that take the fit frame's states (the stretched
+        source, then each step) to the frames as written: state ``s`` undoes the fraction
+        ``1 - s/T`` of the box stretch (state 0 is the source itself, state T is unchanged);
+        ``None`` without a stretch."""
+        if steps not in self._frame_scales:
+            if np.allclose(self.box_stretch, 1.0):
+                self._frame_scales[steps] = None
+            else:
+                k = np.arange(steps + 1)[:, None] / steps
+                self._frame_scales[steps] = torch.as_tensor(self.box_stretch[None, :] ** -(1.0 - k),
+                                                            dtype=torch.float32, device=self.device)
+        return self._frame_scales[steps]
 
     def sample_source(self, n: int, rng: np.random.Generator) -> torch.Tensor:
         pts = self.source.sampler.sample(n, rng) * self.stretch_np
@@ -229,9 +254,13 @@ def batch_loss(b: Batch, traj: list[torch.Tensor], data: PairData, config: FitCo
         cd = chamfer_distance(out[:k], target, target_tree=cKDTree(target.detach().cpu().numpy()),
                               form=config.chamfer_form, coverage_weight=config.coverage_weight)
     e1 = k + 2 * ne
+    scales = data.frame_scales(len(traj)) if config.terms_in_written_frames else None
     corners = None
     if nf:
-        corners = torch.stack([batch[e1:]] + [p[e1:] for p in traj]).reshape(len(traj) + 1, nf, 3, 3)
+        corners = torch.stack([batch[e1:]] + [p[e1:] for p in traj])  # (T + 1, 3 nf, 3)
+        if scales is not None:  # the states as the frames are written
+            corners = corners * scales[:, None, :]
+        corners = corners.reshape(len(traj) + 1, nf, 3, 3)
     if b.face_edges:
         # edges (0,1), (1,2), (2,0) of every followed face: (T + 1, 3 nf, 3) per end
         ends_i = corners.reshape(len(traj) + 1, 3 * nf, 3)
@@ -239,6 +268,8 @@ def batch_loss(b: Batch, traj: list[torch.Tensor], data: PairData, config: FitCo
         nb = _edge_term(config, ends_i, ends_j)
     elif ne:
         ends = torch.stack([batch[k:e1]] + [p[k:e1] for p in traj])  # (T + 1, 2 ne, 3)
+        if scales is not None:
+            ends = ends * scales[:, None, :]
         nb = _edge_term(config, ends[:, :ne], ends[:, ne:])
     else:
         nb = torch.zeros((), device=device)
@@ -278,9 +309,9 @@ def build_model(config: FitConfig) -> InterpolationFlow:
                              encoder_input_scale=config.encoder_input_scale)
 
 
-def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None) -> FitResult:
+def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None, source_stretch=None) -> FitResult:
     rng = seed_everything(config.seed)
-    data = PairData.from_meshes(sv, sf, tv, tf, config, rng, device)
+    data = PairData.from_meshes(sv, sf, tv, tf, config, rng, device, prestretch=source_stretch)
     model = (init if init is not None else build_model(config)).to(device)
     opt = Adam(model.parameters(), lr=config.lr, flat=True)
     history = empty_history()
