@@ -122,9 +122,9 @@ class FitConfig:
     """Measure the neighbourhood, folding and area terms on the frames as ``blend`` writes
     them. With ``align_boxes`` the fit runs on the source stretched per axis onto the
     target's box, and frame t undoes the fraction ``1 - t/T`` of that stretch; a per-axis
-    scaling changes faces' areas and angles by their orientation (by up to 6x between faces
-    for the README pair's stretch), which the terms did not see when they watched the
-    stretched states. Off: the stretched states, as before the eighth session."""
+    scaling changes faces' areas and angles by their orientation (areas by up to 6.5x
+    between faces for the README pair's stretch), which the terms did not see when they
+    watched the stretched states. Off: the stretched states, as before the eighth session."""
 
     chamfer_target: str = "pool"
     """``pool``: source points are matched against the whole ``target_pool`` (KD-tree built
