@@ -37,7 +37,7 @@ from ..geometry.metrics import SurfaceReference, unique_edges
 from ..printable import check_solid, make_printable, place_on_bed, write_mesh
 from ..printable.repair import place_repaired
 from .device import resolve_device, usable_cores
-from .fit import FitResult, empty_history, fit_flow
+from .fit import FitResult, empty_history, fit_flow, unstretch_factors
 from .naive import naive_frames, naive_pairing
 
 #: ``progress(stage, done, total, info)``: stage is ``load``, ``fit``, ``frames``, ``export``.
@@ -164,7 +164,7 @@ def learned_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_fac
 
 def _undo(stretch: np.ndarray, steps: int) -> np.ndarray:
     """``(T, 3)`` per-frame factors undoing the fraction ``1 - t/T`` of the box stretch."""
-    return np.stack([stretch ** -(1.0 - k / steps) for k in range(1, steps + 1)])
+    return unstretch_factors(stretch, steps)[1:]
 
 
 def load_model(path, steps: int):

@@ -104,6 +104,14 @@ def fit_flow(
         torch.set_num_threads(previous_threads)
 
 
+def unstretch_factors(stretch: np.ndarray, steps: int) -> np.ndarray:
+    """``(T + 1, 3)`` per-axis factors that take the states of a fit on a source stretched
+    per axis by ``stretch (3,)`` (state 0 the stretched source, state t after step t) to the
+    frames as written: state ``s`` undoes the fraction ``1 - s/T`` of the stretch, so state 0
+    is the source itself and state T is left as it is."""
+    return np.stack([np.asarray(stretch, dtype=np.float64) ** -(1.0 - k / steps) for k in range(steps + 1)])
+
+
 class ShapeData:
     """Per-shape precomputation: a surface sampler, the edges, and a target sample pool.
 
@@ -156,17 +164,11 @@ class PairData:
                    prestretch=prestretch)
 
     def frame_scales(self, steps: int) -> torch.Tensor | None:
-        """``(T + 1, 3)`` per-axis factors that take the fit frame's states (the stretched
-        source, then each step) to the frames as written: state ``s`` undoes the fraction
-        ``1 - s/T`` of the box stretch (state 0 is the source itself, state T is unchanged);
-        ``None`` without a stretch."""
+        """:func:`unstretch_factors` of this pair's box stretch as a ``(T + 1, 3)`` tensor
+        (cached), or ``None`` without a stretch."""
         if steps not in self._frame_scales:
-            if np.allclose(self.box_stretch, 1.0):
-                self._frame_scales[steps] = None
-            else:
-                k = np.arange(steps + 1)[:, None] / steps
-                self._frame_scales[steps] = torch.as_tensor(self.box_stretch[None, :] ** -(1.0 - k),
-                                                            dtype=torch.float32, device=self.device)
+            self._frame_scales[steps] = None if np.allclose(self.box_stretch, 1.0) else torch.as_tensor(
+                unstretch_factors(self.box_stretch, steps), dtype=torch.float32, device=self.device)
         return self._frame_scales[steps]
 
     def sample_source(self, n: int, rng: np.random.Generator) -> torch.Tensor:
