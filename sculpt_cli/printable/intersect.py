@@ -122,7 +122,7 @@ def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, faces: np.ndarray, cell: fl
     if int(later.sum()) > 20 * max_pairs:
         raise MemoryError("too many faces in one grid cell")
     f_int = np.asarray(faces, dtype=np.int32 if len(faces) < 2**31 else np.int64)
-    elo, ehi = lo[owner], hi[owner]  # each entry's box, in entry order
+    lo_t, hi_t = np.ascontiguousarray(lo.T), np.ascontiguousarray(hi.T)  # (3, F): one axis at a time
     pairs = []
     total = 0
     cum = np.cumsum(later)
@@ -135,11 +135,10 @@ def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, faces: np.ndarray, cell: fl
         i = np.repeat(np.arange(first, last), n_after)
         j = i + 1 + np.arange(len(i)) - np.repeat(np.cumsum(n_after) - n_after, n_after)
         keep = (bits[i] | bits[j]) == 7
-        i, j = i[keep], j[keep]
+        a, b = owner[i[keep]], owner[j[keep]]
         for k in range(3):  # box overlap, one axis at a time on the survivors
-            keep = (elo[i, k] <= ehi[j, k]) & (elo[j, k] <= ehi[i, k])
-            i, j = i[keep], j[keep]
-        a, b = owner[i], owner[j]
+            keep = (lo_t[k][a] <= hi_t[k][b]) & (lo_t[k][b] <= hi_t[k][a])
+            a, b = a[keep], b[keep]
         fa, fb = f_int[a], f_int[b]
         shares = ((fa[:, 0:1] == fb) | (fa[:, 1:2] == fb) | (fa[:, 2:3] == fb)).any(axis=1)
         a, b = a[~shares], b[~shares]
