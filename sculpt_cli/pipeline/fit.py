@@ -126,7 +126,9 @@ class ShapeData:
         self.edges = unique_edges(faces)
         self.faces = np.asarray(faces, dtype=np.int64)
         pool = self.sampler.sample(config.target_pool, rng)
-        self.pool_tree = cKDTree(pool)
+        # queried 512 times an iteration: 32-point leaves, unbalanced, measured 3 % faster a
+        # fit iteration than scipy's defaults (the same exact nearest neighbours)
+        self.pool_tree = cKDTree(pool, leafsize=32, balanced_tree=False, compact_nodes=False)
         self.v = torch.as_tensor(vertices, dtype=torch.float32, device=device)
         self.pool = torch.as_tensor(pool, dtype=torch.float32, device=device)
         self.encode_idx = torch.as_tensor(
