@@ -385,3 +385,27 @@ def test_thinnest_wall_on_shapes_with_known_thickness():
     assert thinnest_wall(ball.vertices, ball.faces) == pytest.approx(20.0, rel=0.01)
     open_cap = (ball.vertices, ball.faces[10:])
     assert thinnest_wall(*open_cap) is None  # not a solid: no wall to speak of
+
+
+def test_a_few_separate_folds_beyond_the_fraction_are_still_smoothed_in_place():
+    """Several small folds on a coarse mesh: more crossing pairs than LOCAL_FRACTION of its
+    faces, fewer than LOCAL_MIN_PAIRS. Blend frames of low-poly sources look like this, and
+    smoothing keeps their triangles where a rebuild would replace them."""
+    from sculpt_cli.printable import self_intersections
+    from sculpt_cli.printable.repair import LOCAL_FRACTION, LOCAL_MIN_PAIRS
+
+    s = _sphere(sub=3, r=50.0)
+    v, f = np.array(s.vertices), np.asarray(s.faces)
+    e = float(s.edges_unique_length.mean())
+    for i in range(6):  # six of the icosahedron's original corners, far apart
+        n = v[i] / np.linalg.norm(v[i])
+        t = np.cross(n, [0.3, 0.5, 0.8])
+        t /= np.linalg.norm(t)
+        v[i] += 1.5 * e * t - 0.1 * e * n
+    pairs = len(self_intersections(v, f))
+    assert LOCAL_FRACTION * len(f) < pairs <= LOCAL_MIN_PAIRS
+    out_v, out_f, rec = make_printable(v, f, 50_000)
+    assert rec.after.printable
+    assert np.array_equal(out_f, f)
+    assert any("smoothed" in a for a in rec.actions)
+    assert len(self_intersections(out_v, out_f)) == 0

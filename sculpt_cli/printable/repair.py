@@ -329,9 +329,17 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
     return best_v, int(best_n)
 
 
-#: A mesh whose only fault is at most this fraction of its faces crossing others is first
-#: smoothed in place (:func:`untangle`), keeping its triangles, before any rebuild.
+#: A mesh whose only fault is at most this fraction of its faces crossing others (or
+#: :data:`LOCAL_MIN_PAIRS` pairs, whichever is more) is first smoothed in place
+#: (:func:`untangle`), keeping its triangles, before any rebuild.
 LOCAL_FRACTION = 0.002
+
+#: The fewest crossing pairs always tried in place. Measured on blend frames: 9-33 pairs on
+#: a 4k-face frame (chair -> airplane, frames 5-8) smooth away in 0.05-0.11 s moving no vertex
+#: more than 3 % of the diagonal, where the rebuild they got under a limit of 8 took
+#: 0.7-1.7 s each and lost the source's triangles; a try that fails (27 pairs on an
+#: airplane -> vase frame, 33 on mug -> torus knot) costs 0.2-0.3 s before the rebuild.
+LOCAL_MIN_PAIRS = 40
 
 #: Rounds of local smoothing tried before giving up and rebuilding.
 LOCAL_ROUNDS = 40
@@ -345,7 +353,7 @@ LOCAL_MAX_MOVE = 0.10
 def _only_crossings(check: SolidCheck, faces: int) -> bool:
     """A closed, outward solid whose only fault is a few crossing triangle pairs."""
     return (check.watertight and check.volume > 0 and check.min_body_volume > 0
-            and 0 < check.self_intersections <= max(4, LOCAL_FRACTION * faces))
+            and 0 < check.self_intersections <= max(LOCAL_MIN_PAIRS, LOCAL_FRACTION * faces))
 
 
 #: Bodies smaller than this fraction of the total volume are specks left by folds.
