@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+# this checkout's package first (not an installed one), then the benchmark modules
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import methods  # noqa: E402
