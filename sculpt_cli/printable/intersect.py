@@ -100,8 +100,8 @@ def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, faces: np.ndarray, cell: fl
     is the per-axis maximum of the two boxes' low cells (``floor`` is monotonic), found from
     one 3-bit tag per entry. All of a cell's pairs are formed at once (in chunks); the
     box-overlap test runs first, one axis at a time, and the shared-vertex test last, on the
-    few pairs left (on an 8.6k-face frame: 355k raw pairs, 210k in their own cell, 70k
-    overlapping, 14k not neighbours).
+    few pairs left (on an 8.6k-face blend frame: 362k raw pairs, 213k in their own cell, 71k
+    with overlapping boxes, 16k of those not neighbours).
     """
     origin = lo.min(axis=0)
     clo = np.floor((lo - origin) / cell).astype(np.int64)
