@@ -119,13 +119,13 @@ def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, faces: np.ndarray, cell: fl
     run_start = np.concatenate([[0], np.flatnonzero(np.diff(key)) + 1])
     run_size = np.diff(np.concatenate([run_start, [len(key)]]))
     later = np.repeat(run_start + run_size, run_size) - np.arange(len(key)) - 1
-    if int(later.sum()) > 20 * max_pairs:
+    cum = np.cumsum(later)  # raw pairs formed up to each entry
+    if int(cum[-1]) > 20 * max_pairs:
         raise MemoryError("too many faces in one grid cell")
     f_int = np.asarray(faces, dtype=np.int32 if len(faces) < 2**31 else np.int64)
     lo_t, hi_t = np.ascontiguousarray(lo.T), np.ascontiguousarray(hi.T)  # (3, F): one axis at a time
     pairs = []
     total = 0
-    cum = np.cumsum(later)
     chunk = 2_000_000  # raw pairs at a time, so memory stays bounded on dense cells
     first = 0
     while first < len(key):
