@@ -409,3 +409,61 @@ def test_a_few_separate_folds_beyond_the_fraction_are_still_smoothed_in_place():
     assert np.array_equal(out_f, f)
     assert any("smoothed" in a for a in rec.actions)
     assert len(self_intersections(out_v, out_f)) == 0
+
+
+def _dipped_lens(dip: float, subdivisions: int = 4):
+    """A 40 x 40 x 2 lens whose upper side dips ``dip`` at the centre: past 2 it pokes out
+    through the lower side, a thin part turned inside out (the tessellation is rotated so the
+    two sides' vertices do not line up, as they do not in blend frames)."""
+    from scipy.spatial.transform import Rotation
+
+    s = _sphere(sub=subdivisions, r=20.0)
+    v = np.asarray(s.vertices) @ Rotation.from_euler("xyz", [0.3, 0.5, 0.2]).as_matrix().T
+    v[:, 2] *= 0.05
+    top = v[:, 2] > 0
+    v[top, 2] -= dip * np.exp(-(v[top, 0] ** 2 + v[top, 1] ** 2) / 30.0)
+    return v, np.asarray(s.faces)
+
+
+def test_wrong_side_tells_which_way_each_vertex_must_move():
+    from sculpt_cli.printable.repair import _wrong_side
+
+    ball = _sphere(sub=3, r=10.0)
+    v, f = np.asarray(ball.vertices), np.asarray(ball.faces)
+    sign, normal = _wrong_side(v, f, np.arange(len(v)), probe=0.1)
+    assert not sign.any()  # a clean ball: every vertex on the right side
+    assert np.allclose(normal, v / 10.0, atol=0.02)  # outward unit normals
+    # two balls overlapping: the parts of each inside the other must move in
+    two = _cat(ball, _sphere(sub=3, r=10.0, at=(12.0, 0, 0)))
+    v, f = np.asarray(two.vertices), np.asarray(two.faces)
+    sign, _ = _wrong_side(v, f, np.arange(len(v)), probe=0.1)
+    gap = np.concatenate([np.linalg.norm(v[:len(ball.vertices)] - [12.0, 0, 0], axis=1),
+                          np.linalg.norm(v[len(ball.vertices):], axis=1)]) - 10.0  # < 0: inside the other
+    assert (gap < -0.5).any() and (sign[gap < -0.5] == -1).all() and not sign[gap > 0.5].any()
+    assert not (sign == 1).any()
+    # a lens whose top poked through its bottom: the poking vertices must move out (up),
+    # and so must the bottom's vertices above them (down, along their own normals)
+    v, f = _dipped_lens(2.4)
+    sign, normal = _wrong_side(v, f, np.arange(len(v)), probe=0.05)
+    poked = (v[:, 2] < -1.0) & (normal[:, 2] > 0)
+    assert poked.any() and (sign[poked] == 1).all()
+    assert ((sign == 1) & (normal[:, 2] < 0)).any()
+    assert not (sign == -1).any()
+
+
+def test_a_thin_part_turned_inside_out_is_pushed_apart_in_place():
+    """More crossing pairs than smoothing is tried on: the vertices on the wrong side of the
+    other sheet are pushed along their normals, a fraction of a millimetre, keeping the
+    mesh's triangles where a rebuild would replace them all (and thicken the part)."""
+    from sculpt_cli.printable import self_intersections
+    from sculpt_cli.printable.repair import LOCAL_FRACTION, LOCAL_MIN_PAIRS, PUSH_FRACTION
+
+    v, f = _dipped_lens(2.4)
+    pairs = len(self_intersections(v, f))
+    assert max(LOCAL_MIN_PAIRS, LOCAL_FRACTION * len(f)) < pairs <= PUSH_FRACTION * len(f)
+    out_v, out_f, rec = make_printable(v, f, 50_000)
+    assert rec.after.printable and np.array_equal(out_f, f)
+    assert any("pushed apart" in a for a in rec.actions), rec.actions
+    assert len(self_intersections(out_v, out_f)) == 0
+    moved = np.linalg.norm(out_v - v, axis=1)
+    assert moved.max() < 0.5 and (moved > 0).sum() < 0.02 * len(v)

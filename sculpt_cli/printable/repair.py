@@ -260,7 +260,8 @@ def _tidy(v: np.ndarray, f: np.ndarray, passes: int = 3) -> tuple[np.ndarray, np
         if left == 0 and not fixed:
             break  # the last smoothing left nothing crossing and this weld changed nothing
         welded = v
-        v, left = untangle(v, f)
+        v, crossing = untangle(v, f)
+        left = len(crossing)
         if not left and (not fixed or np.array_equal(v, welded)):
             break  # nothing crosses, and nothing moved since the weld: another pass finds nothing
     return v, f
@@ -286,19 +287,50 @@ class _Rings:
         return total / np.maximum(self.degree, 1)[:, None]
 
 
-def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
-             patience: int = 8, pairs: np.ndarray | None = None) -> tuple[np.ndarray, int]:
-    """Smooth away small local folds: while triangles cross, move the vertices around each
-    crossing pair (and a ring of neighbours that widens every few rounds) halfway to their
-    neighbours' mean.
+def _vertex_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """``(V, 3)`` unit area-weighted vertex normals (zero where a vertex has no area)."""
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    out = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(out, f[:, k], n)
+    length = np.linalg.norm(out, axis=1, keepdims=True)
+    return np.divide(out, length, out=np.zeros_like(out), where=length > 0)
 
-    Level sets leave such folds where two surfaces pass within a grid cell. Only the few
-    vertices involved move, and after the first full search only faces next to moved
-    vertices are re-tested. Smoothing can also make a fold worse: the state with the fewest
-    crossings is kept, and the search stops after ``patience`` rounds without a new best.
-    ``pairs``: the mesh's crossing pairs ``(P, 2)`` when the caller has already searched.
-    Returns ``(vertices, crossing pairs left)``.
+
+def _wrong_side(v: np.ndarray, f: np.ndarray, idx: np.ndarray, probe: float) -> tuple[np.ndarray, np.ndarray]:
+    """Which way each vertex ``idx`` must move along its normal to leave the other sheet.
+
+    A point just behind a vertex of a closed outward surface should be inside (winding number
+    1), a point just in front of it outside (0). Behind it outside means the solid there is
+    thinner than ``probe`` or inside out (a thin part whose two sides passed through each
+    other): the vertex moves out, ``+1``. In front of it inside means another part of the
+    solid overlaps it: it moves in, ``-1``. Returns ``(signs (K,), unit normals (K, 3))``.
     """
+    n = _vertex_normals(v, f)[idx]
+    w = winding_number(v, f, np.concatenate([v[idx] - probe * n, v[idx] + probe * n]))
+    behind, front = w[:len(idx)], w[len(idx):]
+    return (behind < 0.5).astype(np.float64) - (front > 0.5).astype(np.float64), n
+
+
+def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
+             patience: int = 8, pairs: np.ndarray | None = None, *, smooth: float = 0.5,
+             push: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Move the vertices around crossing triangles until none cross.
+
+    Every round works on the vertices of the crossing pairs and a ring of neighbours that
+    widens every eight rounds: ``smooth`` moves them that fraction of the way to their
+    neighbours' mean, which irons out small pleats (level sets leave such folds where two
+    surfaces pass within a grid cell); ``push`` moves those on the wrong side of another
+    sheet (:func:`_wrong_side`) that fraction of the bounding-box diagonal along their
+    normals, which separates the two sides of a thin part that passed through each other,
+    something smoothing alone makes worse. Only the few vertices involved move, and after
+    the first full search only faces next to moved vertices are re-tested. A move can also
+    make a fold worse: the state with the fewest crossings is kept, and the search stops
+    after ``patience`` rounds without a new best.
+    ``pairs``: the mesh's crossing pairs ``(P, 2)`` when the caller has already searched.
+    Returns ``(vertices, crossing pairs left (P', 2))``.
+    """
+    from ..geometry.metrics import unique_edges
     from .intersect import crossings_near, self_intersections
 
     v = np.array(vertices, dtype=np.float64)
@@ -306,7 +338,11 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
     rings = _Rings(f, len(v))
     src, dst = rings.src, rings.dst
     pairs = self_intersections(v, f) if pairs is None else np.asarray(pairs, dtype=np.int64)
-    best_v, best_n, since = v.copy(), len(pairs), 0
+    if push > 0 and len(pairs):
+        step = push * float(np.linalg.norm(np.ptp(v, axis=0)))
+        edges = unique_edges(f)
+        probe = 0.1 * float(np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1).mean())
+    best_v, best_pairs, since = v.copy(), pairs, 0
     for r in range(rounds):
         if len(pairs) == 0 or since >= patience:
             break
@@ -316,44 +352,85 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
             grow = np.zeros(len(v), dtype=bool)
             grow[dst[hot[src]]] = True
             hot |= grow
-        mean = rings.means(v)
-        v[hot] = 0.5 * v[hot] + 0.5 * mean[hot]
+        idx = np.flatnonzero(hot)
+        if push > 0:
+            sign, normal = _wrong_side(v, f, idx, probe)  # judged before this round's smoothing
+        if smooth > 0:
+            v[idx] = (1.0 - smooth) * v[idx] + smooth * rings.means(v)[idx]
+        if push > 0:
+            v[idx] += step * sign[:, None] * normal
         moved_faces = np.flatnonzero(hot[f].any(axis=1))
         pairs = crossings_near(v, f, moved_faces)  # every crossing left involves a moved face
-        if len(pairs) < best_n:
-            best_v, best_n, since = v.copy(), len(pairs), 0
+        if len(pairs) < len(best_pairs):
+            best_v, best_pairs, since = v.copy(), pairs, 0
         else:
             since += 1
     # No final full search is needed: a pair of faces that both stayed put in a round cannot
     # start crossing in it, and every face of a crossing pair is moved in the next round.
-    return best_v, int(best_n)
+    return best_v, best_pairs
 
 
-#: A mesh whose only fault is at most this fraction of its faces crossing others (or
-#: :data:`LOCAL_MIN_PAIRS` pairs, whichever is more) is first smoothed in place
-#: (:func:`untangle`), keeping its triangles, before any rebuild.
+#: A closed solid whose only fault is crossing triangles, at most this fraction of its faces
+#: in crossing pairs, is first untangled in place (:func:`_untangle_in_place`), keeping its
+#: triangles, before any rebuild. Measured on blend frames: a thin part whose two sides passed
+#: through each other (205 pairs on a 14.6k-face vase -> chair frame, 8 on a torus knot ->
+#: airplane frame) is pushed apart in 0.1-0.3 s moving no vertex over 0.4 % of the diagonal;
+#: each was rebuilt before (1.2 s and 3.0 s) and lost the source's triangles.
+PUSH_FRACTION = 0.05
+
+#: How far a push round moves each vertex on the wrong side of another sheet, as a fraction
+#: of the bounding-box diagonal (0.2 mm on a 100 mm part), and the most rounds tried (it
+#: stops at the first round that does not lower the crossings).
+PUSH_STEP = 2e-3
+PUSH_ROUNDS = 4
+
+#: Crossings are first smoothed (:func:`untangle`) when at most this fraction of the faces
+#: cross, or :data:`LOCAL_MIN_PAIRS` pairs, whichever is more.
 LOCAL_FRACTION = 0.002
 
-#: The fewest crossing pairs always tried in place. Measured on blend frames: 9-33 pairs on
+#: The fewest crossing pairs always smoothed in place. Measured on blend frames: 9-33 pairs on
 #: a 4k-face frame (chair -> airplane, frames 5-8) smooth away in 0.05-0.11 s moving no vertex
 #: more than 3 % of the diagonal, where the rebuild they got under a limit of 8 took
 #: 0.7-1.7 s each and lost the source's triangles; a try that fails (27 pairs on an
-#: airplane -> vase frame, 33 on mug -> torus knot) costs 0.2-0.3 s before the rebuild.
+#: airplane -> vase frame) costs 0.3 s before the rebuild.
 LOCAL_MIN_PAIRS = 40
 
-#: Rounds of local smoothing tried before giving up and rebuilding.
+#: Rounds of local smoothing tried, and rounds without a new fewest crossings after which
+#: smoothing is given up for pushing.
 LOCAL_ROUNDS = 40
+LOCAL_PATIENCE = 4
 
-#: In-place smoothing is kept only if no vertex moved further than this fraction of the
+#: An in-place fix is kept only if no vertex moved further than this fraction of the
 #: bounding-box diagonal (about 10 mm on a 100 mm part; the largest seen on the example
 #: blends was 8.6 %, where thin wing edges were pulled in); larger folds are rebuilt instead.
 LOCAL_MAX_MOVE = 0.10
 
 
 def _only_crossings(check: SolidCheck, faces: int) -> bool:
-    """A closed, outward solid whose only fault is a few crossing triangle pairs."""
+    """A closed, outward solid whose only fault is some crossing triangle pairs."""
     return (check.watertight and check.volume > 0 and check.min_body_volume > 0
-            and 0 < check.self_intersections <= max(LOCAL_MIN_PAIRS, LOCAL_FRACTION * faces))
+            and 0 < check.self_intersections <= PUSH_FRACTION * faces)
+
+
+def _untangle_in_place(v: np.ndarray, f: np.ndarray, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
+    """Try to undo crossing pairs ``(P, 2)`` without new triangles: ``(vertices, pairs left, how)``.
+
+    Where few pairs cross (the usual small pleat) they are first smoothed; what still
+    crosses, or all of many crossings, is then pushed apart along the normals (a thin part
+    turned inside out), starting from the fewest crossings smoothing reached.
+    """
+    how = []
+    if len(pairs) <= max(LOCAL_MIN_PAIRS, LOCAL_FRACTION * len(f)):
+        v2, left = untangle(v, f, rounds=LOCAL_ROUNDS, patience=LOCAL_PATIENCE, pairs=pairs)
+        if len(left) < len(pairs):
+            v, pairs = v2, left
+            how.append("smoothed")
+    if len(pairs):
+        v2, left = untangle(v, f, rounds=PUSH_ROUNDS, patience=1, pairs=pairs, smooth=0.0, push=PUSH_STEP)
+        if len(left) < len(pairs):
+            v, pairs = v2, left
+            how.append("pushed apart along the normals")
+    return v, pairs, ", then ".join(how)
 
 
 #: Bodies smaller than this fraction of the total volume are specks left by folds.
@@ -446,9 +523,9 @@ def make_printable(
     """A printable solid from any mesh, at most about ``target_faces`` triangles.
 
     A mesh that is already a printable solid keeps its triangles (only simplified if over
-    budget), and so does a closed solid whose only fault is a few crossing triangle pairs
-    (a small fold): its vertices near the crossings are smoothed until none cross
-    (:func:`untangle`). Any other is rebuilt by :func:`winding_remesh` (pushed out by ``thicken``, in
+    budget), and so does a closed solid whose only fault is some crossing triangle pairs
+    (a small fold, or a thin part whose sides passed through each other): its vertices near
+    the crossings are pushed apart and smoothed until none cross (:func:`_untangle_in_place`). Any other is rebuilt by :func:`winding_remesh` (pushed out by ``thicken``, in
     the mesh's units, so thin folds survive as walls). If a rebuild is still not printable
     (near-coincident sheets the grid cannot separate), it is redone thickened by half a
     grid cell, then a whole one, which fuses such sheets. ``thicken_cells`` starts the
@@ -469,16 +546,16 @@ def make_printable(
         rec.after = checked or rec.before  # a failed simplification returns the input unchanged
         return v, f, rec
     if keep_if_valid and _only_crossings(rec.before, len(f0)):
-        v1, left = untangle(v0, f0, rounds=LOCAL_ROUNDS, pairs=rec.before.crossing_pairs)
+        v1, left, how = _untangle_in_place(v0, f0, rec.before.crossing_pairs)
         diag = float(np.linalg.norm(np.ptp(v0, axis=0)))
         small = float(np.linalg.norm(v1 - v0, axis=1).max()) <= LOCAL_MAX_MOVE * diag
-        after = check_solid(v1, f0) if left == 0 and small else None
+        after = check_solid(v1, f0) if len(left) == 0 and small else None
         if after is not None and after.printable:
             v, f, rec.simplify, checked = simplify_checked(v1, f0, target_faces)
             moved = np.linalg.norm(v1 - v0, axis=1)
-            rec.actions.append(f"smoothed {rec.before.self_intersections} crossing triangle pair(s) "
-                               f"locally: {int((moved > 0).sum())} vertices moved, at most {moved.max():.3g} "
-                               "(the mesh's own triangles kept)")
+            rec.actions.append(f"untangled {rec.before.self_intersections} crossing triangle pair(s) "
+                               f"in place ({how}): {int((moved > 0).sum())} vertices moved, at most "
+                               f"{moved.max():.3g} (the mesh's own triangles kept)")
             if rec.simplify.get("simplified"):
                 rec.actions.append(f"simplified to {len(f)} faces")
             rec.after = checked or after
