@@ -456,7 +456,11 @@ def test_a_thin_part_turned_inside_out_is_pushed_apart_in_place():
     other sheet are pushed along their normals, a fraction of a millimetre, keeping the
     mesh's triangles where a rebuild would replace them all (and thicken the part)."""
     from sculpt_cli.printable import self_intersections
-    from sculpt_cli.printable.repair import LOCAL_FRACTION, LOCAL_MIN_PAIRS, PUSH_FRACTION
+    from sculpt_cli.printable.repair import (
+        LOCAL_FRACTION,
+        LOCAL_MIN_PAIRS,
+        PUSH_FRACTION,
+    )
 
     v, f = _dipped_lens(2.4)
     pairs = len(self_intersections(v, f))
