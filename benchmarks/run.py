@@ -290,7 +290,7 @@ frames, leaving out the last, which must take the target's shape); edge distorti
 frames. Self-intersections are counted before repair; "printable" is the fraction of frames
 that pass `check` after sculpt's repair stage (100 mm parts, as `blend` repairs frames);
 "keeping source faces" counts frames written with the source's own triangles (valid as they
-were, or with a small fold smoothed in place) rather than rebuilt. Methods other than sculpt and
+were, or with a small fold smoothed or pushed apart in place) rather than rebuilt. Methods other than sculpt and
 naive produce only a final shape; their frames are straight lines from the source to it.
 
 ## Summary (mean over pairs)
