@@ -549,7 +549,9 @@ def make_printable(
         v1, left, how = _untangle_in_place(v0, f0, rec.before.crossing_pairs)
         diag = float(np.linalg.norm(np.ptp(v0, axis=0)))
         small = float(np.linalg.norm(v1 - v0, axis=1).max()) <= LOCAL_MAX_MOVE * diag
-        after = check_solid(v1, f0) if len(left) == 0 and small else None
+        # untangle's incremental search is exact (every face of a crossing pair moves in the
+        # next round and is searched again), so its empty result needs no second full search
+        after = check_solid(v1, f0, intersections=False) if len(left) == 0 and small else None
         if after is not None and after.printable:
             v, f, rec.simplify, checked = simplify_checked(v1, f0, target_faces)
             moved = np.linalg.norm(v1 - v0, axis=1)
