@@ -147,25 +147,50 @@ def test_closed_oriented_test_sees_holes_and_flipped_faces():
     assert not _closed_oriented(flipped)
 
 
-def test_far_signs_match_exact_winding_numbers_on_a_hollow_shell():
+@pytest.mark.parametrize("grid", ["level set's lattice", "cubic grid"])
+def test_far_signs_match_exact_winding_numbers_on_a_hollow_shell(grid):
     """Far from a closed surface one winding-number query per connected region must give
     the same inside/outside answer as querying every point: a hollow ball (inner wall
-    inverted) has three far regions, outside, the wall and the cavity."""
-    from sculpt_cli.printable.repair import _far_signs, winding_number
+    inverted) has three far regions, outside, the wall and the cavity. On the points
+    manifold3d's level set evaluates the regions come from the lattice's index grid; on a
+    plain cubic grid (whose neighbours are a whole spacing apart) from a KD-tree."""
+    import manifold3d
+
+    from sculpt_cli.printable.repair import _far_signs, _lattice_labels, winding_number
 
     outer = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
     inner = trimesh.creation.icosphere(subdivisions=3, radius=0.45)
     inner.invert()
     shell = trimesh.util.concatenate([outer, inner])
     h = 0.05
-    axis = np.arange(-1.3, 1.3 + h / 2, h)
-    grid = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
-    r = np.linalg.norm(grid, axis=1)
-    far = grid[(np.abs(r - 1.0) > 3 * h) & (np.abs(r - 0.45) > 3 * h)]
+    if grid == "cubic grid":
+        axis = np.arange(-1.3, 1.3 + h / 2, h)
+        pts = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+    else:
+        seen = []
+        manifold3d.Manifold.level_set(lambda x, y, z: seen.append((x, y, z)) or -1.0, [-1.3] * 3 + [1.3] * 3, h)
+        pts = np.array(seen)
+    r = np.linalg.norm(pts, axis=1)
+    far = pts[(np.abs(r - 1.0) > 3 * h) & (np.abs(r - 0.45) > 3 * h)]
+    assert (_lattice_labels(far, h) is None) == (grid == "cubic grid")
     got = _far_signs(shell.vertices, shell.faces, far, h)
     want = winding_number(shell.vertices, shell.faces, far) > 0.5
     assert got.any() and (~got).any()
     np.testing.assert_array_equal(got, want)
+
+
+def test_points_beside_samples_include_every_point_within_reach():
+    from scipy.spatial import cKDTree
+
+    from sculpt_cli.printable.repair import _beside_samples
+
+    rng = np.random.default_rng(3)
+    samples = rng.normal(0, 1, (500, 3))
+    points = rng.uniform(-4, 4, (20000, 3))
+    near = np.isfinite(cKDTree(samples).query(points, distance_upper_bound=0.3)[0])
+    maybe = _beside_samples(points, samples, 0.3)
+    assert near.any() and maybe[near].all()
+    assert maybe.mean() < 0.5  # and it does leave most far points out
 
 
 def test_folded_frame_is_rebuilt_within_the_face_budget():

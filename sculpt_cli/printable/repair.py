@@ -75,26 +75,77 @@ def _closed_oriented(faces: np.ndarray) -> bool:
     return bool(np.array_equal(fwd, rev))
 
 
+def _lattice_labels(points: np.ndarray, spacing: float) -> tuple[int, np.ndarray] | None:
+    """Connected groups of grid points that are neighbours on the level set's lattice.
+
+    manifold3d evaluates its field on two interleaved cubic grids half a cell apart, so each
+    point's coordinates are among a few evenly spaced values per axis, about ``spacing / 2``
+    apart. Indexed by their rank in those values, points whose indices differ by at most one
+    on every axis are at most ``sqrt(3)`` such steps apart, no farther than ``spacing``;
+    labelling the occupied index grid (26-connected, scipy.ndimage) joins exactly such
+    neighbours. Returns ``(count, label (N,))``, or ``None`` when the points do not lie on
+    such a lattice (a gap between an axis's values wider than ``spacing / sqrt(3)``).
+    """
+    from scipy import ndimage
+
+    index = np.empty(points.shape, dtype=np.int64)
+    for k in range(3):
+        values, index[:, k] = np.unique(points[:, k], return_inverse=True)
+        if len(values) > 1 and float(np.diff(values).max()) > spacing / math.sqrt(3.0):
+            return None
+    shape = index.max(axis=0) + 1
+    if float(np.prod(shape.astype(np.float64))) > 64e6:
+        return None
+    occupied = np.zeros(shape, dtype=bool)
+    occupied[index[:, 0], index[:, 1], index[:, 2]] = True
+    grid, count = ndimage.label(occupied, structure=np.ones((3, 3, 3), dtype=bool))
+    return count, grid[index[:, 0], index[:, 1], index[:, 2]].astype(np.int64) - 1
+
+
 def _far_signs(v: np.ndarray, f: np.ndarray, points: np.ndarray, spacing: float) -> np.ndarray:
     """Inside test for grid points all far from a closed, oriented surface.
 
     Grid neighbours (at most ``spacing`` apart) that are both farther than ``spacing`` from
     the surface are joined by a segment the surface does not cross, so the (integer) winding
     number is the same at both: it is constant on each connected group of such points, and
-    one exact query per group answers them all.
+    one exact query per group answers them all. The groups come from the grid's lattice
+    (:func:`_lattice_labels`; 0.68 -> 0.07 s for the 579k far points of a cow's rebuild),
+    or for points on no lattice from the pairs within ``spacing`` of each other (KD-tree).
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
+    labelled = _lattice_labels(points, spacing)
+    if labelled is not None:
+        count, label = labelled
+    else:
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+        from scipy.spatial import cKDTree
 
-    pairs = cKDTree(points).query_pairs(1.01 * spacing, output_type="ndarray")
-    graph = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])),
-                       shape=(len(points), len(points)))
-    count, label = connected_components(graph, directed=False)
+        pairs = cKDTree(points).query_pairs(1.01 * spacing, output_type="ndarray")
+        graph = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])),
+                           shape=(len(points), len(points)))
+        count, label = connected_components(graph, directed=False)
     first = np.full(count, len(points), dtype=np.int64)
     np.minimum.at(first, label, np.arange(len(points)))
     inside = winding_number(v, f, points[first]) > 0.5
     return inside[label]
+
+
+def _beside_samples(points: np.ndarray, samples: np.ndarray, size: float) -> np.ndarray:
+    """``(N,) bool``: points in or next to (26 neighbours) a cube of side ``size`` that holds
+    one of ``samples (S, 3)``, on a grid of such cubes: a superset of the points within
+    ``size`` of some sample (such a sample is at most one cube away on every axis)."""
+    from scipy import ndimage
+
+    origin = np.minimum(points.min(axis=0), samples.min(axis=0))
+    cell_p = np.floor((points - origin) / size).astype(np.int64)
+    cell_s = np.floor((samples - origin) / size).astype(np.int64)
+    shape = np.maximum(cell_p.max(axis=0), cell_s.max(axis=0)) + 1
+    if float(np.prod(shape.astype(np.float64))) > 64e6:
+        return np.ones(len(points), dtype=bool)
+    occupied = np.zeros(shape, dtype=bool)
+    occupied[cell_s[:, 0], cell_s[:, 1], cell_s[:, 2]] = True
+    occupied = ndimage.binary_dilation(occupied, structure=np.ones((3, 3, 3), dtype=bool))
+    return occupied[cell_p[:, 0], cell_p[:, 1], cell_p[:, 2]]
 
 
 def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: float = np.inf,
@@ -129,8 +180,12 @@ def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: flo
         # for far (approx >= band) only if it is at least band / 2 from the surface
         n = int(np.clip(area / (band / 6.0) ** 2, 10_000, 400_000))
         samples = sampler.sample(n, np.random.default_rng(0))
-        # far points only need a sign; their magnitude is capped at the band
-        approx = cKDTree(samples).query(points, distance_upper_bound=band, workers=1)[0]
+        # far points only need a sign; their magnitude is capped at the band. Only points in
+        # or beside a band-sized cell holding a sample can be within the band of one, so only
+        # those are queried (a third of a cow's rebuild grid: 0.51 -> 0.2 s)
+        approx = np.full(len(points), np.inf)
+        maybe = _beside_samples(points, samples, band)
+        approx[maybe] = cKDTree(samples).query(points[maybe], distance_upper_bound=band, workers=1)[0]
         near = np.isfinite(approx)
         approx = np.where(near, approx, band)
     else:
