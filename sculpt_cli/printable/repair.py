@@ -287,10 +287,20 @@ def winding_remesh(
         cache.update(known=(values, exact), band=band)
     else:
         values = np.empty(0)
-    table = dict(zip(seen, values.tolist()))
+    answers = values.tolist()
+    xs, ys, zs = (pts[:, k].tolist() for k in range(3)) if len(pts) else ([], [], [])
+    # The bindings run the level set on one thread, so it asks for the grid points in the
+    # order it did in pass 1: answer by position (checked), by lookup should that ever differ.
+    state = {"next": 0, "table": None}
 
     def sdf(x: float, y: float, z: float) -> float:
-        d = table.get((x, y, z))
+        i = state["next"]
+        state["next"] = i + 1
+        if i < len(answers) and xs[i] == x and ys[i] == y and zs[i] == z:
+            return answers[i]
+        if state["table"] is None:
+            state["table"] = dict(zip(seen, answers))
+        d = state["table"].get((x, y, z))
         if d is None:
             d = float(_signed_distance(v, f, np.array([[x, y, z]]))[0][0])
         return d
