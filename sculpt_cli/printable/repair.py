@@ -88,18 +88,19 @@ def _lattice_labels(points: np.ndarray, spacing: float) -> tuple[int, np.ndarray
     """
     from scipy import ndimage
 
-    index = np.empty(points.shape, dtype=np.int64)
-    for k in range(3):
-        values, index[:, k] = np.unique(points[:, k], return_inverse=True)
+    key, shape = np.zeros(len(points), dtype=np.int64), []
+    for k in range(3):  # one flat index per point, built axis by axis (memory: N, not N x 3)
+        values, rank = np.unique(points[:, k], return_inverse=True)
         if len(values) > 1 and float(np.diff(values).max()) > spacing / math.sqrt(3.0):
             return None
-    shape = index.max(axis=0) + 1
-    if float(np.prod(shape.astype(np.float64))) > 64e6:
+        key = key * len(values) + rank
+        shape.append(len(values))
+    if math.prod(shape) > 64e6:
         return None
     occupied = np.zeros(shape, dtype=bool)
-    occupied[index[:, 0], index[:, 1], index[:, 2]] = True
+    occupied.ravel()[key] = True
     grid, count = ndimage.label(occupied, structure=np.ones((3, 3, 3), dtype=bool))
-    return count, grid[index[:, 0], index[:, 1], index[:, 2]].astype(np.int64) - 1
+    return count, grid.ravel()[key].astype(np.int64) - 1
 
 
 def _far_signs(v: np.ndarray, f: np.ndarray, points: np.ndarray, spacing: float) -> np.ndarray:
@@ -137,15 +138,20 @@ def _beside_samples(points: np.ndarray, samples: np.ndarray, size: float) -> np.
     from scipy import ndimage
 
     origin = np.minimum(points.min(axis=0), samples.min(axis=0))
-    cell_p = np.floor((points - origin) / size).astype(np.int64)
-    cell_s = np.floor((samples - origin) / size).astype(np.int64)
-    shape = np.maximum(cell_p.max(axis=0), cell_s.max(axis=0)) + 1
-    if float(np.prod(shape.astype(np.float64))) > 64e6:
+    shape = [int((max(points[:, k].max(), samples[:, k].max()) - origin[k]) // size) + 1 for k in range(3)]
+    if math.prod(shape) > 64e6:
         return np.ones(len(points), dtype=bool)
+
+    def cells(x: np.ndarray) -> np.ndarray:  # flat cube index, axis by axis
+        key = np.zeros(len(x), dtype=np.int64)
+        for k in range(3):
+            key = key * shape[k] + np.minimum(((x[:, k] - origin[k]) // size).astype(np.int64), shape[k] - 1)
+        return key
+
     occupied = np.zeros(shape, dtype=bool)
-    occupied[cell_s[:, 0], cell_s[:, 1], cell_s[:, 2]] = True
+    occupied.ravel()[cells(samples)] = True
     occupied = ndimage.binary_dilation(occupied, structure=np.ones((3, 3, 3), dtype=bool))
-    return occupied[cell_p[:, 0], cell_p[:, 1], cell_p[:, 2]]
+    return occupied.ravel()[cells(points)]
 
 
 def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: float = np.inf,
