@@ -445,8 +445,8 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
 #: in crossing pairs, is first untangled in place (:func:`_untangle_in_place`), keeping its
 #: triangles, before any rebuild. Measured on blend frames: a thin part whose two sides passed
 #: through each other (205 pairs on a 14.6k-face vase -> chair frame, 8 on a torus knot ->
-#: airplane frame) is pushed apart in 0.1-0.3 s moving no vertex over 0.4 % of the diagonal;
-#: each was rebuilt before (1.2 s and 3.0 s) and lost the source's triangles.
+#: airplane frame) is pushed apart in 0.4 s with its check, moving no vertex over 0.6 mm on a
+#: 100 mm part; each was rebuilt before (1.2 s and 3.0 s) and lost the source's triangles.
 PUSH_FRACTION = 0.05
 
 #: How far a push round moves each vertex on the wrong side of another sheet, as a fraction
@@ -596,8 +596,9 @@ def make_printable(
     A mesh that is already a printable solid keeps its triangles (only simplified if over
     budget), and so does a closed solid whose only fault is some crossing triangle pairs
     (a small fold, or a thin part whose sides passed through each other): its vertices near
-    the crossings are pushed apart and smoothed until none cross (:func:`_untangle_in_place`). Any other is rebuilt by :func:`winding_remesh` (pushed out by ``thicken``, in
-    the mesh's units, so thin folds survive as walls). If a rebuild is still not printable
+    the crossings are smoothed and pushed apart until none cross (:func:`_untangle_in_place`).
+    Any other is rebuilt by :func:`winding_remesh` (pushed out by ``thicken``, in the mesh's
+    units, so thin folds survive as walls). If a rebuild is still not printable
     (near-coincident sheets the grid cannot separate), it is redone thickened by half a
     grid cell, then a whole one, which fuses such sheets. ``thicken_cells`` starts the
     first attempt at that many grid cells of thickening (blend frames use 0.5: their
