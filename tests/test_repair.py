@@ -496,3 +496,18 @@ def test_a_thin_part_turned_inside_out_is_pushed_apart_in_place():
     assert len(self_intersections(out_v, out_f)) == 0
     moved = np.linalg.norm(out_v - v, axis=1)
     assert moved.max() < 0.5 and (moved > 0).sum() < 0.02 * len(v)
+
+
+def test_two_bodies_that_overlap_a_little_are_fused_not_nudged_apart():
+    """Parts of a model that sink slightly into each other (a CAD assembly exported as
+    separate bodies) cross along a short curve, few pairs; the fix that prints as one piece
+    is their union, so crossings between bodies are rebuilt even where the in-place fix
+    would have separated them until they merely touch."""
+    a = _sphere(sub=4, r=10.0)
+    b = _sphere(sub=4, r=10.0, at=(19.9, 0.3, 0.2))  # 0.1 deep into each other
+    both = _cat(a, b)
+    before = check_solid(both.vertices, both.faces)
+    assert before.bodies == 2 and 0 < before.self_intersections <= 40
+    v, f, rec = make_printable(both.vertices, both.faces, 50_000)
+    assert rec.after.printable and rec.after.bodies == 1
+    assert rec.actions[0].startswith("remeshed"), rec.actions

@@ -477,10 +477,23 @@ LOCAL_PATIENCE = 4
 LOCAL_MAX_MOVE = 0.10
 
 
-def _only_crossings(check: SolidCheck, faces: int) -> bool:
-    """A closed, outward solid whose only fault is some crossing triangle pairs."""
-    return (check.watertight and check.volume > 0 and check.min_body_volume > 0
-            and 0 < check.self_intersections <= PUSH_FRACTION * faces)
+def _only_crossings(check: SolidCheck, faces: np.ndarray) -> bool:
+    """A closed, outward solid whose only fault is some crossing triangle pairs, each within
+    one body: where two bodies overlap, the fix a user expects is their union (a rebuild),
+    not two parts nudged apart until they merely touch."""
+    ok = (check.watertight and check.volume > 0 and check.min_body_volume > 0
+          and 0 < check.self_intersections <= PUSH_FRACTION * len(faces))
+    if not ok or check.bodies <= 1:
+        return ok
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = int(faces.max()) + 1
+    a, b = faces.ravel(), faces[:, [1, 2, 0]].ravel()
+    _, body = connected_components(coo_matrix((np.ones(len(a), dtype=np.int8), (a, b)), shape=(n, n)),
+                                   directed=False)
+    pairs = check.crossing_pairs
+    return bool(np.all(body[faces[pairs[:, 0], 0]] == body[faces[pairs[:, 1], 0]]))
 
 
 def _untangle_in_place(v: np.ndarray, f: np.ndarray, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
@@ -617,7 +630,7 @@ def make_printable(
             rec.actions.append(f"simplified to {len(f)} faces")
         rec.after = checked or rec.before  # a failed simplification returns the input unchanged
         return v, f, rec
-    if keep_if_valid and _only_crossings(rec.before, len(f0)):
+    if keep_if_valid and _only_crossings(rec.before, f0):
         v1, left, how = _untangle_in_place(v0, f0, rec.before.crossing_pairs)
         diag = float(np.linalg.norm(np.ptp(v0, axis=0)))
         small = float(np.linalg.norm(v1 - v0, axis=1).max()) <= LOCAL_MAX_MOVE * diag
