@@ -179,3 +179,68 @@ def test_output_folder_that_is_a_file(tmp_path):
         check_writable_dir(f)
     with pytest.raises(OutputError, match="cannot write"):
         check_writable_dir(f / "sub")
+
+
+def _ascii_ply(v, f, vertex_extra="", face_line=None, face_props="property list uchar int vertex_indices"):
+    head = ["ply", "format ascii 1.0", "comment made by a test", f"element vertex {len(v)}",
+            "property float x", "property float y", "property float z"]
+    head += [f"property {t} {n}" for t, n in (x.split(":") for x in vertex_extra.split())]
+    head += [f"element face {len(f)}", face_props, "end_header"]
+    extra = len(vertex_extra.split())
+    rows = [" ".join(f"{c:.6g}" for c in p) + " 1" * extra for p in v]
+    rows += [face_line(x) if face_line else "3 " + " ".join(map(str, x)) for x in f]
+    return ("\n".join(head + rows) + "\n").encode()
+
+
+@pytest.mark.parametrize("case", ["plain", "normals and colours", "quads", "face colours"])
+def test_ascii_ply_loads_as_trimesh_would(tmp_path, sphere, case):
+    """ASCII PLY triangle files take a one-pass parser (scans are shared this way, and
+    trimesh reads them line by line, 9x slower); every other layout falls back to trimesh.
+    Both must give the same mesh."""
+    import io
+
+    import trimesh
+
+    from sculpt_cli.geometry.io import _ascii_ply_triangles
+
+    v, f = np.asarray(sphere.vertices), np.asarray(sphere.faces)
+    kw = {}
+    if case == "normals and colours":
+        kw = {"vertex_extra": "float:nx float:ny float:nz uchar:red"}
+    elif case == "quads":  # two triangles of each pair written as one quad: trimesh splits them
+        f = f[: len(f) // 2 * 2]
+        kw = {"face_line": lambda x: "4 " + " ".join(map(str, x)) + f" {x[0]}"}
+    elif case == "face colours":
+        kw = {"face_props": "property list uchar int vertex_indices\nproperty uchar red",
+              "face_line": lambda x: "3 " + " ".join(map(str, x)) + " 200"}
+    data = _ascii_ply(v, f, **kw)
+    assert (_ascii_ply_triangles(data) is not None) == (case in ("plain", "normals and colours"))
+    p = tmp_path / "scan.ply"
+    p.write_bytes(data)
+    got = load_mesh(p)
+    ref = trimesh.load(io.BytesIO(data), file_type="ply", force="mesh", process=False)
+    assert got.raw_faces == len(ref.faces) and got.raw_vertices == len(ref.vertices)
+    if case != "quads":
+        fast = _ascii_ply_triangles(data) or ref
+        np.testing.assert_array_equal(np.asarray(fast.vertices), np.asarray(ref.vertices))
+        np.testing.assert_array_equal(np.asarray(fast.faces), np.asarray(ref.faces))
+        assert got.mesh.is_watertight and got.mesh.volume > 0
+
+
+@pytest.mark.parametrize("fault, pattern", [
+    ("index", "face indices out of range"),
+    ("nan", "NaN or infinite coordinates"),
+    ("truncated", "not a readable PLY mesh|no faces"),
+])
+def test_broken_ascii_ply_gets_a_one_line_error(tmp_path, sphere, fault, pattern):
+    v, f = np.asarray(sphere.vertices, dtype=np.float64).copy(), np.asarray(sphere.faces).copy()
+    if fault == "index":
+        f[5, 1] = len(v) + 7
+    if fault == "nan":
+        v[3, 0] = np.nan
+    data = _ascii_ply(v, f)
+    if fault == "truncated":
+        data = data[: len(data) // 2]
+    p = tmp_path / "scan.ply"
+    p.write_bytes(data)
+    _expect(p, pattern)

@@ -66,12 +66,77 @@ def _looks_like_text_document(head: bytes) -> bool:
     return lowered.startswith((b"<!doctype", b"<html", b"<?xml version")) and b"<html" in lowered[:2048]
 
 
+def _ascii_ply_triangles(data: bytes) -> trimesh.Trimesh | None:
+    """An ASCII PLY file of one vertex element and one triangle element, parsed in one pass.
+
+    Range scans are often shared as ASCII PLY (the Stanford repository's files are), and
+    trimesh parses those line by line: 3.6 s for the 871k-face dragon, against 0.4 s for
+    numpy reading the whole body as one run of numbers. Returns ``None`` (the caller falls
+    back to trimesh) for anything else: binary, other elements or face properties, polygons
+    other than triangles, or a body that does not hold exactly the declared numbers.
+    """
+    if not data.startswith(b"ply"):
+        return None
+    end = data.find(b"end_header")
+    if end < 0:
+        return None
+    header = data[:end].decode("ascii", errors="replace").splitlines()
+    elements: list[list] = []
+    for line in header[1:]:
+        words = line.split()
+        if not words or words[0] in ("comment", "obj_info"):
+            continue
+        if words[0] == "format":
+            if words[1:2] != ["ascii"]:
+                return None
+        elif words[0] == "element" and len(words) == 3 and words[2].isdigit():
+            elements.append([words[1], int(words[2]), []])
+        elif words[0] == "property" and elements:
+            elements[-1][2].append(words[1:])
+        else:
+            return None
+    elements = [e for e in elements if e[1] > 0 or e[0] in ("vertex", "face")]
+    if [e[0] for e in elements] != ["vertex", "face"]:
+        return None
+    (_, n_vertices, vertex_props), (_, n_faces, face_props) = elements
+    names = [p[-1] for p in vertex_props]
+    if any(p[0] == "list" for p in vertex_props) or not {"x", "y", "z"} <= set(names):
+        return None
+    if len(face_props) != 1 or face_props[0][0] != "list":
+        return None
+    body = data[data.find(b"\n", end) + 1:]
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # numpy warns when the text ends before the numbers do
+        numbers = np.fromstring(body, sep=" ")  # text mode (only binary mode is deprecated)
+    width = len(vertex_props)
+    if len(numbers) != n_vertices * width + 4 * n_faces:
+        return None
+    table = numbers[: n_vertices * width].reshape(n_vertices, width)
+    corners = numbers[n_vertices * width:].reshape(n_faces, 4)
+    if not (corners[:, 0] == 3).all():
+        return None
+    faces = corners[:, 1:]
+    if not np.array_equal(faces, np.round(faces)):
+        return None
+    columns = [names.index(axis) for axis in ("x", "y", "z")]
+    xyz = table[:, columns]
+    if all(vertex_props[c][0] in ("float", "float32") for c in columns):
+        xyz = xyz.astype(np.float32).astype(np.float64)  # as a reader of the declared type sees it
+    return trimesh.Trimesh(vertices=xyz, faces=faces.astype(np.int64), process=False, validate=False)
+
+
 def _read_trimesh(path: Path, data: bytes) -> trimesh.Trimesh:
     """Parse ``data`` (the bytes of ``path``) into one concatenated triangle mesh."""
     ext = path.suffix.lower()
     if _looks_like_text_document(data[:4096]):
         raise InputError(f"{path}: an HTML/XML document, not a {ext[1:].upper()} mesh")
     kwargs = {"skip_materials": True} if ext == ".obj" else {}
+    if ext == ".ply":
+        fast = _ascii_ply_triangles(data)
+        if fast is not None:
+            return fast
     try:
         import io
 
