@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 
 from sculpt_cli.cli import app
 from sculpt_cli.pipeline.solidify import check_file, repair_file
-from sculpt_cli.printable import check_solid, make_printable
+from sculpt_cli.printable import check_solid, make_printable, self_intersections
 
 from .conftest import write_obj
 
@@ -511,3 +511,24 @@ def test_two_bodies_that_overlap_a_little_are_fused_not_nudged_apart():
     v, f, rec = make_printable(both.vertices, both.faces, 50_000)
     assert rec.after.printable and rec.after.bodies == 1
     assert rec.actions[0].startswith("remeshed"), rec.actions
+
+
+def test_repair_searches_crossings_only_where_they_decide_the_repair():
+    """An open or inside-out mesh is rebuilt whatever crosses, so repair's first check skips
+    the crossing search (the dearest part of a check on a large scan) and says so with None;
+    a closed solid's crossings are counted, since they choose between fixing in place and
+    rebuilding."""
+    s = _sphere(sub=3, r=50.0)
+    v, f = np.asarray(s.vertices).copy(), np.asarray(s.faces)
+    _, _, rec_open = make_printable(v, f[5:], 20_000)  # a ball with a hole
+    assert rec_open.before.self_intersections is None
+    assert rec_open.before.as_dict()["self_intersections"] is None and not rec_open.before.printable
+    assert rec_open.after.printable and rec_open.after.self_intersections == 0
+    fold, e = v.copy(), float(s.edges_unique_length.mean())
+    n = fold[0] / np.linalg.norm(fold[0])
+    t = np.cross(n, [0.0, 0.0, 1.0])
+    fold[0] += 1.5 * e * t / np.linalg.norm(t) - 0.1 * e * n  # tucked under its neighbours
+    _, _, rec_closed = make_printable(fold, f, 20_000)
+    assert rec_closed.before.self_intersections == len(self_intersections(fold, f)) > 0
+    full = check_solid(fold, f)
+    assert check_solid(fold, f, intersections="if_closed").self_intersections == full.self_intersections

@@ -314,7 +314,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
     src = load_mesh(source, max_faces=config.max_faces)
     tgt = load_mesh(target, max_faces=config.max_faces)
     src_vertices, src_faces = np.asarray(src.mesh.vertices), np.asarray(src.mesh.faces, dtype=np.int64)
-    src_check = check_solid(src_vertices, src_faces)
+    src_check = check_solid(src_vertices, src_faces, intersections="if_closed")
     source_rebuilt = None
     if not src_check.printable:
         # rebuilt once, before fitting, so every frame inherits clean connectivity

@@ -623,7 +623,7 @@ def make_printable(
     """
     rec = RepairRecord()
     v0, f0 = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
-    rec.before = before or check_solid(v0, f0)
+    rec.before = before or check_solid(v0, f0, intersections="if_closed")
     if keep_if_valid and rec.before.printable:
         v, f, rec.simplify, checked = simplify_checked(v0, f0, target_faces)
         if rec.simplify.get("simplified"):

@@ -28,7 +28,8 @@ class SolidCheck:
         min_body_volume: smallest volume of any body.
         genus: holes through the solid: the sum of each body's genus (0 for balls, 1 for a torus).
         faces: triangle count.
-        self_intersections: pairs of non-adjacent triangles that cross each other.
+        self_intersections: pairs of non-adjacent triangles that cross each other (``None``:
+            not searched, see :func:`check_solid`).
         crossing_pairs: ``(P, 2)`` those pairs' face indices, when they were searched (kept
             so a repair can start from them instead of searching again; not in ``as_dict``).
     """
@@ -40,7 +41,7 @@ class SolidCheck:
     min_body_volume: float
     genus: int
     faces: int
-    self_intersections: int = 0
+    self_intersections: int | None = 0
     crossing_pairs: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
@@ -100,9 +101,12 @@ def shared_edges(vertices: np.ndarray, faces: np.ndarray) -> int:
     return int((count > 2).sum())
 
 
-def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool = True) -> SolidCheck:
+def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool | str = True) -> SolidCheck:
     """Check a mesh: manifold3d status, signed volumes (whole and per body), and crossing
-    triangle pairs (skipped with ``intersections=False``).
+    triangle pairs (skipped with ``intersections=False``; with ``"if_closed"`` searched only
+    for a closed outward solid, whose repair they decide: any other mesh is rebuilt whatever
+    crosses, and the search is the dearest part of a check, 4 of 5 s on an 871k-face scan;
+    ``self_intersections`` is then ``None``, not searched).
 
     The mesh is judged as a reader of the written file sees it: float32 coordinates with
     coincident vertices welded (:func:`~sculpt_cli.geometry.clean.weld`), so two sheets that
@@ -131,6 +135,10 @@ def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool 
         min_body = float(min(body_volumes)) if volume > 0 else -abs(volume)
     else:
         bodies, genus, min_body = 0, 0, 0.0
+    if intersections == "if_closed":
+        if not (ok and volume > 0 and min_body > 0):
+            return SolidCheck(status, ok, volume, bodies, min_body, genus, int(len(faces)), None)
+        intersections = True
     pairs = self_intersections(vertices, faces) if intersections else None
     return SolidCheck(status, ok, volume, bodies, min_body, genus, int(len(faces)),
                       0 if pairs is None else int(len(pairs)), pairs)
