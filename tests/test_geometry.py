@@ -136,3 +136,40 @@ def test_check_solid_sees_coincident_vertices_as_a_reader_would(sphere):
     n = len(sphere.vertices)
     f = np.vstack([sphere.faces, [[n, n + 2, n + 1]]])
     assert not check_solid(v, f).printable
+
+
+def _trimesh_orientation(v, f):
+    """The reference: trimesh's multibody inversion fix, component count and watertightness."""
+    m = trimesh.Trimesh(v, f, process=False, validate=False)
+    trimesh.repair.fix_inversion(m, multibody=True)
+    bodies = len(trimesh.graph.connected_components(m.face_adjacency, nodes=np.arange(len(m.faces)), min_len=1))
+    return np.asarray(m.faces), bodies, bool(m.is_watertight)
+
+
+def test_bodies_are_turned_outward_as_trimesh_turns_them(sphere):
+    """The vectorised orientation pass against trimesh's per-body loop: an inside-out ball
+    (reversed), a ball (kept), an open cap (left alone), two boxes sharing an edge (four
+    faces on it: not adjacent there, so two bodies), a lone triangle (under 4 faces)."""
+    from sculpt_cli.geometry.clean import _orient_bodies
+
+    inside_out = sphere.copy()
+    inside_out.invert()
+    ball = sphere.copy()
+    ball.apply_translation([3.0, 0, 0])
+    cap = trimesh.Trimesh(sphere.vertices + [6.0, 0, 0], sphere.faces[40:])
+    b1, b2 = trimesh.creation.box(), trimesh.creation.box()
+    b2.apply_translation([1.0, 1.0, 0.0])
+    boxes = trimesh.util.concatenate([b1, b2])
+    boxes.merge_vertices()
+    boxes.apply_translation([0, 5.0, 0])
+    lone = trimesh.Trimesh([[0, 0, 9.0], [1, 0, 9.0], [0, 1, 9.0]], [[0, 1, 2]])
+    for parts in ([inside_out], [ball, cap], [inside_out, ball, cap, lone], [boxes], [boxes, inside_out]):
+        m = trimesh.util.concatenate(parts)
+        v, f = np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)
+        got = _orient_bodies(v, f)
+        want = _trimesh_orientation(v, f)
+        np.testing.assert_array_equal(got[0], want[0])
+        assert got[1:] == want[1:]
+    out, bodies, watertight = _orient_bodies(np.asarray(inside_out.vertices), np.asarray(inside_out.faces))
+    assert bodies == 1 and watertight
+    assert trimesh.Trimesh(inside_out.vertices, out).volume > 0

@@ -100,6 +100,54 @@ def _cyclic_parity(f: np.ndarray) -> np.ndarray:
     return np.where(even, 1.0, -1.0)
 
 
+def _orient_bodies(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, int, bool]:
+    """Turn every closed, consistently wound body outward: ``(faces, bodies, watertight)``.
+
+    The same rule as trimesh's ``fix_inversion(multibody=True)``, vectorised (1.6 s -> 0.3 s
+    on an 871k-face scan, with the body count and watertightness that trimesh computed in
+    two more passes coming from the same edge table): bodies are groups of faces joined by
+    edges that exactly two faces share; a body of at least 4 faces whose every edge (counted
+    within the body) has exactly two faces, wound oppositely, is reversed if its signed
+    volume is negative. Anything else is left as it is (flipping it could only make it worse).
+    ``watertight``: every edge of the whole mesh has exactly two faces.
+    """
+    n_faces, n = len(f), int(f.max()) + 1
+    u, w = f.ravel(), f[:, [1, 2, 0]].ravel()  # directed edges, 3 per face
+    face = np.repeat(np.arange(n_faces), 3)
+    key = np.minimum(u, w) * n + np.maximum(u, w)
+    order = np.argsort(key, kind="stable")
+    sorted_key = key[order]
+    start = np.flatnonzero(np.r_[True, sorted_key[1:] != sorted_key[:-1]])
+    count = np.diff(np.r_[start, len(key)])
+    watertight = bool((count == 2).all())
+    pair = start[count == 2]  # edges joining exactly two faces: the adjacency
+    a, b = face[order[pair]], face[order[pair + 1]]
+    graph = coo_matrix((np.ones(len(a), dtype=np.int8), (a, b)), shape=(n_faces, n_faces))
+    bodies, label = connected_components(graph, directed=False)
+    # per body: every edge (keyed by body too) must have two faces, in opposite directions
+    edge_id = np.empty(len(key), dtype=np.int64)
+    edge_id[order] = np.repeat(np.arange(len(start)), count)
+    body_key = label[face].astype(np.int64) * len(start) + edge_id
+    order = np.argsort(body_key, kind="stable")
+    sorted_key = body_key[order]
+    start = np.flatnonzero(np.r_[True, sorted_key[1:] != sorted_key[:-1]])
+    count = np.diff(np.r_[start, len(body_key)])
+    forward = (u < w)[order]
+    two = count == 2
+    bad = ~two
+    bad[two] = forward[start[two]] == forward[start[two] + 1]  # same direction: not wound
+    edge_body = label[face[order[start]]]
+    closed = np.bincount(edge_body, weights=bad, minlength=bodies) == 0
+    closed &= np.bincount(label, minlength=bodies) >= 4
+    tri = v[f]
+    volume = np.bincount(label, weights=np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])),
+                         minlength=bodies)
+    flip = (closed & (volume < 0))[label]
+    out = f.copy()
+    out[flip] = out[flip][:, ::-1]
+    return out, int(bodies), watertight
+
+
 def clean_mesh(mesh: trimesh.Trimesh, *, name: str = "mesh", tolerance: float = MERGE_TOLERANCE):
     """Merge close vertices, drop bad faces, and wind every body consistently outward.
 
@@ -140,8 +188,12 @@ def clean_mesh(mesh: trimesh.Trimesh, *, name: str = "mesh", tolerance: float = 
     # duplicates: same corner set. Same winding: keep the first. Opposite winding (a
     # back-to-back "fin" with no volume): drop both.
     key = np.sort(f, axis=1)
-    _, first, inverse, counts = np.unique(key, axis=0, return_index=True, return_inverse=True,
-                                          return_counts=True)
+    if len(v_new) < 2**21:  # three indices packed into one int64: a 1-D unique, not rows
+        key = (key[:, 0] << 42) | (key[:, 1] << 21) | key[:, 2]
+        _, first, inverse, counts = np.unique(key, return_index=True, return_inverse=True, return_counts=True)
+    else:
+        _, first, inverse, counts = np.unique(key, axis=0, return_index=True, return_inverse=True,
+                                              return_counts=True)
     inverse = inverse.ravel()
     parity = _cyclic_parity(f)
     parity_sum = np.bincount(inverse, weights=parity, minlength=len(first))
@@ -162,9 +214,8 @@ def clean_mesh(mesh: trimesh.Trimesh, *, name: str = "mesh", tolerance: float = 
     f = compact[f]
 
     out = trimesh.Trimesh(vertices=v_new, faces=f, process=False, validate=False)
-    before = out.faces.copy()
-    trimesh.repair.fix_normals(out, multibody=True)
-    report.flipped_faces = int((out.faces != before).any(axis=1).sum())
-    report.bodies = int(trimesh.graph.connected_components(out.face_adjacency, nodes=np.arange(len(out.faces)), min_len=1).__len__())
-    report.watertight = bool(out.is_watertight)
+    trimesh.repair.fix_winding(out)  # neighbours agree (a traversal of the face adjacency)
+    oriented, report.bodies, report.watertight = _orient_bodies(v_new, np.asarray(out.faces, dtype=np.int64))
+    report.flipped_faces = int((oriented != f).any(axis=1).sum())
+    out = trimesh.Trimesh(vertices=v_new, faces=oriented, process=False, validate=False)
     return out, report
