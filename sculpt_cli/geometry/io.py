@@ -81,13 +81,17 @@ def _ascii_ply_triangles(data: bytes) -> trimesh.Trimesh | None:
     if end < 0:
         return None
     header = data[:end].decode("ascii", errors="replace").splitlines()
+    if not header or header[0].strip() != "ply":
+        return None
     elements: list[list] = []
+    ascii_format = False
     for line in header[1:]:
         words = line.split()
         if not words or words[0] in ("comment", "obj_info"):
             continue
         if words[0] == "format":
-            if words[1:2] != ["ascii"]:
+            ascii_format = words[1:2] == ["ascii"]
+            if not ascii_format:
                 return None
         elif words[0] == "element" and len(words) == 3 and words[2].isdigit():
             elements.append([words[1], int(words[2]), []])
@@ -96,7 +100,7 @@ def _ascii_ply_triangles(data: bytes) -> trimesh.Trimesh | None:
         else:
             return None
     elements = [e for e in elements if e[1] > 0 or e[0] in ("vertex", "face")]
-    if [e[0] for e in elements] != ["vertex", "face"]:
+    if not ascii_format or [e[0] for e in elements] != ["vertex", "face"]:
         return None
     (_, n_vertices, vertex_props), (_, n_faces, face_props) = elements
     names = [p[-1] for p in vertex_props]
@@ -107,9 +111,12 @@ def _ascii_ply_triangles(data: bytes) -> trimesh.Trimesh | None:
     body = data[data.find(b"\n", end) + 1:]
     import warnings
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # numpy warns when the text ends before the numbers do
-        numbers = np.fromstring(body, sep=" ")  # text mode (only binary mode is deprecated)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # numpy warns when the text ends before the numbers do
+            numbers = np.fromstring(body, sep=" ")  # text mode (only binary mode is deprecated)
+    except ValueError:  # text that is not all numbers
+        return None
     width = len(vertex_props)
     if len(numbers) != n_vertices * width + 4 * n_faces:
         return None
