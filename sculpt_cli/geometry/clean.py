@@ -103,9 +103,9 @@ def _cyclic_parity(f: np.ndarray) -> np.ndarray:
 def _orient_bodies(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, int, bool]:
     """Turn every closed, consistently wound body outward: ``(faces, bodies, watertight)``.
 
-    The same rule as trimesh's ``fix_inversion(multibody=True)``, vectorised (1.6 s -> 0.3 s
-    on an 871k-face scan, with the body count and watertightness that trimesh computed in
-    two more passes coming from the same edge table): bodies are groups of faces joined by
+    The same rule as trimesh's ``fix_inversion(multibody=True)``, vectorised, with the body
+    count and watertightness (which took trimesh two more passes) from the same edge table:
+    2.1 s -> 1.0 s on an 871k-face scan. Bodies are groups of faces joined by
     edges that exactly two faces share; a body of at least 4 faces whose every edge (counted
     within the body) has exactly two faces, wound oppositely, is reversed if its signed
     volume is negative. Anything else is left as it is (flipping it could only make it worse).

@@ -75,9 +75,7 @@ def _ascii_ply_triangles(data: bytes) -> trimesh.Trimesh | None:
     back to trimesh) for anything else: binary, other elements or face properties, polygons
     other than triangles, or a body that does not hold exactly the declared numbers.
     """
-    if not data.startswith(b"ply"):
-        return None
-    end = data.find(b"end_header")
+    end = data.find(b"end_header", 0, 65536)
     if end < 0:
         return None
     header = data[:end].decode("ascii", errors="replace").splitlines()
