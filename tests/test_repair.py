@@ -532,3 +532,33 @@ def test_repair_searches_crossings_only_where_they_decide_the_repair():
     assert rec_closed.before.self_intersections == len(self_intersections(fold, f)) > 0
     full = check_solid(fold, f)
     assert check_solid(fold, f, intersections="if_closed").self_intersections == full.self_intersections
+
+
+def test_a_level_set_far_over_budget_goes_to_a_coarser_grid_at_once(monkeypatch):
+    """An open wavy sheet thickened into a wall rebuilds two-sided: twice the area the grid
+    was sized for, and more. Past OVERSIZE x the budget that level set is not cleaned,
+    checked or decimated at all (on a raw range scan those took 6 of 17 s, for a mesh thrown
+    away): the coarser grid comes next, and the result meets the budget."""
+    from sculpt_cli.printable import repair
+
+    x, y = np.meshgrid(np.linspace(-40, 40, 61), np.linspace(-40, 40, 61))
+    z = 3 * np.sin(x / 6) * np.cos(y / 7)
+    v = np.stack([x.ravel(), y.ravel(), z.ravel()], 1)
+    idx = np.arange(61 * 61).reshape(61, 61)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    f = np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)])
+    budget = 1500
+    seen = []
+    real = repair.simplify_checked
+
+    def spy(v, f, target_faces):
+        seen.append(len(f))
+        return real(v, f, target_faces)
+
+    monkeypatch.setattr(repair, "simplify_checked", spy)
+    out_v, out_f, rec = repair.make_printable(v, f, budget, thicken=1.0)
+    assert rec.after.printable and check_solid(out_v, out_f).printable
+    assert len(out_f) <= repair.BUDGET_SLACK * budget
+    coarser = [a for a in rec.actions if "coarser grid" in a]
+    assert coarser and "over 2x the budget" in coarser[0], rec.actions
+    assert all(n <= repair.OVERSIZE * budget for n in seen)  # the oversized level set was never decimated

@@ -240,6 +240,7 @@ def winding_remesh(
     max_grid_points: int = 3_000_000,
     pad_for: float = 0.0,
     cache: dict | None = None,
+    max_faces: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Rebuild a mesh as a closed surface around its winding-number interior.
 
@@ -256,6 +257,9 @@ def winding_remesh(
     Repeated rebuilds of one mesh at growing ``thicken`` (the repair ladder) pass the same
     ``pad_for`` (the largest thickening to come), so they share one grid, and the same
     ``cache`` dict, so each reuses the distances the last one computed.
+
+    A level set of more than ``max_faces`` triangles is returned as it came, without the
+    clean-up, for the caller to redo on a coarser grid.
 
     Returns:
         ``(vertices (V', 3) float64, faces (F', 3) int64, edge_length)``.
@@ -315,7 +319,7 @@ def winding_remesh(
     mesh = solid.to_mesh()
     out_v = np.asarray(mesh.vert_properties[:, :3], dtype=np.float64).reshape(-1, 3)
     out_f = np.asarray(mesh.tri_verts, dtype=np.int64).reshape(-1, 3)
-    if len(out_f) == 0:
+    if len(out_f) == 0 or (max_faces is not None and len(out_f) > max_faces):
         return out_v, out_f, edge
     out_v, out_f = _tidy(out_v, out_f)
     return out_v, out_f, edge
@@ -523,6 +527,11 @@ SPECK_FRACTION = 1e-3
 #: A rebuild over this multiple of the face budget is redone on a coarser grid.
 BUDGET_SLACK = 1.05
 
+#: A level set over this multiple of the face budget is redone on a coarser grid at once,
+#: skipping its clean-up, checks and simplification: a raw range scan (face000, 166k faces)
+#: rebuilt at 165k faces for a budget of 50k, and no decimation kept that a solid.
+OVERSIZE = 2.0
+
 
 #: How far :func:`separate_pinches` moves each copy of a pinched vertex, as a fraction of
 #: the bounding-box diagonal: ten times the distance within which a reader welds vertices
@@ -648,24 +657,33 @@ def make_printable(
             rec.after = checked or after
             return v, f, rec
     v, f, rec.actions, rec.after, rec.simplify = _rebuild(v0, f0, target_faces, target_faces, thicken,
-                                                          thicken_cells)
-    if rec.after.printable and len(f) > BUDGET_SLACK * target_faces:
-        # The level set came out over budget (an open sheet's has two sides, so twice the
-        # area the grid was sized for) and decimation could not keep it a solid (thin slabs
-        # cross themselves when decimated): rebuild once on a grid coarse enough for it.
+                                                          thicken_cells, oversize=OVERSIZE * target_faces)
+    abandoned = rec.after.status == "OverBudget"
+    if (rec.after.printable or abandoned) and len(f) > BUDGET_SLACK * target_faces:
+        # The level set came out over budget (an open sheet's has two sides, and a cap where
+        # its winding number crosses 1/2, so more area than the grid was sized for) and either
+        # far over it, or no decimation kept it a solid (thin slabs cross themselves when
+        # decimated): rebuild once on a grid coarse enough for it.
         grid_faces = max(100, int(0.9 * target_faces * target_faces / len(f)))
         v2, f2, actions2, after2, simplify2 = _rebuild(v0, f0, target_faces, grid_faces, thicken, thicken_cells)
-        if after2.printable and len(f2) < len(f):
-            actions2.append(f"rebuilt on a coarser grid (the first rebuild: {len(f)} faces for a budget "
-                            f"of {target_faces}, which no simplification kept a solid)")
+        if after2.printable and (abandoned or len(f2) < len(f)):
+            why = (f"over {OVERSIZE:g}x the budget" if abandoned
+                   else "which no simplification kept a solid")
+            actions2.append(f"rebuilt on a coarser grid (the first level set: {len(f)} faces for a budget "
+                            f"of {target_faces}, {why})")
             v, f, rec.actions, rec.after, rec.simplify = v2, f2, actions2, after2, simplify2
+        elif abandoned:  # the coarser grid did not give a solid either: finish the first after all
+            v, f, rec.actions, rec.after, rec.simplify = _rebuild(v0, f0, target_faces, target_faces, thicken,
+                                                                  thicken_cells)
     return v, f, rec
 
 
 def _rebuild(v0: np.ndarray, f0: np.ndarray, target_faces: int, grid_faces: int, thicken: float,
-             thicken_cells: float):
+             thicken_cells: float, oversize: float | None = None):
     """The rebuild ladder of :func:`make_printable`, its grid sized for ``grid_faces``.
 
+    A level set of more than ``oversize`` faces is given up at once (its status
+    ``OverBudget``), before the clean-up, checks and simplification it would not survive.
     Returns ``(vertices, faces, actions, after (SolidCheck), simplify record)``.
     """
     edge = grid_edge(v0, f0, grid_faces)
@@ -675,12 +693,15 @@ def _rebuild(v0: np.ndarray, f0: np.ndarray, target_faces: int, grid_faces: int,
     simplify: dict = {}
     while True:
         actions: list[str] = []
+        limit = None if oversize is None else int(oversize)
         v, f, edge = winding_remesh(v0, f0, grid_faces, thicken=ladder[attempt], pad_for=ladder[-1],
-                                    cache=grid_cache)
+                                    cache=grid_cache, max_faces=limit)
         actions.append(f"remeshed (winding-number level set, edge {edge:.4g}"
                        + (f", thickened {ladder[attempt]:.3g})" if ladder[attempt] else ")"))
         if len(f) == 0:  # nothing encloses any volume: a flat sheet, a line, ...
             return v, f, actions, SolidCheck("NoVolume", False, 0.0, 0, 0.0, 0, 0, 0), simplify
+        if limit is not None and len(f) > limit:
+            return v, f, actions, SolidCheck("OverBudget", False, 0.0, 0, 0.0, 0, len(f), None), simplify
         v, f, dropped = drop_specks(v, f)
         if dropped:
             actions.append(f"dropped {dropped} speck bod{'y' if dropped == 1 else 'ies'} under "
