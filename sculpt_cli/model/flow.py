@@ -38,16 +38,19 @@ class StepMLP(nn.Module):
         last = self.body[-1]
         nn.init.zeros_(last.weight)
         nn.init.zeros_(last.bias)
+        # the body's linear layers, once: slicing an nn.Sequential builds a new module on every
+        # call (0.17 s of a 400-iteration fit's 4 s under cProfile; the same frames bit for bit)
+        self._linears = tuple(m for m in self.body if isinstance(m, nn.Linear))
 
     def forward(self, points: torch.Tensor, code: torch.Tensor) -> torch.Tensor:
         """``points (N, 3)``, ``code (code_dim,)`` to a displacement ``(N, 3)``."""
         act = _FUNCTIONS.get(type(self.act), self.act)
         bias = torch.addmv(self.point_in.bias, self.code_in.weight, code)
         h = act(F.linear(points, self.point_in.weight * self.input_scale, bias))
-        linears = self.body[::2]  # Linear, act, Linear, act, ..., Linear
-        for layer in linears[:-1]:
+        *hidden, out = self._linears  # Linear, act, Linear, act, ..., Linear
+        for layer in hidden:
             h = act(F.linear(h, layer.weight, layer.bias))
-        return F.linear(h, linears[-1].weight, linears[-1].bias)
+        return F.linear(h, out.weight, out.bias)
 
 
 class InterpolationFlow(nn.Module):
