@@ -405,7 +405,6 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
     ``pairs``: the mesh's crossing pairs ``(P, 2)`` when the caller has already searched.
     Returns ``(vertices, crossing pairs left (P', 2))``.
     """
-    from ..geometry.metrics import unique_edges
     from .intersect import crossings_near, self_intersections
 
     v = np.array(vertices, dtype=np.float64)
@@ -415,8 +414,7 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
     pairs = self_intersections(v, f) if pairs is None else np.asarray(pairs, dtype=np.int64)
     if push > 0 and len(pairs):
         step = push * float(np.linalg.norm(np.ptp(v, axis=0)))
-        edges = unique_edges(f)
-        probe = 0.1 * float(np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1).mean())
+        probe = 0.1 * float(np.linalg.norm(v[src] - v[dst], axis=1).mean())  # every edge, both ways
     best_v, best_pairs, since = v.copy(), pairs, 0
     for r in range(rounds):
         if len(pairs) == 0 or since >= patience:
