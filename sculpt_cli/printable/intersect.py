@@ -206,12 +206,17 @@ def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarra
     tri = v[f]
     centre = tri.mean(axis=1)
     radius = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
-    tree = cKDTree(centre)
     reach = radius[hot] + radius.max()
+    # only faces whose centres lie in the hot faces' box grown by the reach can be candidates:
+    # the tree is built over those, not the whole mesh (a frame of 327k faces: 0.23 -> 0.16 s a call)
+    lo = (centre[hot] - reach[:, None]).min(axis=0)
+    hi = (centre[hot] + reach[:, None]).max(axis=0)
+    near = np.flatnonzero(np.all((centre >= lo) & (centre <= hi), axis=1))
+    tree = cKDTree(centre[near])
     lists = tree.query_ball_point(centre[hot], reach, workers=1)
     counts = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
     a = np.repeat(hot, counts)
-    b = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists]) if len(lists) else np.empty(0, np.int64)
+    b = near[np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])] if len(lists) else np.empty(0, np.int64)
     keep = a != b
     a, b = a[keep], b[keep]
     lo, hi = tri.min(axis=1), tri.max(axis=1)
