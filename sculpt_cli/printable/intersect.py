@@ -190,11 +190,33 @@ def self_intersections_bruteforce(vertices: np.ndarray, faces: np.ndarray) -> np
     return np.stack([i[hit], j[hit]], axis=1)
 
 
-def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarray) -> np.ndarray:
+class FaceSpheres:
+    """Centres ``(F, 3)`` and bounding radii ``(F,)`` of a mesh's faces, updated face by face
+    as vertices move, so that a search around a few moved faces need not recompute them all
+    (on a 327k-face frame that recomputation was most of :func:`crossings_near`'s time)."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+        self.faces = np.asarray(faces, dtype=np.int64)
+        self.centre, self.radius = self._of(np.asarray(vertices, dtype=np.float64), slice(None))
+
+    def _of(self, v: np.ndarray, idx) -> tuple[np.ndarray, np.ndarray]:
+        tri = v[self.faces[idx]]
+        centre = tri.mean(axis=1)
+        return centre, np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
+
+    def update(self, vertices: np.ndarray, moved_faces: np.ndarray) -> None:
+        """Recompute the spheres of ``moved_faces`` (indices) from ``vertices``."""
+        self.centre[moved_faces], self.radius[moved_faces] = self._of(vertices, moved_faces)
+
+
+def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarray,
+                   spheres: FaceSpheres | None = None) -> np.ndarray:
     """Crossing pairs ``(K, 2)`` that involve at least one face of ``hot_faces`` (indices).
 
     Cheaper than :func:`self_intersections` when few faces moved: candidates come from a
-    KD-tree over face centres queried only around the hot faces.
+    KD-tree over the centres of the faces in reach of the hot ones, queried only around the
+    hot faces. ``spheres``: the faces' :class:`FaceSpheres` for ``vertices``, when the caller
+    keeps them up to date.
     """
     from scipy.spatial import cKDTree
 
@@ -203,12 +225,11 @@ def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarra
     hot = np.unique(np.asarray(hot_faces, dtype=np.int64))
     if len(hot) == 0:
         return np.empty((0, 2), dtype=np.int64)
-    tri = v[f]
-    centre = tri.mean(axis=1)
-    radius = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
+    spheres = FaceSpheres(v, f) if spheres is None else spheres
+    centre, radius = spheres.centre, spheres.radius
     reach = radius[hot] + radius.max()
     # only faces whose centres lie in the hot faces' box grown by the reach can be candidates:
-    # the tree is built over those, not the whole mesh (a frame of 327k faces: 0.23 -> 0.16 s a call)
+    # the tree is built over those, not the whole mesh
     lo = (centre[hot] - reach[:, None]).min(axis=0)
     hi = (centre[hot] + reach[:, None]).max(axis=0)
     near = np.flatnonzero(np.all((centre >= lo) & (centre <= hi), axis=1))
@@ -219,13 +240,13 @@ def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarra
     b = near[np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])] if len(lists) else np.empty(0, np.int64)
     keep = a != b
     a, b = a[keep], b[keep]
-    lo, hi = tri.min(axis=1), tri.max(axis=1)
-    overlap = np.all((lo[a] <= hi[b]) & (lo[b] <= hi[a]), axis=1)
-    a, b = a[overlap], b[overlap]
+    tri_a, tri_b = v[f[a]], v[f[b]]
+    overlap = np.all((tri_a.min(axis=1) <= tri_b.max(axis=1)) & (tri_b.min(axis=1) <= tri_a.max(axis=1)), axis=1)
+    a, b, tri_a, tri_b = a[overlap], b[overlap], tri_a[overlap], tri_b[overlap]
     shares = (f[a][:, :, None] == f[b][:, None, :]).any(axis=(1, 2))
-    a, b = a[~shares], b[~shares]
+    a, b, tri_a, tri_b = a[~shares], b[~shares], tri_a[~shares], tri_b[~shares]
     if len(a) == 0:
         return np.empty((0, 2), dtype=np.int64)
-    hit = triangles_intersect(tri[a], tri[b])
+    hit = triangles_intersect(tri_a, tri_b)
     pairs = np.stack([np.minimum(a, b)[hit], np.maximum(a, b)[hit]], axis=1)
     return np.unique(pairs, axis=0) if len(pairs) else pairs

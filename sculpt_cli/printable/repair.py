@@ -405,11 +405,12 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
     ``pairs``: the mesh's crossing pairs ``(P, 2)`` when the caller has already searched.
     Returns ``(vertices, crossing pairs left (P', 2))``.
     """
-    from .intersect import crossings_near, self_intersections
+    from .intersect import FaceSpheres, crossings_near, self_intersections
 
     v = np.array(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     rings = _Rings(f, len(v))
+    spheres = None  # the faces' bounding spheres, built at the first round and kept up to date
     src, dst = rings.src, rings.dst
     pairs = self_intersections(v, f) if pairs is None else np.asarray(pairs, dtype=np.int64)
     if push > 0 and len(pairs):
@@ -433,7 +434,11 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
         if push > 0:
             v[idx] += step * sign[:, None] * normal
         moved_faces = np.flatnonzero(hot[f].any(axis=1))
-        pairs = crossings_near(v, f, moved_faces)  # every crossing left involves a moved face
+        if spheres is None:
+            spheres = FaceSpheres(v, f)
+        else:
+            spheres.update(v, moved_faces)
+        pairs = crossings_near(v, f, moved_faces, spheres)  # every crossing left involves a moved face
         if len(pairs) < len(best_pairs):
             best_v, best_pairs, since = v.copy(), pairs, 0
         else:
