@@ -17,6 +17,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
+from .metrics import corner_set_keys
 
 #: Vertices closer than this fraction of the bounding-box diagonal are merged.
 MERGE_TOLERANCE = 1e-6
@@ -58,6 +59,8 @@ def _merge_close(vertices: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarr
     """
     n = len(vertices)
     pairs = cKDTree(vertices).query_pairs(tol, output_type="ndarray") if tol > 0 else np.empty((0, 2), int)
+    if len(pairs) == 0 and tol > 0:  # no two vertices within tol, so none coincide either
+        return vertices.copy(), np.arange(n, dtype=np.int64)
     if len(pairs) == 0:
         # exact duplicates are still merged
         _, first, inverse = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
@@ -187,13 +190,8 @@ def clean_mesh(mesh: trimesh.Trimesh, *, name: str = "mesh", tolerance: float = 
 
     # duplicates: same corner set. Same winding: keep the first. Opposite winding (a
     # back-to-back "fin" with no volume): drop both.
-    key = np.sort(f, axis=1)
-    if len(v_new) < 2**21:  # three indices packed into one int64: a 1-D unique, not rows
-        key = (key[:, 0] << 42) | (key[:, 1] << 21) | key[:, 2]
-        _, first, inverse, counts = np.unique(key, return_index=True, return_inverse=True, return_counts=True)
-    else:
-        _, first, inverse, counts = np.unique(key, axis=0, return_index=True, return_inverse=True,
-                                              return_counts=True)
+    key = corner_set_keys(f, len(v_new))
+    _, first, inverse, counts = np.unique(key, return_index=True, return_inverse=True, return_counts=True)
     inverse = inverse.ravel()
     parity = _cyclic_parity(f)
     parity_sum = np.bincount(inverse, weights=parity, minlength=len(first))

@@ -113,6 +113,17 @@ def area_change_fraction(
     return float(np.mean((ratio > factor) | (ratio < 1.0 / factor)))
 
 
+def corner_set_keys(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """``(F,)`` one key per face for its set of corners (any order, any winding), for a 1-D
+    ``np.unique`` or sort instead of numpy's much slower row-wise one: the three sorted
+    indices packed into an int64 (ordered as the sorted rows are) below 2**21 vertices,
+    otherwise the sorted rows' bytes."""
+    key = np.sort(np.asarray(faces, dtype=np.int64), axis=1)
+    if n_vertices < 2**21:
+        return (key[:, 0] << 42) | (key[:, 1] << 21) | key[:, 2]
+    return np.ascontiguousarray(key).view(np.dtype((np.void, 24))).ravel()
+
+
 def unique_edges(faces: np.ndarray) -> np.ndarray:
     """``(E, 2) int64`` undirected unique edges of ``faces (F, 3)``, each row sorted."""
     f = np.asarray(faces, dtype=np.int64)

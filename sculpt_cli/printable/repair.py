@@ -755,11 +755,11 @@ def weld_fins(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.n
     """Weld coincident vertices, then remove collapsed faces and both faces of every
     duplicated pair (back-to-back "fins"), and let manifold3d rebuild the solid."""
     from ..geometry.clean import weld
+    from ..geometry.metrics import corner_set_keys
 
     v, f = weld(vertices, faces)
     ok = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
-    key = np.sort(f, axis=1)
-    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    _, inverse, counts = np.unique(corner_set_keys(f, len(v)), return_inverse=True, return_counts=True)
     ok &= counts[inverse.ravel()] == 1
     removed = int((~ok).sum())
     if removed == 0 and len(v) == len(vertices):

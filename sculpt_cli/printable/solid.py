@@ -74,12 +74,10 @@ def _signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
 
 def _has_duplicate_faces(faces: np.ndarray, n_vertices: int) -> bool:
     """Whether two faces use the same three vertices (in any order)."""
-    key = np.sort(faces, axis=1)
-    if n_vertices < 2**21:  # three indices packed into one int64: a 1-D sort instead of rows
-        key = (key[:, 0] << 42) | (key[:, 1] << 21) | key[:, 2]
-        key.sort()
-        return bool((key[1:] == key[:-1]).any())
-    return len(np.unique(key, axis=0)) < len(key)
+    from ..geometry.metrics import corner_set_keys
+
+    key = np.sort(corner_set_keys(faces, n_vertices))
+    return bool((key[1:] == key[:-1]).any())
 
 
 def shared_edges(vertices: np.ndarray, faces: np.ndarray) -> int:
