@@ -562,3 +562,42 @@ def test_a_level_set_far_over_budget_goes_to_a_coarser_grid_at_once(monkeypatch)
     coarser = [a for a in rec.actions if "coarser grid" in a]
     assert coarser and "over 2x the budget" in coarser[0], rec.actions
     assert all(n <= repair.OVERSIZE * budget for n in seen)  # the oversized level set was never decimated
+
+
+def test_an_over_budget_solid_is_decimated_before_its_crossings_are_searched(monkeypatch):
+    """Only the decimated mesh is written, so only it is searched for crossings: the full
+    mesh's search (most of a large frame's check) is skipped when the decimation comes out a
+    printable solid, with the same result as checking first; a folded mesh whose decimation
+    still crosses falls back to the full path and is mended as before."""
+    from sculpt_cli.printable import repair, solid
+    from sculpt_cli.printable.solid import simplify_checked
+
+    searched = []
+    real = solid.self_intersections
+
+    def spy(v, f):
+        searched.append(len(f))
+        return real(v, f)
+
+    monkeypatch.setattr(solid, "self_intersections", spy)
+    s = _sphere(sub=4, r=50.0)  # 5,120 faces
+    v, f = np.asarray(s.vertices), np.asarray(s.faces)
+    out_v, out_f, rec = repair.make_printable(v, f, 2000)
+    assert rec.after.printable and len(out_f) <= 2000
+    assert rec.before.self_intersections is None and rec.actions == [f"simplified to {len(out_f)} faces"]
+    assert len(f) not in searched  # the full mesh was never searched
+    ref_v, ref_f, _, _ = simplify_checked(v, f, 2000)
+    np.testing.assert_array_equal(out_f, ref_f)
+    np.testing.assert_array_equal(out_v, ref_v)
+    # a dent pushed through the opposite wall (still outward, positive volume): its
+    # decimation is no solid, so the full mesh is searched after all and the fold mended
+    folded = v.copy()
+    top = folded[:, 2] > 45
+    folded[top, 2] -= 97
+    folded[top, 0] += 0.7
+    assert check_solid(folded, f).volume > 0
+    searched.clear()
+    out_v, out_f, rec = repair.make_printable(folded, f, 2000)
+    assert len(f) in searched and rec.before.self_intersections > 0
+    assert rec.after.printable and check_solid(out_v, out_f).printable
+    assert len(out_f) <= 2000 * repair.BUDGET_SLACK

@@ -10,7 +10,7 @@ overlapping bodies: inside is where the surface winds around a point at least ha
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import manifold3d
 import numpy as np
@@ -635,6 +635,18 @@ def make_printable(
     """
     rec = RepairRecord()
     v0, f0 = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
+    if before is None and keep_if_valid and len(f0) > target_faces:
+        # Over budget: a closed outward solid is decimated first, and only what gets written
+        # is searched for crossings; the whole mesh's own search (the dearest part of its
+        # check: 0.9 of 1.3 s on a 327k-face frame) runs only if that does not give a solid.
+        quick = check_solid(v0, f0, intersections=False)
+        if quick.watertight and quick.volume > 0 and quick.min_body_volume > 0:
+            v, f, simplify, checked = simplify_checked(v0, f0, target_faces, attempts=1)
+            if checked is not None and checked.printable:
+                rec.before = replace(quick, self_intersections=None)  # not searched
+                rec.actions.append(f"simplified to {len(f)} faces")
+                rec.simplify, rec.after = simplify, checked
+                return v, f, rec
     rec.before = before or check_solid(v0, f0, intersections="if_closed")
     if keep_if_valid and rec.before.printable:
         v, f, rec.simplify, checked = simplify_checked(v0, f0, target_faces)
@@ -736,8 +748,6 @@ def _rebuild(v0: np.ndarray, f0: np.ndarray, target_faces: int, grid_faces: int,
 def place_repaired(vertices: np.ndarray, record: RepairRecord, size_mm: float) -> np.ndarray:
     """Place a repaired mesh ``(V, 3)`` on the bed with its longest extent ``size_mm`` (a
     rebuild thickened by a wall grew past it) and scale ``record.after``'s volumes with it."""
-    from dataclasses import replace
-
     from .export import place_on_bed
 
     v = np.asarray(vertices, dtype=np.float64)

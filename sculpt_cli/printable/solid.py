@@ -181,14 +181,15 @@ def simplify_solid(
     return v, f, record
 
 
-def simplify_checked(vertices, faces, target_faces: int):
+def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4):
     """:func:`simplify_solid`, also returning the :class:`SolidCheck` of a simplified
-    result (``None`` when nothing was simplified), so callers need not check it again."""
+    result (``None`` when nothing was simplified), so callers need not check it again.
+    ``attempts``: how many ever gentler reductions are tried before giving up."""
     n = len(faces)
     if n <= target_faces:
         return vertices, faces, {"simplified": False}, None
     reduction = 1.0 - target_faces / n
-    for attempt in range(4):
+    for attempt in range(attempts):
         v2, f2 = fast_simplification.simplify(
             np.asarray(vertices, dtype=np.float32), np.asarray(faces, dtype=np.int32),
             target_reduction=reduction,
