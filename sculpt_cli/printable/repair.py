@@ -16,7 +16,7 @@ import manifold3d
 import numpy as np
 
 from ..geometry.sampling import face_areas
-from .solid import SolidCheck, check_solid, simplify_checked
+from .solid import SolidCheck, check_solid, simplify_checked, with_crossings
 
 #: Triangles per (area / edge^2) that manifold3d's level set produces (measured on spheres).
 _TRIANGLES_PER_AREA_OVER_EDGE2 = 5.2
@@ -488,8 +488,7 @@ def _only_crossings(check: SolidCheck, faces: np.ndarray) -> bool:
     """A closed, outward solid whose only fault is some crossing triangle pairs, each within
     one body: where two bodies overlap, the fix a user expects is their union (a rebuild),
     not two parts nudged apart until they merely touch."""
-    ok = (check.watertight and check.volume > 0 and check.min_body_volume > 0
-          and 0 < check.self_intersections <= PUSH_FRACTION * len(faces))
+    ok = check.closed_outward and 0 < check.self_intersections <= PUSH_FRACTION * len(faces)
     if not ok or check.bodies <= 1:
         return ok
     from scipy.sparse import coo_matrix
@@ -639,14 +638,15 @@ def make_printable(
         # Over budget: a closed outward solid is decimated first, and only what gets written
         # is searched for crossings; the whole mesh's own search (the dearest part of its
         # check: 0.9 of 1.3 s on a 327k-face frame) runs only if that does not give a solid.
-        quick = check_solid(v0, f0, intersections=False)
-        if quick.watertight and quick.volume > 0 and quick.min_body_volume > 0:
+        before = check_solid(v0, f0, intersections=False)
+        if before.closed_outward:
             v, f, simplify, checked = simplify_checked(v0, f0, target_faces, attempts=1)
             if checked is not None and checked.printable:
-                rec.before = replace(quick, self_intersections=None)  # not searched
+                rec.before = replace(before, self_intersections=None)  # not searched
                 rec.actions.append(f"simplified to {len(f)} faces")
                 rec.simplify, rec.after = simplify, checked
                 return v, f, rec
+        before = with_crossings(before, v0, f0)
     rec.before = before or check_solid(v0, f0, intersections="if_closed")
     if keep_if_valid and rec.before.printable:
         v, f, rec.simplify, checked = simplify_checked(v0, f0, target_faces)

@@ -45,10 +45,14 @@ class SolidCheck:
     crossing_pairs: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
+    def closed_outward(self) -> bool:
+        """Closed and oriented with every body of positive volume (crossings aside)."""
+        return self.watertight and self.volume > 0 and self.min_body_volume > 0
+
+    @property
     def printable(self) -> bool:
         """Closed, oriented, every body with positive volume, no crossing triangles."""
-        return (self.watertight and self.volume > 0 and self.min_body_volume > 0
-                and self.self_intersections == 0)
+        return self.closed_outward and self.self_intersections == 0
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -133,13 +137,25 @@ def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool 
         min_body = float(min(body_volumes)) if volume > 0 else -abs(volume)
     else:
         bodies, genus, min_body = 0, 0, 0.0
+    check = SolidCheck(status, ok, volume, bodies, min_body, genus, int(len(faces)), 0)
     if intersections == "if_closed":
-        if not (ok and volume > 0 and min_body > 0):
-            return SolidCheck(status, ok, volume, bodies, min_body, genus, int(len(faces)), None)
-        intersections = True
-    pairs = self_intersections(vertices, faces) if intersections else None
-    return SolidCheck(status, ok, volume, bodies, min_body, genus, int(len(faces)),
-                      0 if pairs is None else int(len(pairs)), pairs)
+        return with_crossings(check, vertices, faces)
+    if intersections:
+        return with_crossings(check, vertices, faces, always=True)
+    return check
+
+
+def with_crossings(check: SolidCheck, vertices: np.ndarray, faces: np.ndarray, *,
+                   always: bool = False) -> SolidCheck:
+    """``check`` (made without the crossing search) completed by it: for a closed outward
+    solid, where the crossings decide its repair, or ``always``; otherwise marked not
+    searched (``self_intersections`` ``None``)."""
+    from dataclasses import replace
+
+    if not (always or check.closed_outward):
+        return replace(check, self_intersections=None, crossing_pairs=None)
+    pairs = self_intersections(vertices, faces)
+    return replace(check, self_intersections=int(len(pairs)), crossing_pairs=pairs)
 
 
 def refine_to_faces(vertices: np.ndarray, faces: np.ndarray, target_faces: int
