@@ -85,6 +85,8 @@ def test_real_subprocess(tmp_path, sphere_obj, box_obj):
     )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split() == [str(out / "frame_01.stl"), str(out / "frame_02.stl")]
+    # the default --out (blends/ in the working folder) may already hold the README's blend:
+    # a missing input must still be the error reported
     bad = subprocess.run([sys.executable, "-m", "sculpt_cli.cli", "blend", str(sphere_obj), str(tmp_path / "x.obj")],
                          capture_output=True, text=True, timeout=300)
     assert bad.returncode == 3
@@ -199,3 +201,15 @@ def test_check_notes_a_wall_too_thin_to_print(tmp_path):
     assert report["printable"]  # a valid solid: the note warns, it does not fail the file
     assert report["thinnest_wall_mm"] < 0.1
     assert any("thinnest wall" in n for n in report["notes"])
+
+
+def test_a_missing_input_is_reported_before_an_existing_output(tmp_path, sphere_obj):
+    """Mistyping an input next to an earlier blend's folder: the input is the problem."""
+    out = tmp_path / "blends"
+    out.mkdir()
+    (out / "frame_01.stl").write_text("an earlier frame")
+    r = runner.invoke(app, ["blend", str(sphere_obj), str(tmp_path / "typo.obj"), "--out", str(out)])
+    assert r.exit_code == 3 and "typo.obj: no such file" in r.output
+    r = runner.invoke(app, ["repair", str(tmp_path / "typo.obj"), "--out", str(out / "frame_01.stl")])
+    assert r.exit_code == 3 and "typo.obj: no such file" in r.output
+    assert (out / "frame_01.stl").read_text() == "an earlier frame"

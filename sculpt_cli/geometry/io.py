@@ -206,6 +206,28 @@ def _refuse_oversized(path: Path, limit: int) -> None:
                          "simplify it first or raise --max-faces")
 
 
+def check_input_path(path: str | os.PathLike) -> Path:
+    """The cheap checks of an input file, before any work: it exists, is a file, and has a
+    mesh extension sculpt reads. Commands run these first, so a mistyped input is reported
+    as such even where the output would also be refused (an existing ``blends/``).
+
+    Raises:
+        InputError: naming the file and the problem.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{path}: no such file")
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder, not a mesh file")
+    ext = path.suffix.lower()
+    if ext not in SUPPORTED_INPUT:
+        raise InputError(
+            f"{path}: unknown mesh extension {ext or '(none)'!r}; "
+            f"expected one of {', '.join(SUPPORTED_INPUT)}"
+        )
+    return path
+
+
 def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> LoadedMesh:
     """Read a mesh file, check it, and clean it into a usable triangle mesh.
 
@@ -220,18 +242,9 @@ def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> Loade
         InputError: the file is missing, unreadable, not a mesh, has no faces, has NaN or
             infinite coordinates, out-of-range face indices, no extent, or too many faces.
     """
-    path = Path(path)
+    path = check_input_path(path)
     limit = DEFAULT_MAX_FACES if max_faces is None else int(max_faces)
-    if not path.exists():
-        raise InputError(f"{path}: no such file")
-    if path.is_dir():
-        raise InputError(f"{path}: is a folder, not a mesh file")
     ext = path.suffix.lower()
-    if ext not in SUPPORTED_INPUT:
-        raise InputError(
-            f"{path}: unknown mesh extension {ext or '(none)'!r}; "
-            f"expected one of {', '.join(SUPPORTED_INPUT)}"
-        )
     _refuse_oversized(path, limit)
     try:
         data = path.read_bytes()

@@ -32,7 +32,7 @@ from ..geometry import (
     normalize_frame,
     surface_chamfer,
 )
-from ..geometry.io import check_writable_dir, write_atomic
+from ..geometry.io import check_input_path, check_writable_dir, write_atomic
 from ..geometry.metrics import SurfaceReference, unique_edges
 from ..printable import check_solid, make_printable, place_on_bed, write_mesh
 from ..printable.repair import place_repaired
@@ -299,6 +299,8 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
     notify = progress or (lambda *a: None)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
+    check_input_path(source)
+    check_input_path(target)
     out_dir = check_writable_dir(out_dir)
     steps = config.fit.steps
     ext = config.export.format

@@ -10,7 +10,7 @@ import numpy as np
 from ..errors import UsageError
 from ..geometry import load_mesh
 from ..geometry.sampling import SurfaceSampler
-from ..geometry.io import check_format
+from ..geometry.io import check_format, check_input_path
 from ..printable import check_solid, make_printable, place_on_bed, write_mesh
 from ..printable.repair import place_repaired
 from ..printable.solid import shared_edges, to_manifold
@@ -136,6 +136,7 @@ def repair_file(
         SculptError: bad input, bad options, unwritable output, or a mesh that cannot be
             made printable (nothing is written then).
     """
+    check_input_path(source)
     out = Path(out)
     fmt = check_format(fmt or out.suffix.lstrip(".") or "stl")
     if out.exists() and not force:
