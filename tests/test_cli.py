@@ -190,6 +190,17 @@ def test_check_keeps_a_tiny_part_s_size_and_says_it_is_probably_in_other_units(t
     assert "4e-05" in row.split("\t")[header.split("\t").index("bbox mm")]
 
 
+def test_check_says_a_part_two_metres_long_is_probably_in_other_units(tmp_path, sphere):
+    from .conftest import write_obj
+
+    huge = write_obj(tmp_path / "in_micrometres.obj", sphere.vertices * 25_000, sphere.faces)  # 50 m
+    report = json.loads(runner.invoke(app, ["check", str(huge), "--json"]).stdout)[0]
+    assert any("micrometres" in n and "--size" in n for n in report["notes"])
+    normal = write_obj(tmp_path / "in_mm.obj", sphere.vertices * 50, sphere.faces)  # 100 mm
+    report = json.loads(runner.invoke(app, ["check", str(normal), "--json"]).stdout)[0]
+    assert not any("units" in n for n in report["notes"])
+
+
 def test_check_notes_a_wall_too_thin_to_print(tmp_path):
     import trimesh
 

@@ -244,3 +244,45 @@ def test_broken_ascii_ply_gets_a_one_line_error(tmp_path, sphere, fault, pattern
     p = tmp_path / "scan.ply"
     p.write_bytes(data)
     _expect(p, pattern)
+
+
+@pytest.mark.parametrize("fmt", ["obj", "off", "stl_ascii", "ply_ascii", "ply_binary"])
+def test_names_and_comments_in_latin1_do_not_stop_a_file_loading(tmp_path, sphere, fmt):
+    # exporters write names and comments in the user's own encoding; trimesh's parsers then
+    # failed ("No module named 'charset_normalizer'", or a UnicodeDecodeError on a PLY header)
+    import trimesh
+
+    mesh = trimesh.Trimesh(sphere.vertices, sphere.faces, process=False)
+    ext, kind = (fmt.split("_") + [""])[:2]
+    if ext == "ply":
+        data = mesh.export(file_type="ply", encoding="binary" if kind == "binary" else "ascii")
+        data = data.replace(b"ply\n", "ply\ncomment modèle café\n".encode("latin-1"), 1)
+    elif ext == "stl":
+        data = mesh.export(file_type="stl_ascii").replace("solid", "solid café", 1).encode("latin-1")
+    else:
+        text = mesh.export(file_type=ext)
+        head = "# modèle café" if ext == "obj" else "OFF\n# modèle café"
+        text = head + "\n" + (text if ext == "obj" else text.split("\n", 1)[1])
+        data = text.encode("latin-1")
+    with pytest.raises(UnicodeDecodeError):
+        data.decode("utf-8")  # the file really is not UTF-8
+    p = tmp_path / f"latin1.{ext}"
+    p.write_bytes(data)
+    m = load_mesh(p)
+    assert len(m.mesh.faces) == len(sphere.faces)
+    assert m.report.watertight
+    assert abs(m.mesh.volume - sphere.volume) < 1e-3 * sphere.volume
+
+
+def test_binary_stl_whose_bytes_are_not_text_is_left_as_it_is(tmp_path, sphere):
+    # the text fix above must not touch a binary STL, even one whose header starts "solid"
+    import trimesh
+
+    data = bytearray(trimesh.Trimesh(sphere.vertices, sphere.faces).export(file_type="stl"))
+    header = b"solid made by CAD \xe9\xe8"
+    data[:len(header)] = header  # the same length: only the 80-byte header changes
+    p = tmp_path / "binary.stl"
+    p.write_bytes(bytes(data))
+    m = load_mesh(p)
+    assert len(m.mesh.faces) == len(sphere.faces)
+    assert abs(m.mesh.volume - sphere.volume) < 1e-3 * sphere.volume

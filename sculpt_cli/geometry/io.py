@@ -132,11 +132,52 @@ def _ascii_ply_triangles(data: bytes) -> trimesh.Trimesh | None:
     return trimesh.Trimesh(vertices=xyz, faces=faces.astype(np.int64), process=False, validate=False)
 
 
+#: ``bytes.translate`` table that turns every byte over 0x7F into ``?``.
+_NON_ASCII_TO_QUESTION = bytes(range(128)) + b"?" * 128
+
+
+def _is_utf8(data: bytes) -> bool:
+    try:
+        data.decode("utf-8")
+    except UnicodeDecodeError:
+        return False
+    return True
+
+
+def _text_safe(ext: str, data: bytes) -> bytes:
+    """``data`` with non-UTF-8 text made readable by trimesh's parsers.
+
+    Exporters write comments, object, group and material names in the user's own encoding
+    (``# modèle`` in Latin-1 from a European CAD tool); trimesh then guesses the encoding with
+    an optional package and fails without it (``No module named 'charset_normalizer'``) or,
+    in a PLY header, fails outright. Only numbers and ASCII keywords carry geometry in these
+    formats, so every byte over 0x7F of a text file (or of a PLY header) that is not valid
+    UTF-8 becomes ``?``: the same length, the same geometry. Binary STL and PLY bodies are
+    left alone.
+    """
+    if ext in (".obj", ".off") or (ext == ".stl" and _stl_is_ascii(data)):
+        return data if _is_utf8(data) else data.translate(_NON_ASCII_TO_QUESTION)
+    if ext == ".ply":
+        end = data.find(b"end_header", 0, 65536)
+        if end > 0 and not _is_utf8(data[:end]):
+            return data[:end].translate(_NON_ASCII_TO_QUESTION) + data[end:]
+    return data
+
+
+def _stl_is_ascii(data: bytes) -> bool:
+    """Whether an STL file's bytes are the ASCII form (binary files may also begin ``solid``:
+    the binary form is told by its declared triangle count matching the file's size)."""
+    if len(data) >= 84 and 84 + 50 * int.from_bytes(data[80:84], "little") == len(data):
+        return False
+    return data.lstrip()[:5].lower() == b"solid"
+
+
 def _read_trimesh(path: Path, data: bytes) -> trimesh.Trimesh:
     """Parse ``data`` (the bytes of ``path``) into one concatenated triangle mesh."""
     ext = path.suffix.lower()
     if _looks_like_text_document(data[:4096]):
         raise InputError(f"{path}: an HTML/XML document, not a {ext[1:].upper()} mesh")
+    data = _text_safe(ext, data)
     kwargs = {"skip_materials": True} if ext == ".obj" else {}
     if ext == ".ply":
         fast = _ascii_ply_triangles(data)

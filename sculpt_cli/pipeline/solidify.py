@@ -72,6 +72,9 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
     if 0 < longest < MIN_PLAUSIBLE_MM:
         notes.append(f"longest side {longest:.3g} mm: is the file in metres or another unit? "
                      "`sculpt repair --size MM` rescales it")
+    elif longest > MAX_PLAUSIBLE_MM:
+        notes.append(f"longest side {longest:.3g} mm: larger than any printer's build volume; is the file "
+                     "in micrometres or another unit? `sculpt repair --size MM` rescales it")
     joints = shared_edges(v, f)
     if joints:
         notes.append(f"{joints} edge(s) shared by more than two faces: parts touch along an edge "
@@ -102,6 +105,10 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
 
 #: A part whose longest side is under this many millimetres is most likely in other units.
 MIN_PLAUSIBLE_MM = 1.0
+
+#: A part whose longest side is over this many millimetres (2 m; the largest desktop printers
+#: build about 1 m) is most likely in other units too (micrometres, or a scan's raw units).
+MAX_PLAUSIBLE_MM = 2000.0
 
 #: Walls thinner than this (a common 0.4 mm nozzle's line width) get a note in the report.
 MIN_WALL_NOTE_MM = 0.4
