@@ -28,6 +28,15 @@ class FitConfig:
     """Factor on the (unit-diagonal) coordinates entering each step MLP. Larger values let
     the small MLPs bend more sharply (less spectral bias) at the risk of wrinkles."""
 
+    input_scale_last: float = 20.0
+    """The last step's coordinate factor; the steps' factors run geometrically from
+    ``input_scale`` (step 1) to this (step T), so early steps make broad moves and later
+    ones can bend more sharply; 0 = ``input_scale`` for every step (before the tenth
+    session). Measured on the benchmark's 12 pairs at seeds 0-2 (400 iterations): mean
+    Chamfer 0.0093 with 10 for every step, 0.0081 with 10 -> 20 (worst pair 0.0148-0.0154 ->
+    0.0124-0.0129), the same fit time, worst middle-frame flipped 0.3 %; 20 for every step
+    reached 0.0086 but let chair -> airplane drift (0.0139-0.0145 at two seeds)."""
+
     activation: str = "silu"
     """Activation of every MLP: ``silu`` or ``tanh``. Measured on 2 CPU cores: a
     forward+backward of the 8 step MLPs takes 9 ms with tanh and 20 ms with SiLU, but a
@@ -202,6 +211,9 @@ class FitConfig:
             raise UsageError(f"area_factor must be >= 1, got {self.area_factor}")
         if self.activation not in ("tanh", "silu"):
             raise UsageError(f"activation {self.activation!r}: expected 'tanh' or 'silu'")
+        if not (self.input_scale > 0 and self.input_scale_last >= 0):
+            raise UsageError(f"input_scale must be > 0 and input_scale_last >= 0, got "
+                             f"{self.input_scale} and {self.input_scale_last}")
         if self.encoder_points < 0:
             raise UsageError(f"encoder_points must be >= 0, got {self.encoder_points}")
         if self.target_points > self.target_pool:
@@ -213,9 +225,11 @@ def train_fit_defaults(**overrides) -> FitConfig:
     """The :class:`FitConfig` of training across a collection (``sculpt train``,
     ``TrainConfig``): the per-pair defaults but for what learning many shapes needs, measured
     in models/README.md: 3,000 iterations at a peak rate of 2e-3, the encoder seeing
-    coordinates x20 and all ``target_points``, and every step seeing the source's code too."""
+    coordinates x20 and all ``target_points``, and every step seeing the source's code too
+    (every step's coordinates x10: the per-pair fit's rising factors were measured on per-pair
+    fits only)."""
     values = {"iterations": 3000, "lr": 2e-3, "encode_source": True, "encoder_input_scale": 20.0,
-              "encoder_points": 0}
+              "encoder_points": 0, "input_scale_last": 0.0}  # the bundled model's, not re-measured
     return FitConfig(**{**values, **overrides})
 
 

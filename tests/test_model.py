@@ -135,3 +135,31 @@ def test_default_encoder_keeps_the_shipped_checkpoint_s_architecture():
     ck = load_checkpoint(Path(__file__).resolve().parents[1] / "models" / "default.pt")
     flow = build_model(TrainConfig.from_dict(ck["config"]).fit)
     flow.load_state_dict(ck["model"])  # strict: every tensor name and shape matches
+
+
+def test_step_factors_rise_geometrically_from_first_to_last():
+    from sculpt_cli.model.flow import step_scales
+
+    flow = InterpolationFlow(steps=8, code_dim=4, hidden=8, input_scale=10.0, input_scale_last=20.0)
+    scales = [h.input_scale for h in flow.step_nets]
+    assert scales[0] == pytest.approx(10.0) and scales[-1] == pytest.approx(20.0)
+    ratios = [b / a for a, b in zip(scales, scales[1:])]
+    assert ratios == pytest.approx([2 ** (1 / 7)] * 7)
+    assert step_scales(10.0, 0.0, 8) == [10.0] * 8  # 0: one factor for every step
+    assert step_scales(10.0, 20.0, 1) == [10.0]
+
+
+def test_checkpoint_configs_from_before_rising_factors_keep_one_factor():
+    # a checkpoint's config written before the field existed builds the network it was trained as
+    from dataclasses import asdict
+
+    from sculpt_cli.config import FitConfig
+    from sculpt_cli.pipeline.fit import build_model
+    from sculpt_cli.pipeline.train import TrainConfig
+
+    old = asdict(TrainConfig())
+    del old["fit"]["input_scale_last"]
+    fit = TrainConfig.from_dict(old).fit
+    assert fit.input_scale_last == 0.0
+    assert {h.input_scale for h in build_model(fit).step_nets} == {fit.input_scale}
+    assert FitConfig().input_scale_last > FitConfig().input_scale  # per-pair fits do rise

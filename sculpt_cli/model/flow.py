@@ -53,6 +53,14 @@ class StepMLP(nn.Module):
         return F.linear(h, out.weight, out.bias)
 
 
+def step_scales(first: float, last: float, steps: int) -> list[float]:
+    """Each step network's coordinate factor: ``first`` for all when ``last`` is 0, otherwise
+    a geometric run from ``first`` (step 1) to ``last`` (step T)."""
+    if last <= 0 or steps == 1:
+        return [float(first)] * steps
+    return [float(first * (last / first) ** (t / (steps - 1))) for t in range(steps)]
+
+
 class InterpolationFlow(nn.Module):
     """The whole model: encoder ``E`` and ``T`` step networks ``h_1 .. h_T``.
 
@@ -62,6 +70,8 @@ class InterpolationFlow(nn.Module):
         hidden: width of every MLP.
         layers: hidden layers of each step MLP.
         input_scale: factor on point coordinates before each step MLP's first layer.
+        input_scale_last: if > 0, the last step's factor; the steps' factors then run
+            geometrically from ``input_scale`` (first step) to it.
         act: activation of every MLP (``silu`` or ``tanh``).
         encode_source: also condition every step on ``E(X_a)``, the source's code (the
             same encoder), so the steps are ``h_t(p, [E(X_b), E(X_a)])``. Not in the paper,
@@ -72,7 +82,8 @@ class InterpolationFlow(nn.Module):
 
     def __init__(self, steps: int = 8, code_dim: int = 64, hidden: int = 64, layers: int = 2,
                  input_scale: float = 1.0, act: str = "silu", encode_source: bool = False,
-                 encoder_width: int = 0, encoder_layers: int = 2, encoder_input_scale: float = 1.0):
+                 encoder_width: int = 0, encoder_layers: int = 2, encoder_input_scale: float = 1.0,
+                 input_scale_last: float = 0.0):
         super().__init__()
         self.steps = steps
         self.encode_source = encode_source
@@ -80,7 +91,7 @@ class InterpolationFlow(nn.Module):
                                        layers=encoder_layers, input_scale=encoder_input_scale)
         step_code = 2 * code_dim if encode_source else code_dim
         self.step_nets = nn.ModuleList(
-            StepMLP(step_code, hidden, layers, input_scale, act) for _ in range(steps)
+            StepMLP(step_code, hidden, layers, scale, act) for scale in step_scales(input_scale, input_scale_last, steps)
         )
 
     def encode(self, target: torch.Tensor, source: torch.Tensor | None = None) -> torch.Tensor:

@@ -310,7 +310,8 @@ def build_model(config: FitConfig) -> InterpolationFlow:
     return InterpolationFlow(config.steps, config.code_dim, config.hidden, config.layers, config.input_scale,
                              config.activation, encode_source=config.encode_source,
                              encoder_width=config.encoder_width, encoder_layers=config.encoder_layers,
-                             encoder_input_scale=config.encoder_input_scale)
+                             encoder_input_scale=config.encoder_input_scale,
+                             input_scale_last=config.input_scale_last)
 
 
 def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None, source_stretch=None) -> FitResult:

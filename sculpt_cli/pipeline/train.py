@@ -77,6 +77,7 @@ class TrainConfig:
         fit_d = dict(d.pop("fit"))
         fit_d.setdefault("activation", "silu")  # configs written before the fields existed
         fit_d.setdefault("encoder_points", 0)
+        fit_d.setdefault("input_scale_last", 0.0)  # one factor for every step before the tenth session
         fit = FitConfig(**fit_d)
         return TrainConfig(fit=fit, **d)
 
