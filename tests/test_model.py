@@ -1,5 +1,7 @@
 """The network: Deep Sets invariance, identity start, chunked application, our Adam."""
 
+import itertools
+
 import pytest
 import torch
 
@@ -143,7 +145,7 @@ def test_step_factors_rise_geometrically_from_first_to_last():
     flow = InterpolationFlow(steps=8, code_dim=4, hidden=8, input_scale=10.0, input_scale_last=20.0)
     scales = [h.input_scale for h in flow.step_nets]
     assert scales[0] == pytest.approx(10.0) and scales[-1] == pytest.approx(20.0)
-    ratios = [b / a for a, b in zip(scales, scales[1:])]
+    ratios = [b / a for a, b in itertools.pairwise(scales)]
     assert ratios == pytest.approx([2 ** (1 / 7)] * 7)
     assert step_scales(10.0, 0.0, 8) == [10.0] * 8  # 0: one factor for every step
     assert step_scales(10.0, 20.0, 1) == [10.0]
