@@ -81,6 +81,32 @@ def test_crossings_near_finds_the_pairs_of_the_hot_faces():
     assert np.array_equal(np.unique(near, axis=0), np.unique(expect, axis=0))
 
 
+def test_crossings_near_with_a_few_very_large_faces_matches_bruteforce():
+    """Faces far larger than the rest (a fold's slivers, a frame's stretched webs) are paired
+    by spheres and boxes rather than widening every ball query to their size (a folded
+    82k-face sphere with 80 mm slivers exhausted 24 GB that way); the pairs must not change."""
+    import trimesh
+
+    from sculpt_cli.printable.intersect import LARGE_FACE_FACTOR, FaceSpheres, crossings_near
+
+    s = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
+    v, f = np.array(s.vertices), np.asarray(s.faces)
+    top = v[:, 2] > 6.0
+    v[top, 2] -= 16.0  # the cap pushed down through the bottom: slivers straddle the cut
+    v[top, 0] += 0.3
+    radius = FaceSpheres(v, f).radius
+    large = np.flatnonzero(radius > LARGE_FACE_FACTOR * np.median(radius))
+    assert 0 < len(large) < 0.1 * len(f)
+    ref = self_intersections_bruteforce(v, f)
+    assert np.isin(ref, large).any()  # some crossings involve the large faces
+    rng = np.random.default_rng(0)
+    for hot in (np.arange(len(f)), np.unique(ref[:, 0])[:15], large[:5],
+                rng.choice(len(f), 60, replace=False)):
+        near = crossings_near(v, f, hot)
+        expect = ref[np.isin(ref[:, 0], hot) | np.isin(ref[:, 1], hot)]
+        assert np.array_equal(np.unique(near, axis=0).reshape(-1, 2), np.unique(expect, axis=0).reshape(-1, 2))
+
+
 def test_broad_phase_yields_every_overlapping_pair_exactly_once():
     from sculpt_cli.printable.intersect import _candidate_pairs
 

@@ -498,6 +498,28 @@ def test_a_thin_part_turned_inside_out_is_pushed_apart_in_place():
     assert moved.max() < 0.5 and (moved > 0).sum() < 0.02 * len(v)
 
 
+def test_a_pleat_left_after_pushing_apart_is_smoothed_in_place():
+    """A thin part turned inside out (too many pairs to smooth first) with a few small pleats
+    beside it: the push separates the sheets but not the pleats, which are then smoothed,
+    and the mesh keeps its triangles (before, it was rebuilt; the README pair's last frame was
+    such a case: 109 pairs, 1 left after pushing)."""
+    from sculpt_cli.printable import self_intersections
+
+    v, f = _dipped_lens(2.4)
+    m = trimesh.Trimesh(v, f, process=False)
+    e, normal = float(m.edges_unique_length.mean()), m.vertex_normals
+    ring = np.flatnonzero((np.abs(np.linalg.norm(v[:, :2], axis=1) - 8.0) < 1.0) & (v[:, 2] > 0))[:3]
+    for i in ring:  # three pleats on the upper side, beside the dip
+        t = np.cross(normal[i], [0.3, 0.5, 0.8])
+        v[i] += 3.0 * e * t / np.linalg.norm(t) - 0.1 * e * normal[i]
+    assert len(self_intersections(v, f)) > len(self_intersections(*_dipped_lens(2.4)))
+    out_v, out_f, rec = make_printable(v, f, 50_000)
+    assert rec.after.printable and np.array_equal(out_f, f)
+    assert any("pushed apart along the normals, then smoothed" in a for a in rec.actions), rec.actions
+    assert len(self_intersections(out_v, out_f)) == 0
+    assert np.linalg.norm(out_v - v, axis=1).max() < 3.0 * e
+
+
 def test_two_bodies_that_overlap_a_little_are_fused_not_nudged_apart():
     """Parts of a model that sink slightly into each other (a CAD assembly exported as
     separate bodies) cross along a short curve, few pairs; the fix that prints as one piece

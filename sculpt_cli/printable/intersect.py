@@ -209,6 +209,27 @@ class FaceSpheres:
         self.centre[moved_faces], self.radius[moved_faces] = self._of(vertices, moved_faces)
 
 
+#: In :func:`crossings_near`, faces whose bounding radius is over this many times the median
+#: are paired with the hot faces directly instead of through the KD-tree's ball queries.
+LARGE_FACE_FACTOR = 8.0
+
+
+def _sphere_pairs(centre: np.ndarray, radius: np.ndarray, hot: np.ndarray, large: np.ndarray,
+                  chunk: int = 4_000_000) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs ``(a in hot, b in large)`` whose bounding spheres meet, in blocks of at most
+    ``chunk`` tests."""
+    out_a, out_b = [], []
+    step = max(1, chunk // max(len(large), 1))
+    cl, rl = centre[large], radius[large]
+    for start in range(0, len(hot), step):
+        h = hot[start:start + step]
+        d = np.linalg.norm(centre[h][:, None, :] - cl[None, :, :], axis=2)
+        i, j = np.nonzero(d <= radius[h][:, None] + rl[None, :])
+        out_a.append(h[i])
+        out_b.append(large[j])
+    return np.concatenate(out_a), np.concatenate(out_b)
+
+
 def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarray,
                    spheres: FaceSpheres | None = None) -> np.ndarray:
     """Crossing pairs ``(K, 2)`` that involve at least one face of ``hot_faces`` (indices).
@@ -227,26 +248,51 @@ def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarra
         return np.empty((0, 2), dtype=np.int64)
     spheres = FaceSpheres(v, f) if spheres is None else spheres
     centre, radius = spheres.centre, spheres.radius
-    reach = radius[hot] + radius.max()
-    # only faces whose centres lie in the hot faces' box grown by the reach can be candidates:
-    # the tree is built over those, not the whole mesh
-    lo = (centre[hot] - reach[:, None]).min(axis=0)
-    hi = (centre[hot] + reach[:, None]).max(axis=0)
-    near = np.flatnonzero(np.all((centre >= lo) & (centre <= hi), axis=1))
-    tree = cKDTree(centre[near])
-    lists = tree.query_ball_point(centre[hot], reach, workers=1)
-    counts = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
-    a = np.repeat(hot, counts)
-    b = near[np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])] if len(lists) else np.empty(0, np.int64)
+    # Candidates are the faces whose bounding spheres meet a hot face's. Faces far larger than
+    # the rest (a frame's stretched webs, a fold's straddling slivers) would widen every hot
+    # face's ball query to their size and the lists to most of the mesh (a folded 82k-face
+    # sphere with 80 mm slivers ran out of 24 GB), so they are paired by other means: a large
+    # face with the hot ones by their spheres, a large hot face with every face by boxes.
+    cap = LARGE_FACE_FACTOR * float(np.median(radius))
+    is_large = radius > cap
+    large = np.flatnonzero(is_large)
+    hot_small, hot_large = hot[~is_large[hot]], hot[is_large[hot]]
+    parts_a, parts_b = [], []
+    if len(hot_small):
+        reach = radius[hot_small] + (cap if len(large) else float(radius.max()))
+        # only faces whose centres lie in the hot faces' box grown by the reach can be
+        # candidates: the tree is built over those, not the whole mesh
+        lo = (centre[hot_small] - reach[:, None]).min(axis=0)
+        hi = (centre[hot_small] + reach[:, None]).max(axis=0)
+        near = np.flatnonzero(np.all((centre >= lo) & (centre <= hi), axis=1) & ~is_large)
+        lists = cKDTree(centre[near]).query_ball_point(centre[hot_small], reach, workers=1)
+        counts = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
+        parts_a.append(np.repeat(hot_small, counts))
+        parts_b.append(near[np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])])
+        if len(large):
+            la, lb = _sphere_pairs(centre, radius, hot_small, large)
+            parts_a.append(la)
+            parts_b.append(lb)
+    if len(hot_large):
+        tri_all = v[f]
+        flo, fhi = tri_all.min(axis=1), tri_all.max(axis=1)
+        step = max(1, 2_000_000 // len(f))
+        for start in range(0, len(hot_large), step):  # blocks of large hot faces against all
+            h = hot_large[start:start + step]
+            i, j = np.nonzero(np.all((flo[None] <= fhi[h][:, None]) & (fhi[None] >= flo[h][:, None]), axis=2))
+            parts_a.append(h[i])
+            parts_b.append(j)
+    a, b = np.concatenate(parts_a), np.concatenate(parts_b)
     keep = a != b
     a, b = a[keep], b[keep]
-    tri_a, tri_b = v[f[a]], v[f[b]]
-    overlap = np.all((tri_a.min(axis=1) <= tri_b.max(axis=1)) & (tri_b.min(axis=1) <= tri_a.max(axis=1)), axis=1)
-    a, b, tri_a, tri_b = a[overlap], b[overlap], tri_a[overlap], tri_b[overlap]
-    shares = (f[a][:, :, None] == f[b][:, None, :]).any(axis=(1, 2))
-    a, b, tri_a, tri_b = a[~shares], b[~shares], tri_a[~shares], tri_b[~shares]
-    if len(a) == 0:
-        return np.empty((0, 2), dtype=np.int64)
-    hit = triangles_intersect(tri_a, tri_b)
-    pairs = np.stack([np.minimum(a, b)[hit], np.maximum(a, b)[hit]], axis=1)
+    found = []
+    for start in range(0, len(a), 200_000):  # the narrow phase in blocks: bounded memory
+        ca, cb = a[start:start + 200_000], b[start:start + 200_000]
+        tri_a, tri_b = v[f[ca]], v[f[cb]]
+        ok = np.all((tri_a.min(axis=1) <= tri_b.max(axis=1)) & (tri_b.min(axis=1) <= tri_a.max(axis=1)), axis=1)
+        ok &= ~(f[ca][:, :, None] == f[cb][:, None, :]).any(axis=(1, 2))
+        ca, cb = ca[ok], cb[ok]
+        hit = triangles_intersect(tri_a[ok], tri_b[ok])
+        found.append(np.stack([np.minimum(ca, cb)[hit], np.maximum(ca, cb)[hit]], axis=1))
+    pairs = np.concatenate(found) if found else np.empty((0, 2), dtype=np.int64)
     return np.unique(pairs, axis=0) if len(pairs) else pairs

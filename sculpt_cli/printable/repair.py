@@ -510,16 +510,25 @@ def _untangle_in_place(v: np.ndarray, f: np.ndarray, pairs: np.ndarray) -> tuple
     turned inside out), starting from the fewest crossings smoothing reached.
     """
     how = []
-    if len(pairs) <= max(LOCAL_MIN_PAIRS, LOCAL_FRACTION * len(f)):
+    few = max(LOCAL_MIN_PAIRS, LOCAL_FRACTION * len(f))
+
+    def smooth(v, pairs):
         v2, left = untangle(v, f, rounds=LOCAL_ROUNDS, patience=LOCAL_PATIENCE, pairs=pairs)
         if len(left) < len(pairs):
-            v, pairs = v2, left
             how.append("smoothed")
+            return v2, left
+        return v, pairs
+
+    if len(pairs) <= few:
+        v, pairs = smooth(v, pairs)
     if len(pairs):
         v2, left = untangle(v, f, rounds=PUSH_ROUNDS, patience=1, pairs=pairs, smooth=0.0, push=PUSH_STEP)
         if len(left) < len(pairs):
             v, pairs = v2, left
             how.append("pushed apart along the normals")
+            if 0 < len(pairs) <= few:
+                # what the push left (the rim of a sheet it separated) is a small pleat
+                v, pairs = smooth(v, pairs)
     return v, pairs, ", then ".join(how)
 
 
