@@ -224,3 +224,19 @@ def test_a_missing_input_is_reported_before_an_existing_output(tmp_path, sphere_
     r = runner.invoke(app, ["repair", str(tmp_path / "typo.obj"), "--out", str(out / "frame_01.stl")])
     assert r.exit_code == 3 and "typo.obj: no such file" in r.output
     assert (out / "frame_01.stl").read_text() == "an earlier frame"
+
+
+def test_check_of_a_triangle_soup_too_dense_to_search_says_so_instead_of_failing(tmp_path):
+    # 30,000 random triangles in a unit cube: more candidate pairs than the crossing search
+    # holds, which `check` reported as an internal error (MemoryError) before
+    import trimesh
+
+    rng = np.random.default_rng(0)
+    v = rng.random((90_000, 3)) * 50
+    soup = tmp_path / "hairball.stl"
+    trimesh.Trimesh(v, np.arange(len(v)).reshape(-1, 3), process=False).export(soup)
+    r = runner.invoke(app, ["check", str(soup), "--json"])
+    assert r.exit_code == 1, r.output
+    report = json.loads(r.stdout)[0]
+    assert report["printable"] is False and report["self_intersections"] is None
+    assert any("count crossings" in n for n in report["notes"])

@@ -75,6 +75,9 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
     elif longest > MAX_PLAUSIBLE_MM:
         notes.append(f"longest side {longest:.3g} mm: larger than any printer's build volume; is the file "
                      "in micrometres or another unit? `sculpt repair --size MM` rescales it")
+    if c.crossings_uncounted:
+        notes.append("more overlapping triangles than sculpt can count crossings for (a triangle soup?); "
+                     "`sculpt repair` rebuilds it as one solid")
     joints = shared_edges(v, f)
     if joints:
         notes.append(f"{joints} edge(s) shared by more than two faces: parts touch along an edge "

@@ -488,7 +488,8 @@ def _only_crossings(check: SolidCheck, faces: np.ndarray) -> bool:
     """A closed, outward solid whose only fault is some crossing triangle pairs, each within
     one body: where two bodies overlap, the fix a user expects is their union (a rebuild),
     not two parts nudged apart until they merely touch."""
-    ok = check.closed_outward and 0 < check.self_intersections <= PUSH_FRACTION * len(faces)
+    ok = (check.closed_outward and check.self_intersections is not None
+          and 0 < check.self_intersections <= PUSH_FRACTION * len(faces))
     if not ok or check.bodies <= 1:
         return ok
     from scipy.sparse import coo_matrix

@@ -32,6 +32,8 @@ class SolidCheck:
             not searched, see :func:`check_solid`).
         crossing_pairs: ``(P, 2)`` those pairs' face indices, when they were searched (kept
             so a repair can start from them instead of searching again; not in ``as_dict``).
+        crossings_uncounted: the search gave up (``self_intersections`` ``None``): more
+            overlapping triangles than it holds in memory, so surely crossings; not printable.
     """
 
     status: str
@@ -43,6 +45,7 @@ class SolidCheck:
     faces: int
     self_intersections: int | None = 0
     crossing_pairs: np.ndarray | None = field(default=None, repr=False, compare=False)
+    crossings_uncounted: bool = False
 
     @property
     def closed_outward(self) -> bool:
@@ -154,7 +157,10 @@ def with_crossings(check: SolidCheck, vertices: np.ndarray, faces: np.ndarray, *
 
     if not (always or check.closed_outward):
         return replace(check, self_intersections=None, crossing_pairs=None)
-    pairs = self_intersections(vertices, faces)
+    try:
+        pairs = self_intersections(vertices, faces)
+    except MemoryError:  # more candidate pairs than the search holds (a soup of big triangles)
+        return replace(check, self_intersections=None, crossing_pairs=None, crossings_uncounted=True)
     return replace(check, self_intersections=int(len(pairs)), crossing_pairs=pairs)
 
 
