@@ -520,6 +520,28 @@ def test_a_pleat_left_after_pushing_apart_is_smoothed_in_place():
     assert np.linalg.norm(out_v - v, axis=1).max() < 3.0 * e
 
 
+def test_a_deeper_probe_is_tried_when_the_first_cannot_tell_the_sides(monkeypatch):
+    """A lens poked far through itself: probes a tenth of an edge deep see nothing wrong on
+    its 68 pairs, probes three tenths deep do, and what they leave is smoothed: the mesh
+    keeps its triangles. With the shallow probe only it was rebuilt."""
+    import sculpt_cli.printable.repair as repair
+    from sculpt_cli.printable import self_intersections
+
+    v, f = _dipped_lens(3.2)
+    pairs = self_intersections(v, f)
+    assert len(pairs) > repair.LOCAL_MIN_PAIRS
+    shallow, _ = repair.untangle(v, f, rounds=repair.PUSH_ROUNDS, patience=1, pairs=pairs, smooth=0.0,
+                                 push=repair.PUSH_STEP, probe=repair.PUSH_PROBES[0])
+    assert np.array_equal(shallow, v)  # nothing moved
+    out_v, out_f, rec = make_printable(v, f, 50_000)
+    assert rec.after.printable and np.array_equal(out_f, f), rec.actions
+    assert "pushed apart along the normals" in rec.actions[0]
+    assert len(self_intersections(out_v, out_f)) == 0
+    monkeypatch.setattr(repair, "PUSH_PROBES", repair.PUSH_PROBES[:1])
+    _, again, rec = make_printable(v, f, 50_000)
+    assert rec.actions[0].startswith("remeshed")
+
+
 def test_two_bodies_that_overlap_a_little_are_fused_not_nudged_apart():
     """Parts of a model that sink slightly into each other (a CAD assembly exported as
     separate bodies) cross along a short curve, few pairs; the fix that prints as one piece

@@ -389,7 +389,7 @@ def _wrong_side(v: np.ndarray, f: np.ndarray, idx: np.ndarray, probe: float) -> 
 
 def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
              patience: int = 8, pairs: np.ndarray | None = None, *, smooth: float = 0.5,
-             push: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+             push: float = 0.0, probe: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
     """Move the vertices around crossing triangles until none cross.
 
     Every round works on the vertices of the crossing pairs and a ring of neighbours that
@@ -403,6 +403,8 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
     make a fold worse: the state with the fewest crossings is kept, and the search stops
     after ``patience`` rounds without a new best.
     ``pairs``: the mesh's crossing pairs ``(P, 2)`` when the caller has already searched.
+    ``probe``: how far behind and in front of a vertex the push's winding-number probes lie,
+    as a fraction of the mean edge length.
     Returns ``(vertices, crossing pairs left (P', 2))``.
     """
     from .intersect import FaceSpheres, crossings_near, self_intersections
@@ -415,7 +417,7 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
     pairs = self_intersections(v, f) if pairs is None else np.asarray(pairs, dtype=np.int64)
     if push > 0 and len(pairs):
         step = push * float(np.linalg.norm(np.ptp(v, axis=0)))
-        probe = 0.1 * float(np.linalg.norm(v[src] - v[dst], axis=1).mean())  # every edge, both ways
+        probe = probe * float(np.linalg.norm(v[src] - v[dst], axis=1).mean())  # every edge, both ways
     best_v, best_pairs, since = v.copy(), pairs, 0
     for r in range(rounds):
         if len(pairs) == 0 or since >= patience:
@@ -461,6 +463,12 @@ PUSH_FRACTION = 0.05
 #: stops at the first round that does not lower the crossings).
 PUSH_STEP = 2e-3
 PUSH_ROUNDS = 4
+
+#: Depths of the push's probes, as fractions of the mean edge length, each tried only if
+#: the one before could not lower the crossings. Sheets that passed through each other by less than a probe's depth
+#: fool it (the point behind a vertex lies beyond the other sheet too): a torus knot ->
+#: airplane frame's 7 pairs stayed at 0.1 of an edge and went at 0.3 (0.28 mm moves).
+PUSH_PROBES = (0.1, 0.3)
 
 #: Crossings are first smoothed (:func:`untangle`) when at most this fraction of the faces
 #: cross, or :data:`LOCAL_MIN_PAIRS` pairs, whichever is more.
@@ -508,28 +516,43 @@ def _untangle_in_place(v: np.ndarray, f: np.ndarray, pairs: np.ndarray) -> tuple
 
     Where few pairs cross (the usual small pleat) they are first smoothed; what still
     crosses, or all of many crossings, is then pushed apart along the normals (a thin part
-    turned inside out), starting from the fewest crossings smoothing reached.
+    turned inside out), starting from the fewest crossings smoothing reached, with the next
+    :data:`PUSH_PROBES` depth only where the last moved nothing; a few pairs a push leaves
+    are smoothed again.
     """
-    how = []
+    how: list[str] = []
     few = max(LOCAL_MIN_PAIRS, LOCAL_FRACTION * len(f))
+
+    def note(step: str) -> None:
+        if not how or how[-1] != step:
+            how.append(step)
 
     def smooth(v, pairs):
         v2, left = untangle(v, f, rounds=LOCAL_ROUNDS, patience=LOCAL_PATIENCE, pairs=pairs)
         if len(left) < len(pairs):
-            how.append("smoothed")
-            return v2, left
-        return v, pairs
+            note("smoothed")
+            return v2, left, True
+        return v, pairs, False
 
+    stuck = False  # smoothing was tried on the current state and did nothing
     if len(pairs) <= few:
-        v, pairs = smooth(v, pairs)
-    if len(pairs):
-        v2, left = untangle(v, f, rounds=PUSH_ROUNDS, patience=1, pairs=pairs, smooth=0.0, push=PUSH_STEP)
-        if len(left) < len(pairs):
-            v, pairs = v2, left
-            how.append("pushed apart along the normals")
-            if 0 < len(pairs) <= few:
-                # what the push left (the rim of a sheet it separated) is a small pleat
-                v, pairs = smooth(v, pairs)
+        v, pairs, ok = smooth(v, pairs)
+        stuck = not ok
+    for probe in PUSH_PROBES:  # a deeper probe only where the last could not tell the sides
+        if len(pairs) == 0:
+            break
+        v2, left = untangle(v, f, rounds=PUSH_ROUNDS, patience=1, pairs=pairs, smooth=0.0, push=PUSH_STEP,
+                            probe=probe)
+        pushed = len(left) < len(pairs)
+        if pushed:
+            v, pairs, stuck = v2, left, False
+            note("pushed apart along the normals")
+        if 0 < len(pairs) <= few and not stuck:
+            # what the push left (the rim of a sheet it separated) is a small pleat
+            v, pairs, ok = smooth(v, pairs)
+            stuck = not ok
+        if pushed:  # this depth worked where it could; what is left is not for a deeper one
+            break
     return v, pairs, ", then ".join(how)
 
 
