@@ -91,7 +91,8 @@ class InterpolationFlow(nn.Module):
                                        layers=encoder_layers, input_scale=encoder_input_scale)
         step_code = 2 * code_dim if encode_source else code_dim
         self.step_nets = nn.ModuleList(
-            StepMLP(step_code, hidden, layers, scale, act) for scale in step_scales(input_scale, input_scale_last, steps)
+            StepMLP(step_code, hidden, layers, scale, act)
+            for scale in step_scales(input_scale, input_scale_last, steps)
         )
 
     def encode(self, target: torch.Tensor, source: torch.Tensor | None = None) -> torch.Tensor:

@@ -465,9 +465,10 @@ PUSH_STEP = 2e-3
 PUSH_ROUNDS = 4
 
 #: Depths of the push's probes, as fractions of the mean edge length, each tried only if
-#: the one before could not lower the crossings. Sheets that passed through each other by less than a probe's depth
-#: fool it (the point behind a vertex lies beyond the other sheet too): a torus knot ->
-#: airplane frame's 7 pairs stayed at 0.1 of an edge and went at 0.3 (0.28 mm moves).
+#: the one before could not lower the crossings. Sheets that passed through each other by
+#: less than a probe's depth fool it (the point behind a vertex lies beyond the other sheet
+#: too): a torus knot -> airplane frame's 7 pairs stayed at 0.1 of an edge and went at 0.3
+#: (0.28 mm moves).
 PUSH_PROBES = (0.1, 0.3)
 
 #: Crossings are first smoothed (:func:`untangle`) when at most this fraction of the faces
@@ -531,13 +532,13 @@ def _untangle_in_place(v: np.ndarray, f: np.ndarray, pairs: np.ndarray) -> tuple
         v2, left = untangle(v, f, rounds=LOCAL_ROUNDS, patience=LOCAL_PATIENCE, pairs=pairs)
         if len(left) < len(pairs):
             note("smoothed")
-            return v2, left, True
-        return v, pairs, False
+            return v2, left
+        return v, pairs
 
-    stuck = False  # smoothing was tried on the current state and did nothing
+    smoothed = False  # smoothing has run (to its patience) on the current state
     if len(pairs) <= few:
-        v, pairs, ok = smooth(v, pairs)
-        stuck = not ok
+        v, pairs = smooth(v, pairs)
+        smoothed = True
     for probe in PUSH_PROBES:  # a deeper probe only where the last could not tell the sides
         if len(pairs) == 0:
             break
@@ -545,12 +546,12 @@ def _untangle_in_place(v: np.ndarray, f: np.ndarray, pairs: np.ndarray) -> tuple
                             probe=probe)
         pushed = len(left) < len(pairs)
         if pushed:
-            v, pairs, stuck = v2, left, False
+            v, pairs, smoothed = v2, left, False
             note("pushed apart along the normals")
-        if 0 < len(pairs) <= few and not stuck:
+        if 0 < len(pairs) <= few and not smoothed:
             # what the push left (the rim of a sheet it separated) is a small pleat
-            v, pairs, ok = smooth(v, pairs)
-            stuck = not ok
+            v, pairs = smooth(v, pairs)
+            smoothed = True
         if pushed:  # this depth worked where it could; what is left is not for a deeper one
             break
     return v, pairs, ", then ".join(how)
