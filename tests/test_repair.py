@@ -645,3 +645,23 @@ def test_an_over_budget_solid_is_decimated_before_its_crossings_are_searched(mon
     assert len(f) in searched and rec.before.self_intersections > 0
     assert rec.after.printable and check_solid(out_v, out_f).printable
     assert len(out_f) <= 2000 * repair.BUDGET_SLACK
+
+
+def test_a_flat_sheet_in_a_grid_plane_is_refused_cleanly_not_crashed(tmp_path):
+    """A 1 x 1 x 0 plane: its rebuild's field came within rounding of the level along a grid
+    plane, and manifold3d's level set died with SIGSEGV (no message, exit 139). Run as a
+    real process, so a crash fails this test instead of the test run."""
+    import subprocess
+    import sys
+
+    plane = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], [[0, 1, 2], [0, 2, 3]])
+    plane = plane.subdivide().subdivide().subdivide()
+    src = tmp_path / "plane.stl"
+    plane.export(src)
+    out = tmp_path / "plane_solid.stl"
+    r = subprocess.run([sys.executable, "-m", "sculpt_cli", "repair", str(src), "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 3, (r.returncode, r.stderr[-500:])
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "plane.stl" in lines[0] and "encloses no volume" in lines[0]
+    assert not out.exists()

@@ -297,7 +297,14 @@ def winding_remesh(
         cache.update(known=(values, exact), band=band)
     else:
         values = np.empty(0)
-    answers = values.tolist()
+    if len(values) == 0 or float(values.max()) <= -thicken:
+        # nothing inside: an empty result, without the level set. manifold3d crashed (SIGSEGV)
+        # on such a field when it came within rounding of the level along a grid plane (a flat
+        # 1 x 1 x 0 sheet lying in one, not thickened)
+        return np.empty((0, 3)), np.empty((0, 3), dtype=np.int64), edge
+    # grid points on the level (within rounding) are taken as just outside, for the same reason
+    near_level = np.abs(values + thicken) <= 1e-9 * edge
+    answers = np.where(near_level, -thicken - 1e-9 * edge, values).tolist()
     xs, ys, zs = (pts[:, k].tolist() for k in range(3)) if len(pts) else ([], [], [])
     # The bindings run the level set on one thread, so it asks for the grid points in the
     # order it did in pass 1: answer by position (checked), by lookup should that ever differ.
