@@ -297,7 +297,7 @@ def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> Loade
     vertices = np.asarray(raw.vertices)
     faces = np.asarray(raw.faces)
     if len(faces) == 0:
-        raise InputError(f"{path}: no faces; a point cloud cannot be blended")
+        raise InputError(f"{path}: no faces (a point cloud?); sculpt needs triangles")
     if len(faces) > limit:
         raise InputError(
             f"{path}: {len(faces):,} faces is over the limit of {limit:,}; "
@@ -331,7 +331,7 @@ def mesh_from_arrays(vertices, faces, *, name: str = "mesh") -> trimesh.Trimesh:
     if v.ndim != 2 or v.shape[1] != 3:
         raise InputError(f"{name}: vertices must be (V, 3), got shape {v.shape}")
     if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
-        raise InputError(f"{name}: no faces; a point cloud cannot be blended")
+        raise InputError(f"{name}: no faces (a point cloud?); sculpt needs triangles")
     if not np.issubdtype(f.dtype, np.integer):
         raise InputError(f"{name}: face indices must be integers, got {f.dtype}")
     if not np.isfinite(v).all():
