@@ -286,3 +286,22 @@ def test_binary_stl_whose_bytes_are_not_text_is_left_as_it_is(tmp_path, sphere):
     m = load_mesh(p)
     assert len(m.mesh.faces) == len(sphere.faces)
     assert abs(m.mesh.volume - sphere.volume) < 1e-3 * sphere.volume
+
+
+@pytest.mark.parametrize("fmt", ["obj", "off", "ply", "stl_ascii"])
+def test_a_utf8_byte_order_mark_does_not_lose_geometry(tmp_path, sphere, fmt):
+    # Windows editors start text files with EF BB BF; an OBJ whose first line was then
+    # "\ufeffv ..." lost its first vertex and failed on the last face's index
+    import trimesh
+
+    mesh = trimesh.Trimesh(sphere.vertices, sphere.faces, process=False)
+    ext = fmt.split("_")[0]
+    data = mesh.export(file_type=fmt, **({"encoding": "ascii"} if ext == "ply" else {}))
+    data = data if isinstance(data, bytes) else data.encode()
+    if ext == "obj":  # a vertex on the first line, as many exporters write it
+        data = b"\n".join(line for line in data.splitlines() if not line.startswith(b"#"))
+    p = tmp_path / f"bom.{ext}"
+    p.write_bytes(b"\xef\xbb\xbf" + data)
+    m = load_mesh(p)
+    assert len(m.mesh.faces) == len(sphere.faces) and m.raw_vertices >= len(sphere.vertices)
+    assert abs(m.mesh.volume - sphere.volume) < 1e-3 * sphere.volume

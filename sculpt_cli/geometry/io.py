@@ -132,6 +132,9 @@ def _ascii_ply_triangles(data: bytes) -> trimesh.Trimesh | None:
     return trimesh.Trimesh(vertices=xyz, faces=faces.astype(np.int64), process=False, validate=False)
 
 
+#: The UTF-8 byte-order mark some Windows tools write at the start of text files.
+_UTF8_BOM = b"\xef\xbb\xbf"
+
 #: ``bytes.translate`` table that turns every byte over 0x7F into ``?``.
 _NON_ASCII_TO_QUESTION = bytes(range(128)) + b"?" * 128
 
@@ -145,7 +148,8 @@ def _is_utf8(data: bytes) -> bool:
 
 
 def _text_safe(ext: str, data: bytes) -> bytes:
-    """``data`` with non-UTF-8 text made readable by trimesh's parsers.
+    """``data`` with a leading byte-order mark dropped and non-UTF-8 text made readable by
+    trimesh's parsers.
 
     Exporters write comments, object, group and material names in the user's own encoding
     (``# modèle`` in Latin-1 from a European CAD tool); trimesh then guesses the encoding with
@@ -155,6 +159,9 @@ def _text_safe(ext: str, data: bytes) -> bytes:
     UTF-8 becomes ``?``: the same length, the same geometry. Binary STL and PLY bodies are
     left alone.
     """
+    if data.startswith(_UTF8_BOM) and ext in (".obj", ".off", ".ply", ".stl") and not (
+            ext == ".stl" and _stl_is_binary(data)):
+        data = data[len(_UTF8_BOM):]  # Windows editors' byte-order mark: OBJ lost its first vertex
     if ext in (".obj", ".off") or (ext == ".stl" and _stl_is_ascii(data)):
         return data if _is_utf8(data) else data.translate(_NON_ASCII_TO_QUESTION)
     if ext == ".ply":
@@ -164,12 +171,15 @@ def _text_safe(ext: str, data: bytes) -> bytes:
     return data
 
 
+def _stl_is_binary(data: bytes) -> bool:
+    """Whether an STL file's declared triangle count matches its size (the binary form)."""
+    return len(data) >= 84 and 84 + 50 * int.from_bytes(data[80:84], "little") == len(data)
+
+
 def _stl_is_ascii(data: bytes) -> bool:
     """Whether an STL file's bytes are the ASCII form (binary files may also begin ``solid``:
     the binary form is told by its declared triangle count matching the file's size)."""
-    if len(data) >= 84 and 84 + 50 * int.from_bytes(data[80:84], "little") == len(data):
-        return False
-    return data.lstrip()[:5].lower() == b"solid"
+    return not _stl_is_binary(data) and data.lstrip()[:5].lower() == b"solid"
 
 
 def _read_trimesh(path: Path, data: bytes) -> trimesh.Trimesh:
