@@ -305,3 +305,26 @@ def test_a_utf8_byte_order_mark_does_not_lose_geometry(tmp_path, sphere, fmt):
     m = load_mesh(p)
     assert len(m.mesh.faces) == len(sphere.faces) and m.raw_vertices >= len(sphere.vertices)
     assert abs(m.mesh.volume - sphere.volume) < 1e-3 * sphere.volume
+
+
+@pytest.mark.parametrize("variant", ["tabs", "utf16"])
+def test_obj_with_tabs_or_in_utf16_loads(tmp_path, sphere, variant):
+    # tab-separated fields (valid OBJ) and Notepad's "Unicode" (UTF-16) both read "no faces"
+    import trimesh
+
+    text = trimesh.Trimesh(sphere.vertices, sphere.faces, process=False).export(file_type="obj")
+    data = text.replace(" ", "\t").encode() if variant == "tabs" else text.encode("utf-16")
+    p = tmp_path / f"{variant}.obj"
+    p.write_bytes(data)
+    m = load_mesh(p)
+    assert len(m.mesh.faces) == len(sphere.faces)
+    assert abs(m.mesh.volume - sphere.volume) < 1e-3 * sphere.volume
+
+
+def test_truncated_ascii_stl_says_it_is_truncated(tmp_path, sphere):
+    import trimesh
+
+    text = trimesh.Trimesh(sphere.vertices, sphere.faces).export(file_type="stl_ascii")
+    p = tmp_path / "cut.stl"
+    p.write_text(text.rsplit("endsolid", 1)[0])
+    _expect(p, "stops before its 'endsolid'")

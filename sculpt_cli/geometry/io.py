@@ -148,8 +148,8 @@ def _is_utf8(data: bytes) -> bool:
 
 
 def _text_safe(ext: str, data: bytes) -> bytes:
-    """``data`` with a leading byte-order mark dropped and non-UTF-8 text made readable by
-    trimesh's parsers.
+    """``data`` as trimesh's parsers read it: UTF-16 text re-encoded as UTF-8, a leading
+    byte-order mark dropped, tabs in OBJ lines made spaces, and non-UTF-8 text made readable.
 
     Exporters write comments, object, group and material names in the user's own encoding
     (``# modèle`` in Latin-1 from a European CAD tool); trimesh then guesses the encoding with
@@ -159,9 +159,16 @@ def _text_safe(ext: str, data: bytes) -> bytes:
     UTF-8 becomes ``?``: the same length, the same geometry. Binary STL and PLY bodies are
     left alone.
     """
-    if data.startswith(_UTF8_BOM) and ext in (".obj", ".off", ".ply", ".stl") and not (
-            ext == ".stl" and _stl_is_binary(data)):
+    text_format = ext in (".obj", ".off", ".ply", ".stl") and not (ext == ".stl" and _stl_is_binary(data))
+    if text_format and data[:2] in (b"\xff\xfe", b"\xfe\xff"):  # UTF-16 (Notepad's "Unicode")
+        try:
+            data = data.decode("utf-16").encode("utf-8")
+        except UnicodeDecodeError:
+            pass
+    if data.startswith(_UTF8_BOM) and text_format:
         data = data[len(_UTF8_BOM):]  # Windows editors' byte-order mark: OBJ lost its first vertex
+    if ext == ".obj" and b"\t" in data:
+        data = data.replace(b"\t", b" ")  # tabs separate fields too; trimesh's parser wants spaces
     if ext in (".obj", ".off") or (ext == ".stl" and _stl_is_ascii(data)):
         return data if _is_utf8(data) else data.translate(_NON_ASCII_TO_QUESTION)
     if ext == ".ply":
@@ -307,6 +314,8 @@ def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> Loade
     vertices = np.asarray(raw.vertices)
     faces = np.asarray(raw.faces)
     if len(faces) == 0:
+        if ext == ".stl" and not _stl_is_binary(data) and b"endsolid" not in data[-4096:].lower():
+            raise InputError(f"{path}: ASCII STL that stops before its 'endsolid' (a truncated file?)")
         raise InputError(f"{path}: no faces (a point cloud?); sculpt needs triangles")
     if len(faces) > limit:
         raise InputError(
