@@ -328,3 +328,19 @@ def test_truncated_ascii_stl_says_it_is_truncated(tmp_path, sphere):
     p = tmp_path / "cut.stl"
     p.write_text(text.rsplit("endsolid", 1)[0])
     _expect(p, "stops before its 'endsolid'")
+
+
+def test_gltf_reads_the_buffers_beside_it_and_names_a_missing_one(tmp_path, sphere):
+    # a .gltf keeps its geometry in .bin files next to it; they were never found (read from
+    # memory without a resolver), so every such file failed with "'NoneType' object ..."
+    import trimesh
+
+    files = trimesh.Scene(trimesh.Trimesh(sphere.vertices, sphere.faces)).export(file_type="gltf")
+    for name, data in files.items():
+        (tmp_path / name).write_bytes(data)
+    m = load_mesh(tmp_path / "model.gltf")
+    assert len(m.mesh.faces) == len(sphere.faces)
+    assert abs(m.mesh.volume - sphere.volume) < 1e-3 * sphere.volume
+    missing = next(name for name in files if name.endswith(".bin"))
+    (tmp_path / missing).unlink()
+    _expect(tmp_path / "model.gltf", f"refers to {missing}, which is not beside it")

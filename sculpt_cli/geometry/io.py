@@ -195,7 +195,9 @@ def _read_trimesh(path: Path, data: bytes) -> trimesh.Trimesh:
     if _looks_like_text_document(data[:4096]):
         raise InputError(f"{path}: an HTML/XML document, not a {ext[1:].upper()} mesh")
     data = _text_safe(ext, data)
-    kwargs = {"skip_materials": True} if ext == ".obj" else {}
+    kwargs: dict = {"skip_materials": True} if ext == ".obj" else {}
+    if ext == ".gltf":  # its buffers are usually separate .bin files beside it
+        kwargs["resolver"] = trimesh.resolvers.FilePathResolver(str(path.resolve().parent))
     if ext == ".ply":
         fast = _ascii_ply_triangles(data)
         if fast is not None:
@@ -210,6 +212,9 @@ def _read_trimesh(path: Path, data: bytes) -> trimesh.Trimesh:
         raise
     except Exception as exc:  # parsers raise anything from ValueError to IndexError
         detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if ext == ".gltf" and isinstance(exc, FileNotFoundError):
+            raise InputError(f"{path}: refers to {detail}, which is not beside it (copy the .gltf's "
+                             "buffer files with it, or use the single-file .glb)") from exc
         if isinstance(exc, IndexError) and "out of bounds" in detail:
             detail = f"a face refers to a vertex the file does not have: {detail}"
         raise InputError(f"{path}: not a readable {ext[1:].upper()} mesh ({detail[:120]})") from exc
