@@ -344,3 +344,11 @@ def test_gltf_reads_the_buffers_beside_it_and_names_a_missing_one(tmp_path, sphe
     missing = next(name for name in files if name.endswith(".bin"))
     (tmp_path / missing).unlink()
     _expect(tmp_path / "model.gltf", f"refers to {missing}, which is not beside it")
+
+
+@pytest.mark.parametrize("scale", [1e39, 1e300])
+def test_absurdly_large_coordinates_get_a_one_line_error(tmp_path, sphere, scale):
+    # past 32-bit floats' range they became infinities in manifold3d's mesh, and past 1e150
+    # KD-tree distances overflowed: `check` printed an internal error for both
+    p = write_obj(tmp_path / "huge.obj", sphere.vertices * scale, sphere.faces)
+    _expect(p, "coordinates reach")

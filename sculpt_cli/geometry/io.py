@@ -339,6 +339,12 @@ def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> Loade
     )
 
 
+#: The largest coordinate magnitude accepted: far beyond any part in any unit, and safely
+#: inside 32-bit floats (STL, 3MF, manifold3d's meshes), whose range ends at 3.4e38 (a file at
+#: 1e39 became infinities there and `check` failed with an internal error).
+MAX_COORDINATE = 1e30
+
+
 def mesh_from_arrays(vertices, faces, *, name: str = "mesh") -> trimesh.Trimesh:
     """Build a mesh from arrays after checking them.
 
@@ -348,7 +354,8 @@ def mesh_from_arrays(vertices, faces, *, name: str = "mesh") -> trimesh.Trimesh:
         name: how the mesh is named in error messages (usually its file).
 
     Raises:
-        InputError: wrong shapes, non-finite coordinates or out-of-range indices.
+        InputError: wrong shapes, non-finite or absurdly large coordinates, or out-of-range
+            indices.
     """
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces)
@@ -361,6 +368,10 @@ def mesh_from_arrays(vertices, faces, *, name: str = "mesh") -> trimesh.Trimesh:
     if not np.isfinite(v).all():
         bad = int((~np.isfinite(v)).any(axis=1).sum())
         raise InputError(f"{name}: {bad} vertices have NaN or infinite coordinates")
+    big = float(np.abs(v).max()) if len(v) else 0.0
+    if big > MAX_COORDINATE:
+        raise InputError(f"{name}: coordinates reach {big:.3g}; beyond {MAX_COORDINATE:.0e} no real part "
+                         "fits, and STL and 3MF store 32-bit floats (a corrupt file, or wrong units?)")
     if f.min() < 0 or f.max() >= len(v):
         raise InputError(
             f"{name}: face indices out of range (0..{len(v) - 1} allowed, "
