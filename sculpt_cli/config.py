@@ -6,6 +6,7 @@ result can be reproduced from its folder alone.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, fields
 
 from .errors import UsageError
@@ -194,6 +195,13 @@ class FitConfig:
             raise UsageError(f"--steps {self.steps}: at most 256 steps are supported")
         if not self.lr > 0:
             raise UsageError(f"--lr must be positive, got {self.lr}")
+        for name in ("neighbourhood_weight", "chamfer_weight", "fold_weight", "area_weight", "coverage_weight",
+                     "lr", "lr_floor", "input_scale", "input_scale_last", "encoder_input_scale",
+                     "fold_margin", "area_factor"):
+            if not math.isfinite(getattr(self, name)):
+                raise UsageError(f"--{name.replace('_', '-')} must be a finite number, got {getattr(self, name)}")
+        if self.seed < 0:
+            raise UsageError(f"--seed must be >= 0, got {self.seed}")
         if min(self.batch_edges, self.batch_faces, self.neighbourhood_weight, self.chamfer_weight,
                self.fold_weight, self.area_weight) < 0:
             raise UsageError("loss weights and batch sizes cannot be negative")
@@ -260,9 +268,9 @@ class ExportConfig:
     def validate(self) -> "ExportConfig":
         from .geometry.io import check_format
 
-        if not self.size_mm > 0:
+        if not 0 < self.size_mm < math.inf:
             raise UsageError(f"--size must be positive millimetres, got {self.size_mm}")
-        if self.min_wall_mm < 0:
+        if not 0 <= self.min_wall_mm < math.inf:
             raise UsageError(f"--min-wall must be >= 0 mm, got {self.min_wall_mm}")
         if self.faces < 4:
             raise UsageError(f"--faces must be at least 4, got {self.faces}")

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from typer.testing import CliRunner
 
@@ -50,6 +51,19 @@ def test_bad_option_is_exit_2(tmp_path, sphere_obj):
     assert r.exit_code == 2 and "--format" in r.output
     r = runner.invoke(app, ["blend", str(sphere_obj), str(sphere_obj), "--fold-weight", "-1", "--out", str(tmp_path)])
     assert r.exit_code == 2 and "weights" in r.output
+
+
+@pytest.mark.parametrize("option,value", [("--size", "inf"), ("--size", "nan"), ("--min-wall", "nan"),
+                                          ("--seed", "-1"), ("--neighbourhood-weight", "nan"),
+                                          ("--area-weight", "inf")])
+def test_non_finite_or_negative_numbers_are_refused_before_any_work(tmp_path, sphere_obj, option, value):
+    # --size inf wrote frames of infinite coordinates (exit 0); --seed -1 and a NaN weight
+    # were internal errors
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["blend", str(sphere_obj), str(sphere_obj), option, value, "--out", str(out)])
+    assert r.exit_code == 2, r.output
+    assert option in r.output and len(r.output.strip().splitlines()) == 1
+    assert not out.exists() or not any(out.iterdir())
 
 
 def test_blend_cli_writes_frames_and_json(tmp_path, sphere_obj, box_obj):

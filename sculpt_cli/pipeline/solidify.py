@@ -153,7 +153,7 @@ def repair_file(
         from ..errors import OutputError
 
         raise OutputError(f"{out}: already exists; pass --force to overwrite")
-    if size_mm is not None and not size_mm > 0:
+    if size_mm is not None and not 0 < size_mm < float("inf"):
         raise UsageError(f"--size must be positive millimetres, got {size_mm}")
     if faces < 4:
         raise UsageError(f"--faces must be at least 4, got {faces}")
