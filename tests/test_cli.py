@@ -254,3 +254,15 @@ def test_check_of_a_triangle_soup_too_dense_to_search_says_so_instead_of_failing
     report = json.loads(r.stdout)[0]
     assert report["printable"] is False and report["self_intersections"] is None
     assert any("count crossings" in n for n in report["notes"])
+
+
+def test_preview_and_check_refuse_unusable_options(tmp_path, sphere_obj):
+    # a contact sheet named .txt was written as a PNG anyway; --columns 0 and --max-faces 0
+    # now say what is expected
+    for args, option in ((["preview", str(sphere_obj), "--out", str(tmp_path / "sheet.txt")], "--out"),
+                         (["preview", str(sphere_obj), "--out", str(tmp_path / "s.png"), "--columns", "0"],
+                          "--columns"),
+                         (["check", str(sphere_obj), "--max-faces", "0"], "--max-faces")):
+        r = runner.invoke(app, args)
+        assert r.exit_code == 2 and option in r.output, r.output
+    assert not any(tmp_path.iterdir())

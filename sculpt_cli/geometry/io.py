@@ -307,6 +307,8 @@ def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> Loade
     """
     path = check_input_path(path)
     limit = DEFAULT_MAX_FACES if max_faces is None else int(max_faces)
+    if limit < 1:
+        raise UsageError(f"--max-faces must be at least 1, got {limit}")
     ext = path.suffix.lower()
     _refuse_oversized(path, limit)
     try:

@@ -37,6 +37,14 @@ def preview_files(inputs, out, *, gif=None, columns: int = 4, force: bool = Fals
     """Render the meshes in ``inputs`` into the PNG ``out`` (and a GIF); return the paths."""
     from ..render import animation, contact_sheet
 
+    from ..errors import UsageError
+
+    if Path(out).suffix.lower() != ".png":
+        raise UsageError(f"--out {out}: the contact sheet is a PNG; name it .png")
+    if gif and Path(gif).suffix.lower() != ".gif":
+        raise UsageError(f"--gif {gif}: name it .gif")
+    if columns < 1:
+        raise UsageError(f"--columns must be at least 1, got {columns}")
     files = collect(inputs)
     for target in [out] + ([gif] if gif else []):
         if Path(target).exists() and not force:
