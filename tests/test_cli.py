@@ -259,10 +259,11 @@ def test_check_of_a_triangle_soup_too_dense_to_search_says_so_instead_of_failing
 def test_preview_and_check_refuse_unusable_options(tmp_path, sphere_obj):
     # a contact sheet named .txt was written as a PNG anyway; --columns 0 and --max-faces 0
     # now say what is expected
-    for args, option in ((["preview", str(sphere_obj), "--out", str(tmp_path / "sheet.txt")], "--out"),
-                         (["preview", str(sphere_obj), "--out", str(tmp_path / "s.png"), "--columns", "0"],
+    pics = tmp_path / "pics"
+    for args, option in ((["preview", str(sphere_obj), "--out", str(pics / "sheet.txt")], "--out"),
+                         (["preview", str(sphere_obj), "--out", str(pics / "s.png"), "--columns", "0"],
                           "--columns"),
                          (["check", str(sphere_obj), "--max-faces", "0"], "--max-faces")):
         r = runner.invoke(app, args)
         assert r.exit_code == 2 and option in r.output, r.output
-    assert not any(tmp_path.iterdir())
+    assert not pics.exists()
