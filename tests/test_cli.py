@@ -267,3 +267,17 @@ def test_preview_and_check_refuse_unusable_options(tmp_path, sphere_obj):
         r = runner.invoke(app, args)
         assert r.exit_code == 2 and option in r.output, r.output
     assert not pics.exists()
+
+
+def test_repair_never_overwrites_its_input_and_writes_into_a_folder(tmp_path, sphere_obj):
+    # --out naming the input with --force replaced the user's original; an existing folder
+    # as --out was an internal error (IsADirectoryError)
+    before = sphere_obj.read_bytes()
+    r = runner.invoke(app, ["repair", str(sphere_obj), "--out", str(sphere_obj), "--force"])
+    assert r.exit_code == 3 and "is the input file" in r.output
+    assert sphere_obj.read_bytes() == before
+    folder = tmp_path / "fixed"
+    folder.mkdir()
+    r = runner.invoke(app, ["repair", str(sphere_obj), "--out", str(folder)])
+    assert r.exit_code == 0, r.output
+    assert (folder / f"{sphere_obj.stem}.stl").is_file()

@@ -136,7 +136,8 @@ def repair_file(
 
     Args:
         source: input mesh.
-        out: output path; its extension picks the format unless ``fmt`` is given.
+        out: output path; its extension picks the format unless ``fmt`` is given. An existing
+            folder gets the file ``<source stem>.stl`` (or ``fmt``) inside it. Never ``source``.
         faces: triangle budget.
         size_mm: scale the longest extent to this and rest on z = 0 (``None``: keep units).
         fmt: ``stl``, ``obj``, ``ply`` or ``3mf``.
@@ -146,12 +147,16 @@ def repair_file(
         SculptError: bad input, bad options, unwritable output, or a mesh that cannot be
             made printable (nothing is written then).
     """
-    check_input_path(source)
-    out = Path(out)
-    fmt = check_format(fmt or out.suffix.lstrip(".") or "stl")
-    if out.exists() and not force:
-        from ..errors import OutputError
+    from ..errors import OutputError
 
+    source = check_input_path(source)
+    out = Path(out)
+    if out.is_dir():  # a folder: the repaired file goes inside it, named after the input
+        out = out / f"{source.stem}.{check_format(fmt or 'stl')}"
+    fmt = check_format(fmt or out.suffix.lstrip(".") or "stl")
+    if out.exists() and out.resolve() == source.resolve():
+        raise OutputError(f"{out}: is the input file; write the repaired mesh elsewhere")
+    if out.exists() and not force:
         raise OutputError(f"{out}: already exists; pass --force to overwrite")
     if size_mm is not None and not 0 < size_mm < float("inf"):
         raise UsageError(f"--size must be positive millimetres, got {size_mm}")
