@@ -241,6 +241,13 @@ def train_fit_defaults(**overrides) -> FitConfig:
     return FitConfig(**{**values, **overrides})
 
 
+def check_size_mm(size_mm: float) -> float:
+    """A part size in millimetres: positive and finite, or :class:`UsageError`."""
+    if not 0 < size_mm < math.inf:
+        raise UsageError(f"--size must be positive millimetres, got {size_mm}")
+    return size_mm
+
+
 @dataclass
 class ExportConfig:
     """How each frame becomes a file for a slicer."""
@@ -268,8 +275,7 @@ class ExportConfig:
     def validate(self) -> "ExportConfig":
         from .geometry.io import check_format
 
-        if not 0 < self.size_mm < math.inf:
-            raise UsageError(f"--size must be positive millimetres, got {self.size_mm}")
+        check_size_mm(self.size_mm)
         if not 0 <= self.min_wall_mm < math.inf:
             raise UsageError(f"--min-wall must be >= 0 mm, got {self.min_wall_mm}")
         if self.faces < 4:

@@ -159,7 +159,8 @@ def _text_safe(ext: str, data: bytes) -> bytes:
     UTF-8 becomes ``?``: the same length, the same geometry. Binary STL and PLY bodies are
     left alone.
     """
-    text_format = ext in (".obj", ".off", ".ply", ".stl") and not (ext == ".stl" and _stl_is_binary(data))
+    binary_stl = ext == ".stl" and _stl_is_binary(data)
+    text_format = ext in (".obj", ".off", ".ply", ".stl") and not binary_stl
     if text_format and data[:2] in (b"\xff\xfe", b"\xfe\xff"):  # UTF-16 (Notepad's "Unicode")
         try:
             data = data.decode("utf-16").encode("utf-8")
@@ -169,7 +170,7 @@ def _text_safe(ext: str, data: bytes) -> bytes:
         data = data[len(_UTF8_BOM):]  # Windows editors' byte-order mark: OBJ lost its first vertex
     if ext == ".obj" and b"\t" in data:
         data = data.replace(b"\t", b" ")  # tabs separate fields too; trimesh's parser wants spaces
-    if ext in (".obj", ".off") or (ext == ".stl" and _stl_is_ascii(data)):
+    if ext in (".obj", ".off") or (ext == ".stl" and not binary_stl and _stl_is_ascii(data)):
         return data if _is_utf8(data) else data.translate(_NON_ASCII_TO_QUESTION)
     if ext == ".ply":
         end = data.find(b"end_header", 0, 65536)

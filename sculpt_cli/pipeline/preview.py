@@ -9,7 +9,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..errors import InputError, OutputError
+from ..errors import InputError, OutputError, UsageError
 from ..geometry import load_mesh
 from ..geometry.io import SUPPORTED_INPUT
 
@@ -36,8 +36,6 @@ def collect(inputs: Sequence[str | os.PathLike]) -> list[Path]:
 def preview_files(inputs, out, *, gif=None, columns: int = 4, force: bool = False) -> list[Path]:
     """Render the meshes in ``inputs`` into the PNG ``out`` (and a GIF); return the paths."""
     from ..render import animation, contact_sheet
-
-    from ..errors import UsageError
 
     if Path(out).suffix.lower() != ".png":
         raise UsageError(f"--out {out}: the contact sheet is a PNG; name it .png")

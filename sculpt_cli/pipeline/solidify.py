@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import UsageError
+from ..config import check_size_mm
+from ..errors import InputError, OutputError, UsageError
 from ..geometry import load_mesh
 from ..geometry.sampling import SurfaceSampler
 from ..geometry.io import check_format, check_input_path
@@ -147,8 +148,6 @@ def repair_file(
         SculptError: bad input, bad options, unwritable output, or a mesh that cannot be
             made printable (nothing is written then).
     """
-    from ..errors import OutputError
-
     source = check_input_path(source)
     out = Path(out)
     if out.is_dir():  # a folder: the repaired file goes inside it, named after the input
@@ -158,8 +157,8 @@ def repair_file(
         raise OutputError(f"{out}: is the input file; write the repaired mesh elsewhere")
     if out.exists() and not force:
         raise OutputError(f"{out}: already exists; pass --force to overwrite")
-    if size_mm is not None and not 0 < size_mm < float("inf"):
-        raise UsageError(f"--size must be positive millimetres, got {size_mm}")
+    if size_mm is not None:
+        check_size_mm(size_mm)
     if faces < 4:
         raise UsageError(f"--faces must be at least 4, got {faces}")
     loaded = load_mesh(source, max_faces=max_faces)
@@ -168,8 +167,6 @@ def repair_file(
         v = place_on_bed(v, size_mm)  # scale first, so tolerances are in mm
     v2, f2, rec = make_printable(v, f, faces)
     if not rec.after.printable:
-        from ..errors import InputError
-
         if rec.after.status == "NoVolume":
             raise InputError(f"{loaded.path}: encloses no volume (a flat sheet or open surface "
                              "with nothing inside); cannot be made a solid")
