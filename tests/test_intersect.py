@@ -107,6 +107,39 @@ def test_crossings_near_with_a_few_very_large_faces_matches_bruteforce():
         assert np.array_equal(np.unique(near, axis=0).reshape(-1, 2), np.unique(expect, axis=0).reshape(-1, 2))
 
 
+def test_crossings_near_over_faces_of_many_sizes_matches_bruteforce():
+    """The ball queries run in tiers of face radius (each tier's reach at most twice what its
+    faces need); a soup whose triangles span every tier, hot sets of every kind, must give
+    the brute force's pairs."""
+    from sculpt_cli.printable.intersect import FaceSpheres, crossings_near
+
+    rng = np.random.default_rng(7)
+    n = 400
+    centers = rng.random((n, 3))
+    scale = rng.choice([0.005, 0.01, 0.02, 0.04, 0.08, 0.15], size=(n, 1, 1))
+    tris = [centers[:, None, :] + scale * rng.normal(size=(n, 3, 3))]
+    # needles of many lengths, each pierced near its tip by a small triangle: their centres
+    # lie almost a whole needle radius apart, so a reach short of the needle's tier misses them
+    for length in np.geomspace(0.02, 0.2, 24):
+        needle = np.array([[0.0, -0.01, 0.0], [0.0, 0.01, 0.0], [length, 0.0, 0.0]])
+        x, d = 0.97 * length, 0.004
+        pin = np.array([[x, -d, -d], [x, d, -d], [x, 0.0, d]])
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))  # a random rotation (or reflection)
+        tris.append((np.stack([needle, pin]) @ q.T + rng.random(3))[None].reshape(2, 3, 3))
+    v = np.concatenate([t.reshape(-1, 3) for t in tris])
+    f = np.arange(len(v)).reshape(-1, 3)
+    n = len(f)
+    radius = FaceSpheres(v, f).radius
+    assert radius.max() > 4 * np.median(radius)  # several tiers under the large-face cap
+    ref = self_intersections_bruteforce(v, f)
+    assert len(ref) > 20
+    for hot in (np.arange(n), np.unique(ref[:, 1])[:25], np.argsort(radius)[:30],
+                np.argsort(radius)[-30:], rng.choice(n, 50, replace=False)):
+        near = crossings_near(v, f, hot)
+        expect = ref[np.isin(ref[:, 0], hot) | np.isin(ref[:, 1], hot)]
+        assert np.array_equal(np.unique(near, axis=0).reshape(-1, 2), np.unique(expect, axis=0).reshape(-1, 2))
+
+
 def test_broad_phase_yields_every_overlapping_pair_exactly_once():
     from sculpt_cli.printable.intersect import _candidate_pairs
 

@@ -191,22 +191,25 @@ def self_intersections_bruteforce(vertices: np.ndarray, faces: np.ndarray) -> np
 
 
 class FaceSpheres:
-    """Centres ``(F, 3)`` and bounding radii ``(F,)`` of a mesh's faces, updated face by face
-    as vertices move, so that a search around a few moved faces need not recompute them all
-    (on a 327k-face frame that recomputation was most of :func:`crossings_near`'s time)."""
+    """Centres ``(F, 3)``, bounding radii ``(F,)`` and boxes (``lo``, ``hi``: ``(F, 3)``) of a
+    mesh's faces, updated face by face as vertices move, so that a search around a few moved
+    faces need not recompute them all (on a 327k-face frame that recomputation was most of
+    :func:`crossings_near`'s time)."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray):
         self.faces = np.asarray(faces, dtype=np.int64)
-        self.centre, self.radius = self._of(np.asarray(vertices, dtype=np.float64), slice(None))
+        self.centre, self.radius, self.lo, self.hi = self._of(np.asarray(vertices, dtype=np.float64), slice(None))
 
-    def _of(self, v: np.ndarray, idx) -> tuple[np.ndarray, np.ndarray]:
+    def _of(self, v: np.ndarray, idx):
         tri = v[self.faces[idx]]
         centre = tri.mean(axis=1)
-        return centre, np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
+        return (centre, np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1),
+                tri.min(axis=1), tri.max(axis=1))
 
     def update(self, vertices: np.ndarray, moved_faces: np.ndarray) -> None:
-        """Recompute the spheres of ``moved_faces`` (indices) from ``vertices``."""
-        self.centre[moved_faces], self.radius[moved_faces] = self._of(vertices, moved_faces)
+        """Recompute the spheres and boxes of ``moved_faces`` (indices) from ``vertices``."""
+        (self.centre[moved_faces], self.radius[moved_faces],
+         self.lo[moved_faces], self.hi[moved_faces]) = self._of(vertices, moved_faces)
 
 
 #: In :func:`crossings_near`, faces whose bounding radius is over this many times the median
@@ -259,23 +262,33 @@ def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarra
     hot_small, hot_large = hot[~is_large[hot]], hot[is_large[hot]]
     parts_a, parts_b = [], []
     if len(hot_small):
-        reach = radius[hot_small] + (cap if len(large) else float(radius.max()))
-        # only faces whose centres lie in the hot faces' box grown by the reach can be
-        # candidates: the tree is built over those, not the whole mesh
-        lo = (centre[hot_small] - reach[:, None]).min(axis=0)
-        hi = (centre[hot_small] + reach[:, None]).max(axis=0)
-        near = np.flatnonzero(np.all((centre >= lo) & (centre <= hi), axis=1) & ~is_large)
-        lists = cKDTree(centre[near]).query_ball_point(centre[hot_small], reach, workers=1)
-        counts = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
-        parts_a.append(np.repeat(hot_small, counts))
-        parts_b.append(near[np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])])
+        # Ball queries reach a hot face's radius plus the largest radius they may meet, so
+        # the faces are queried in tiers of radii within a factor of two (a tier's reach is
+        # at most twice what its faces need): one reach for all (3.3x the median radius on a
+        # blend frame's stretched knot) made four in five candidates miss.
+        m = float(np.median(radius)) or float(radius.max()) or 1.0
+        small = ~is_large
+        tier = np.maximum(np.ceil(np.log2(np.maximum(radius, 1e-300) / m)), 1.0)
+        for k in np.unique(tier[small]):
+            bound = m * 2.0 ** k
+            reach = radius[hot_small] + bound
+            # only faces whose centres lie in the hot faces' box grown by the reach can be
+            # candidates: the tree is built over those, not the whole mesh
+            lo = (centre[hot_small] - reach[:, None]).min(axis=0)
+            hi = (centre[hot_small] + reach[:, None]).max(axis=0)
+            near = np.flatnonzero(np.all((centre >= lo) & (centre <= hi), axis=1) & small & (tier == k))
+            if len(near) == 0:
+                continue
+            lists = cKDTree(centre[near]).query_ball_point(centre[hot_small], reach, workers=1)
+            counts = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
+            parts_a.append(np.repeat(hot_small, counts))
+            parts_b.append(near[np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])])
         if len(large):
             la, lb = _sphere_pairs(centre, radius, hot_small, large)
             parts_a.append(la)
             parts_b.append(lb)
     if len(hot_large):
-        tri_all = v[f]
-        flo, fhi = tri_all.min(axis=1), tri_all.max(axis=1)
+        flo, fhi = spheres.lo, spheres.hi
         step = max(1, 2_000_000 // len(f))
         for start in range(0, len(hot_large), step):  # blocks of large hot faces against all
             h = hot_large[start:start + step]
@@ -283,16 +296,22 @@ def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarra
             parts_a.append(h[i])
             parts_b.append(j)
     a, b = np.concatenate(parts_a), np.concatenate(parts_b)
-    keep = a != b
+    # spheres that meet, then boxes that overlap (one axis at a time, on the survivors), then
+    # no shared vertex: cheap tests before the narrow phase gathers the triangles
+    d = centre[a] - centre[b]
+    keep = (a != b) & (np.einsum("ij,ij->i", d, d) <= ((radius[a] + radius[b]) * (1.0 + 1e-9)) ** 2)
     a, b = a[keep], b[keep]
+    for k in range(3):
+        lo_k, hi_k = spheres.lo[:, k], spheres.hi[:, k]
+        keep = (lo_k[a] <= hi_k[b]) & (lo_k[b] <= hi_k[a])
+        a, b = a[keep], b[keep]
+    fa, fb = f[a], f[b]
+    shares = ((fa[:, 0:1] == fb) | (fa[:, 1:2] == fb) | (fa[:, 2:3] == fb)).any(axis=1)
+    a, b = a[~shares], b[~shares]
     found = []
     for start in range(0, len(a), 200_000):  # the narrow phase in blocks: bounded memory
         ca, cb = a[start:start + 200_000], b[start:start + 200_000]
-        tri_a, tri_b = v[f[ca]], v[f[cb]]
-        ok = np.all((tri_a.min(axis=1) <= tri_b.max(axis=1)) & (tri_b.min(axis=1) <= tri_a.max(axis=1)), axis=1)
-        ok &= ~(f[ca][:, :, None] == f[cb][:, None, :]).any(axis=(1, 2))
-        ca, cb = ca[ok], cb[ok]
-        hit = triangles_intersect(tri_a[ok], tri_b[ok])
+        hit = triangles_intersect(v[f[ca]], v[f[cb]])
         found.append(np.stack([np.minimum(ca, cb)[hit], np.maximum(ca, cb)[hit]], axis=1))
     pairs = np.concatenate(found) if found else np.empty((0, 2), dtype=np.int64)
     return np.unique(pairs, axis=0) if len(pairs) else pairs
