@@ -2,6 +2,7 @@
 
     python benchmarks/sweep.py base= h32=hidden=32 fast=iterations=300,batch_points=384
     python benchmarks/sweep.py --pairs 4 base= small=hidden=48
+    python benchmarks/sweep.py --only mug:torus_knot,chair:airplane base= fine=iterations=600
 
 Each argument is ``NAME=FIELD=VALUE,FIELD=VALUE`` (``NAME=`` for the defaults) of
 :class:`~sculpt_cli.config.FitConfig`, or ``model=PATH`` and ``refine=K`` for a trained
@@ -48,17 +49,23 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("settings", nargs="+", help="NAME=FIELD=VALUE,... (NAME= for the defaults)")
     ap.add_argument("--pairs", type=int, default=len(PAIRS), help="first N benchmark pairs")
+    ap.add_argument("--repair", action="store_true",
+                    help="also repair every frame as blend does: frames keeping the source's triangles, seconds")
+    ap.add_argument("--only", default="", help="these pairs instead, e.g. mug:torus_knot,airplane:chair")
     args = ap.parse_args()
     settings = [_parse(s) for s in args.settings]
     rows = {name: [] for name, _ in settings}
-    for sname, tname in PAIRS[:args.pairs]:
+    pairs = [tuple(p.split(":")) for p in args.only.split(",")] if args.only else PAIRS[:args.pairs]
+    for sname, tname in pairs:
         for name, overrides in settings:
             fn = lambda sv, sf, tv, tf, steps, o=overrides: methods.sculpt(sv, sf, tv, tf, steps, **o)  # noqa: E731
-            row = evaluate(name, fn, sname, tname, 8, repair=False)
+            row = evaluate(name, fn, sname, tname, 8, repair=args.repair)
             rows[name].append(row)
+            kept = (f" kept {row['frames_keeping_source_faces']}/8 repair {row['repair_seconds']:.2f} s"
+                    if args.repair else "")
             print(f"{name:>12} {row['pair']:<28} chamfer {row['chamfer']:.4f} flipped {row['max_flipped_mid']:.4f} "
                   f"area10x {row['max_area_10x_mid']:.4f} SI frames {row['frames_self_intersecting']} "
-                  f"{row['seconds']:.1f} s", flush=True)
+                  f"{row['seconds']:.1f} s{kept}", flush=True)
     print("\n| setting | overrides | mean Chamfer | worst Chamfer | worst flipped (mid) | worst area-10x (mid) "
           "| SI frames | mean fit s |")
     print("|---|---|---|---|---|---|---|---|")
@@ -67,7 +74,9 @@ def main() -> int:
         print(f"| {name} | {overrides or 'defaults'} | {np.mean([x['chamfer'] for x in r]):.4f} "
               f"| {max(x['chamfer'] for x in r):.4f} | {max(x['max_flipped_mid'] for x in r):.4f} "
               f"| {max(x['max_area_10x_mid'] for x in r):.4f} | {sum(x['frames_self_intersecting'] for x in r)} "
-              f"| {np.mean([x['seconds'] for x in r]):.2f} |")
+              f"| {np.mean([x['seconds'] for x in r]):.2f} |"
+              + (f" kept {sum(x['frames_keeping_source_faces'] for x in r)}, repair "
+                 f"{sum(x['repair_seconds'] for x in r):.1f} s" if args.repair else ""))
     return 0
 
 

@@ -128,6 +128,26 @@ class FitConfig:
     """Weight of the target-to-source half of the Chamfer distance relative to the other
     half; above 1 it pulls harder on target parts the source does not reach yet."""
 
+    frame_area_share: float = 0.35
+    """Fraction of each iteration's source samples drawn by their faces' area on the last
+    step's surface (the surface the Chamfer metric samples) instead of on the source, from
+    iteration ``frame_area_start`` on: a region the flow stretches (a web across a gap the
+    source cannot close, a wing grown into a chair's seat) then counts in the fit as much as
+    in the result. 0 draws by source area only. Measured on the 12 benchmark pairs, three
+    seeds (benchmarks/RESULTS.md, eleventh session): mean Chamfer 0.0081 -> 0.0077, pairs
+    over 0.01 10 -> 7 of 36, frames crossing themselves before repair 87 -> 71 of 288."""
+
+    frame_area_every: int = 25
+    """Iterations between updates of the last step's face areas for ``frame_area_share``
+    (the flow applied without gradients to the source's vertices, or to a fixed panel of
+    its faces for a large source, so the cost does not grow with the vertex count)."""
+
+    frame_area_start: int = 100
+    """The first iteration that may draw by the last step's areas (the first update falls on
+    the next ``frame_area_every`` boundary). From the first iteration, the fit came as close
+    but folded more where the last frame takes the target's details: 3 of 96 more frames
+    had to be rebuilt (the README pair's last among them)."""
+
     terms_in_written_frames: bool = True
     """Measure the neighbourhood, folding and area terms on the frames as ``blend`` writes
     them. With ``align_boxes`` the fit runs on the source stretched per axis onto the
@@ -224,6 +244,12 @@ class FitConfig:
                              f"{self.input_scale} and {self.input_scale_last}")
         if self.encoder_points < 0:
             raise UsageError(f"encoder_points must be >= 0, got {self.encoder_points}")
+        if not 0.0 <= self.frame_area_share <= 1.0:
+            raise UsageError(f"frame_area_share must be in [0, 1], got {self.frame_area_share}")
+        if self.frame_area_start < 0:
+            raise UsageError(f"frame_area_start must be >= 0, got {self.frame_area_start}")
+        if self.frame_area_every < 1:
+            raise UsageError(f"frame_area_every must be at least 1, got {self.frame_area_every}")
         if self.target_points > self.target_pool:
             raise UsageError("target_points cannot exceed target_pool")
         return self
@@ -234,10 +260,11 @@ def train_fit_defaults(**overrides) -> FitConfig:
     ``TrainConfig``): the per-pair defaults but for what learning many shapes needs, measured
     in models/README.md: 3,000 iterations at a peak rate of 2e-3, the encoder seeing
     coordinates x20 and all ``target_points``, and every step seeing the source's code too
-    (every step's coordinates x10: the per-pair fit's rising factors were measured on per-pair
-    fits only)."""
+    (every step's coordinates x10, and source samples by source area only: the per-pair
+    fit's rising factors and frame-area draws were measured on per-pair fits only)."""
     values = {"iterations": 3000, "lr": 2e-3, "encode_source": True, "encoder_input_scale": 20.0,
-              "encoder_points": 0, "input_scale_last": 0.0}  # the bundled model's, not re-measured
+              "encoder_points": 0, "input_scale_last": 0.0,  # the bundled model's, not re-measured
+              "frame_area_share": 0.0}
     return FitConfig(**{**values, **overrides})
 
 

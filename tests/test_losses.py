@@ -1,6 +1,7 @@
 """Each loss against a brute-force reference on tiny inputs: values and gradients."""
 
 import pytest
+import numpy as np
 import torch
 
 from sculpt_cli.losses import chamfer_distance, chamfer_distance_bruteforce, neighbourhood_loss
@@ -212,3 +213,82 @@ def test_shape_terms_see_the_frames_as_written_not_the_stretched_fit_frame(edges
     s = with_stretch.frame_scales(4)
     assert torch.allclose(s[0], torch.tensor(1 / stretch, dtype=torch.float32))  # state 0: the source
     assert torch.allclose(s[-1], torch.ones(3))  # the last frame is the fitted shape itself
+
+
+class _StretchHalf:
+    """Stands in for a fitted flow whose last step stretches the ``x > 0`` half of space 4x
+    along x (every other step leaves the points where they are)."""
+
+    steps = 8
+    encode_source = False
+
+    def encode(self, target):
+        return torch.zeros(1)
+
+    def apply_chunked(self, points, code):
+        last = points * torch.where(points[:, :1] > 0, torch.tensor([4.0, 1.0, 1.0]), torch.ones(3))
+        return torch.stack([points] * (self.steps - 1) + [last])
+
+
+@pytest.mark.parametrize("panel", [False, True])
+def test_frame_area_draws_follow_the_last_steps_surface(panel, monkeypatch):
+    """With ``frame_area_share`` the drawn share of source samples is area-uniform on the
+    last step's surface, not the source's: a half the flow stretches gets its stretched
+    share. ``panel``: a large source followed on a fixed panel of faces drawn by area."""
+    import point_cloud_utils as pcu
+    import trimesh
+
+    import sculpt_cli.pipeline.fit as fit_mod
+    from sculpt_cli.config import FitConfig
+    from sculpt_cli.pipeline.fit import PairData
+
+    if panel:
+        monkeypatch.setattr(fit_mod, "FRAME_ALL_VERTICES", 100)
+    s = trimesh.creation.icosphere(subdivisions=4)
+    v, f = np.array(s.vertices), np.asarray(s.faces)
+    v[v[:, 0] < 0] *= [1.0, 1.6, 1.6]  # the left half's faces larger on the source
+    cfg = FitConfig(target_pool=2000, frame_area_share=0.5)
+    rng = np.random.default_rng(0)
+    data = PairData.from_meshes(v, f, v, f, cfg, rng, torch.device("cpu"))
+    flow = _StretchHalf()
+    stretched = flow.apply_chunked(torch.as_tensor(v, dtype=torch.float32), None)[-1].double().numpy()
+    # the shares of source points with x > 0 that area-uniform draws on the source and on the
+    # stretched surface give, from trimesh's own samples (those on the stretched surface
+    # carried back to the source triangle by their barycentric coordinates)
+    source_share = (trimesh.sample.sample_surface(trimesh.Trimesh(v, f), 200_000, seed=1)[0][:, 0] > 0).mean()
+    p, idx = trimesh.sample.sample_surface(trimesh.Trimesh(stretched, f, process=False), 200_000, seed=1)
+    bary = trimesh.triangles.points_to_barycentric(stretched[f[idx]], p)
+    expect = (np.einsum("nk,nkd->nd", bary, v[f[idx]])[:, 0] > 0).mean()
+    assert expect - source_share > 0.2
+
+    before = data.sample_source(20_000, rng, 0.5).numpy()
+    assert abs((before[:, 0] > 0).mean() - source_share) < 0.02  # no update yet: source draws only
+    data.update_frame_areas(flow, rng)
+    pts = data.sample_source(20_000, rng, 0.5).numpy()
+    plain, drawn = pts[:10_000], pts[10_000:]
+    assert abs((plain[:, 0] > 0).mean() - source_share) < 0.02
+    assert abs((drawn[:, 0] > 0).mean() - expect) < (0.03 if panel else 0.015)
+    dist, _, _ = pcu.closest_points_on_mesh(drawn.astype(np.float64), v, f)
+    assert np.abs(dist).max() < 1e-5  # drawn on the source's own triangles
+
+
+def test_frame_area_draws_start_at_frame_area_start():
+    """Before ``frame_area_start`` a fit is the source-area fit to the bit; after it the
+    draws change (and so does the fit)."""
+    import trimesh
+
+    from sculpt_cli.config import FitConfig
+    from sculpt_cli.pipeline.fit import fit_flow
+
+    s = trimesh.creation.icosphere(subdivisions=2)
+    box = trimesh.creation.box(extents=(1.6, 1.0, 0.7)).subdivide().subdivide()
+    base = dict(iterations=30, hidden=16, code_dim=8, batch_points=64, batch_faces=16, target_points=128,
+                target_pool=1000, encoder_points=64, threads=1, frame_area_every=10)
+
+    def params(**kw):
+        fit = fit_flow(s.vertices, s.faces, box.vertices, box.faces, FitConfig(**{**base, **kw}))
+        return torch.cat([p.detach().flatten() for p in fit.model.parameters()])
+
+    plain = params(frame_area_share=0.0)
+    assert torch.equal(params(frame_area_share=0.5, frame_area_start=100), plain)
+    assert not torch.equal(params(frame_area_share=0.5, frame_area_start=15), plain)

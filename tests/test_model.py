@@ -165,3 +165,13 @@ def test_checkpoint_configs_from_before_rising_factors_keep_one_factor():
     assert fit.input_scale_last == 0.0
     assert {h.input_scale for h in build_model(fit).step_nets} == {fit.input_scale}
     assert FitConfig().input_scale_last > FitConfig().input_scale  # per-pair fits do rise
+
+
+@pytest.mark.parametrize("field,value", [("frame_area_share", 1.5), ("frame_area_share", -0.1),
+                                         ("frame_area_every", 0), ("frame_area_start", -1)])
+def test_frame_area_settings_out_of_range_are_refused(field, value):
+    from sculpt_cli.config import FitConfig
+    from sculpt_cli.errors import UsageError
+
+    with pytest.raises(UsageError, match=field):
+        FitConfig(**{field: value}).validate()

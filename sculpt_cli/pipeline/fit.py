@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 
 from ..config import FitConfig
 from ..geometry.metrics import unique_edges
-from ..geometry.sampling import SurfaceSampler
+from ..geometry.sampling import SurfaceSampler, face_areas
 from ..losses import chamfer_distance, fold_area_loss, neighbourhood_loss
 from ..model import InterpolationFlow
 from ..model.optim import Adam
@@ -138,6 +138,36 @@ class ShapeData:
         self.device = device
 
 
+#: Frame-area draws (``FitConfig.frame_area_share``) follow every face of a source with at
+#: most this many vertices; a larger source is followed on a panel of
+#: :data:`FRAME_PANEL_FACES` faces drawn once by area, so an update's cost does not grow
+#: with the source (vase_50k, 65,666 vertices: 11,159 corners mapped an update).
+FRAME_ALL_VERTICES = 12_288
+FRAME_PANEL_FACES = 4096
+
+
+class _FramePanel:
+    """Source faces whose area on the last step's surface is followed during a fit.
+
+    ``faces`` ``(P,)`` indices into the source's faces, ``corners`` ``(K,)`` the vertices
+    they use, ``local`` ``(P, 3)`` their corners as positions in ``corners``, and
+    ``prior`` ``(P,)`` what a face's last-step area is divided by before drawing by it:
+    1 when every face is followed, its source area when the panel was drawn by area (so
+    the draws still go by last-step area).
+    """
+
+    def __init__(self, sampler: SurfaceSampler, rng: np.random.Generator):
+        faces = sampler.faces
+        if len(sampler.vertices) <= FRAME_ALL_VERTICES:
+            self.faces = np.arange(len(faces))
+            self.prior = np.ones(len(faces))
+        else:
+            self.faces, _ = sampler.barycentric(FRAME_PANEL_FACES, rng)
+            self.prior = np.maximum(face_areas(sampler.vertices, faces[self.faces]), 1e-300)
+        self.corners, inverse = np.unique(faces[self.faces], return_inverse=True)
+        self.local = inverse.reshape(-1, 3)
+
+
 class PairData:
     """A (source, target) pair for :func:`pair_loss`; the source may be stretched per axis.
 
@@ -159,6 +189,9 @@ class PairData:
         self.edges = source.edges
         self.faces = source.faces
         self.pool, self.pool_tree = target.pool, target.pool_tree
+        self._panel: _FramePanel | None = None
+        self._frame_faces: np.ndarray | None = None  # what frame-area draws pick from, and
+        self._frame_cdf: np.ndarray | None = None  # their cumulative probabilities
 
     @classmethod
     def from_meshes(cls, sv, sf, tv, tf, config: FitConfig, rng, device, prestretch=None) -> "PairData":
@@ -173,9 +206,38 @@ class PairData:
                 unstretch_factors(self.box_stretch, steps), dtype=torch.float32, device=self.device)
         return self._frame_scales[steps]
 
-    def sample_source(self, n: int, rng: np.random.Generator) -> torch.Tensor:
-        pts = self.source.sampler.sample(n, rng) * self.stretch_np
-        return torch.as_tensor(pts, dtype=torch.float32, device=self.device)
+    def sample_source(self, n: int, rng: np.random.Generator, frame_share: float = 0.0) -> torch.Tensor:
+        """``(n, 3)`` source samples (stretched), area-uniform on the source; after
+        :meth:`update_frame_areas`, the last ``frame_share`` of them area-uniform on the
+        last step's surface instead."""
+        sampler = self.source.sampler
+        pts = sampler.sample(n, rng)
+        m = int(round(frame_share * n)) if self._frame_cdf is not None else 0
+        if m:
+            pick = np.minimum(np.searchsorted(self._frame_cdf, rng.random(m), side="right"), len(self._frame_cdf) - 1)
+            r1, r2 = rng.random(m), rng.random(m)
+            s = np.sqrt(r1)
+            w = np.stack([1.0 - s, s * (1.0 - r2), s * r2], axis=1)  # uniform on each triangle
+            pts[n - m:] = np.einsum("nk,nkd->nd", w, sampler.vertices[sampler.faces[self._frame_faces[pick]]])
+        return torch.as_tensor(pts * self.stretch_np, dtype=torch.float32, device=self.device)
+
+    @torch.no_grad()
+    def update_frame_areas(self, model: InterpolationFlow, rng: np.random.Generator) -> None:
+        """Measure the source faces' areas on the last step's surface (the flow applied
+        without gradients to the followed faces' corners), for :meth:`sample_source`."""
+        if self._panel is None:
+            self._panel = _FramePanel(self.source.sampler, rng)
+        panel = self._panel
+        corners = self.source.v[torch.as_tensor(panel.corners, device=self.device)] * self.stretch
+        last = model.apply_chunked(corners, self.code(model))[-1].double().cpu().numpy()
+        weight = face_areas(last, panel.local) / panel.prior
+        total = float(weight.sum())
+        if not (total > 0 and np.isfinite(total)):  # a collapsed or broken state: source draws only
+            self._frame_cdf = None
+            return
+        self._frame_faces = panel.faces
+        self._frame_cdf = np.cumsum(weight) / total
+        self._frame_cdf[-1] = 1.0
 
     def source_vertices(self, idx: torch.Tensor) -> torch.Tensor:
         return self.source.v[idx] * self.stretch
@@ -222,7 +284,7 @@ def draw_batch(data: PairData, config: FitConfig, rng: np.random.Generator) -> B
     face_edges = bool(nf) and config.edges_from_faces and config.neighbourhood_weight > 0
     k = config.batch_points
     ne = 0 if face_edges or config.neighbourhood_weight == 0 else min(config.batch_edges, len(data.edges))
-    pts = data.sample_source(k, rng)
+    pts = data.sample_source(k, rng, config.frame_area_share)
     sel = torch.as_tensor(rng.choice(config.target_pool, config.target_points, replace=False), device=device)
     parts = [pts]
     if ne:
@@ -329,6 +391,11 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None, source_
     for it in range(1, config.iterations + 1):
         if config.lr_schedule == "cosine":
             opt.lr = cosine_lr(config, it, config.iterations)
+        if (config.frame_area_share > 0 and it > max(1, config.frame_area_start)
+                and (it - 1) % config.frame_area_every == 0):
+            data.update_frame_areas(model, rng)
+            # the loss is measured on other samples from here on: its plateau is judged afresh
+            smoothed, best, since_best = None, float("inf"), 0
         loss, cd, nb, fa = pair_loss(model, data, config, rng)
         opt.zero_grad()
         loss.backward()
