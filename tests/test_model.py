@@ -160,9 +160,10 @@ def test_checkpoint_configs_from_before_rising_factors_keep_one_factor():
     from sculpt_cli.pipeline.train import TrainConfig
 
     old = asdict(TrainConfig())
-    del old["fit"]["input_scale_last"]
+    del old["fit"]["input_scale_last"], old["fit"]["frame_area_share"]
     fit = TrainConfig.from_dict(old).fit
     assert fit.input_scale_last == 0.0
+    assert fit.frame_area_share == 0.0  # nor did they draw on the last step's surface
     assert {h.input_scale for h in build_model(fit).step_nets} == {fit.input_scale}
     assert FitConfig().input_scale_last > FitConfig().input_scale  # per-pair fits do rise
 
