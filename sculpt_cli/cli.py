@@ -57,7 +57,13 @@ def _model_steps(path: Path) -> int:
 
 @contextmanager
 def _reported(debug: bool):
-    """The CLI boundary: any error inside becomes one red line and its exit code."""
+    """The CLI boundary: any error inside becomes one red line and its exit code.
+
+    trimesh's own warnings (logged for library users: "failed to process extension ...")
+    stay out of the output unless ``--debug``; what matters of them sculpt reports itself."""
+    import logging
+
+    logging.getLogger("trimesh").setLevel(logging.WARNING if debug else logging.ERROR)
     try:
         yield
     except (typer.Exit, typer.Abort):

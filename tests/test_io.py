@@ -346,6 +346,48 @@ def test_gltf_reads_the_buffers_beside_it_and_names_a_missing_one(tmp_path, sphe
     _expect(tmp_path / "model.gltf", f"refers to {missing}, which is not beside it")
 
 
+def _draco_glb(mesh) -> bytes:
+    import trimesh
+    from trimesh.exchange.gltf import export_glb
+
+    data = export_glb(trimesh.Scene(mesh), extension_draco=True)
+    assert b"KHR_draco_mesh_compression" in data  # really compressed
+    return data
+
+
+def test_draco_compressed_glb_reads_as_its_mesh(tmp_path, sphere):
+    # most GLBs on the web are Draco-compressed: without DracoPy trimesh left placeholder
+    # zeros and sculpt read "all vertices are at one point"
+    (tmp_path / "web.glb").write_bytes(_draco_glb(sphere))
+    m = load_mesh(tmp_path / "web.glb")
+    assert len(m.mesh.faces) == len(sphere.faces)
+    assert m.mesh.is_watertight
+    assert abs(m.mesh.volume - sphere.volume) < 1e-3 * sphere.volume  # 14-bit quantised positions
+
+
+def test_draco_glb_without_dracopy_or_damaged_gets_one_line(tmp_path, sphere, monkeypatch):
+    import importlib.util
+    import subprocess
+    import sys
+
+    good = _draco_glb(sphere)
+    (tmp_path / "web.glb").write_bytes(good)
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "DracoPy" else find_spec(name, *a))
+    _expect(tmp_path / "web.glb", "Draco-compressed, which needs the DracoPy package")
+    monkeypatch.undo()
+    # the compressed buffer zeroed: trimesh cannot decode it, and says so in warnings that
+    # the CLI keeps out of its one line (a real process: pytest captures logging itself)
+    start = good.index(b"BIN\x00") + 4
+    (tmp_path / "bad.glb").write_bytes(good[:start] + bytes(len(good) - start))
+    _expect(tmp_path / "bad.glb", "could not be decoded")
+    r = subprocess.run([sys.executable, "-m", "sculpt_cli.cli", "check", str(tmp_path / "bad.glb")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 3
+    lines = [x for x in (r.stdout + r.stderr).splitlines() if x.strip()]
+    assert len(lines) == 1 and "could not be decoded" in lines[0], r.stdout + r.stderr
+
+
 @pytest.mark.parametrize("scale", [1e39, 1e300])
 def test_absurdly_large_coordinates_get_a_one_line_error(tmp_path, sphere, scale):
     # past 32-bit floats' range they became infinities in manifold3d's mesh, and past 1e150

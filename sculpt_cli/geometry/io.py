@@ -190,11 +190,32 @@ def _stl_is_ascii(data: bytes) -> bool:
     return not _stl_is_binary(data) and data.lstrip()[:5].lower() == b"solid"
 
 
+def _gltf_json(ext: str, data: bytes) -> bytes:
+    """The JSON part of a glTF file: all of a .gltf, the first chunk of a .glb (or ``b""``)."""
+    if ext == ".gltf":
+        return data
+    if len(data) >= 20 and data[:4] == b"glTF" and data[16:20] == b"JSON":
+        return data[20:20 + int.from_bytes(data[12:16], "little")]
+    return b""
+
+
+#: The glTF extension of Draco-compressed meshes (most web and Sketchfab downloads), decoded
+#: by trimesh with the DracoPy package.
+_DRACO = b"KHR_draco_mesh_compression"
+
+
 def _read_trimesh(path: Path, data: bytes) -> trimesh.Trimesh:
     """Parse ``data`` (the bytes of ``path``) into one concatenated triangle mesh."""
     ext = path.suffix.lower()
     if _looks_like_text_document(data[:4096]):
         raise InputError(f"{path}: an HTML/XML document, not a {ext[1:].upper()} mesh")
+    draco = ext in (".glb", ".gltf") and _DRACO in _gltf_json(ext, data)
+    if draco:
+        import importlib.util
+
+        if importlib.util.find_spec("DracoPy") is None:
+            raise InputError(f"{path}: its meshes are Draco-compressed, which needs the DracoPy package "
+                             "(pip install DracoPy), or re-export the file without Draco compression")
     data = _text_safe(ext, data)
     kwargs: dict = {"skip_materials": True} if ext == ".obj" else {}
     if ext == ".gltf":  # its buffers are usually separate .bin files beside it
@@ -223,6 +244,10 @@ def _read_trimesh(path: Path, data: bytes) -> trimesh.Trimesh:
         raise InputError(f"{path}: no faces; a point cloud or empty file cannot be used")
     if not isinstance(loaded, trimesh.Trimesh):
         raise InputError(f"{path}: holds a {type(loaded).__name__}, not a triangle mesh")
+    if draco and len(loaded.vertices) and not np.any(loaded.vertices):
+        # a trimesh that cannot decode the extension leaves its placeholder zeros
+        raise InputError(f"{path}: its Draco-compressed meshes could not be decoded (a damaged file, "
+                         f"or a trimesh too old for them: {trimesh.__version__})")
     return loaded
 
 
