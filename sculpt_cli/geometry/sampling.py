@@ -34,18 +34,28 @@ class SurfaceSampler:
 
     def barycentric(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """``(face_index (N,) int64, weights (N, 3) float64)`` of ``n`` uniform samples."""
-        face = np.searchsorted(self._cdf, rng.random(n), side="right")
-        face = np.minimum(face, len(self._cdf) - 1)
-        r1, r2 = rng.random(n), rng.random(n)
-        s = np.sqrt(r1)
-        w = np.stack([1.0 - s, s * (1.0 - r2), s * r2], axis=1)
-        return face, w
+        face = draw_by_cdf(self._cdf, n, rng)
+        return face, uniform_in_triangle(n, rng)
+
+    def points(self, face: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """``(N, 3) float64`` the points of faces ``face (N,)`` at barycentric ``weights (N, 3)``."""
+        return np.einsum("nk,nkd->nd", weights, self.vertices[self.faces[face]])
 
     def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """``(N, 3) float64`` points drawn uniformly by area."""
-        face, w = self.barycentric(n, rng)
-        tri = self.vertices[self.faces[face]]  # (N, 3, 3)
-        return np.einsum("nk,nkd->nd", w, tri)
+        return self.points(*self.barycentric(n, rng))
+
+
+def draw_by_cdf(cdf: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``(N,) int64`` indices drawn with the probabilities whose running sum is ``cdf (K,)``."""
+    return np.minimum(np.searchsorted(cdf, rng.random(n), side="right"), len(cdf) - 1)
+
+
+def uniform_in_triangle(n: int, rng: np.random.Generator) -> np.ndarray:
+    """``(N, 3) float64`` barycentric weights of points uniform on a triangle."""
+    r1, r2 = rng.random(n), rng.random(n)
+    s = np.sqrt(r1)
+    return np.stack([1.0 - s, s * (1.0 - r2), s * r2], axis=1)
 
 
 def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 0) -> np.ndarray:

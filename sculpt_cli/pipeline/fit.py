@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 
 from ..config import FitConfig
 from ..geometry.metrics import unique_edges
-from ..geometry.sampling import SurfaceSampler, face_areas
+from ..geometry.sampling import SurfaceSampler, draw_by_cdf, face_areas, uniform_in_triangle
 from ..losses import chamfer_distance, fold_area_loss, neighbourhood_loss
 from ..model import InterpolationFlow
 from ..model.optim import Adam
@@ -214,11 +214,8 @@ class PairData:
         pts = sampler.sample(n, rng)
         m = int(round(frame_share * n)) if self._frame_cdf is not None else 0
         if m:
-            pick = np.minimum(np.searchsorted(self._frame_cdf, rng.random(m), side="right"), len(self._frame_cdf) - 1)
-            r1, r2 = rng.random(m), rng.random(m)
-            s = np.sqrt(r1)
-            w = np.stack([1.0 - s, s * (1.0 - r2), s * r2], axis=1)  # uniform on each triangle
-            pts[n - m:] = np.einsum("nk,nkd->nd", w, sampler.vertices[sampler.faces[self._frame_faces[pick]]])
+            face = self._frame_faces[draw_by_cdf(self._frame_cdf, m, rng)]
+            pts[n - m:] = sampler.points(face, uniform_in_triangle(m, rng))
         return torch.as_tensor(pts * self.stretch_np, dtype=torch.float32, device=self.device)
 
     @torch.no_grad()

@@ -90,6 +90,22 @@ def _grid_entries(clo: np.ndarray, span: np.ndarray) -> tuple[np.ndarray, np.nda
     return owner, clo[owner] + offset, bits
 
 
+def _boxes_meet(a: np.ndarray, b: np.ndarray, lo_t: np.ndarray, hi_t: np.ndarray):
+    """The pairs of faces ``(a, b)`` whose boxes overlap, tested one axis at a time on the
+    survivors; ``lo_t``, ``hi_t``: ``(3, F)`` box corners."""
+    for k in range(3):
+        keep = (lo_t[k][a] <= hi_t[k][b]) & (lo_t[k][b] <= hi_t[k][a])
+        a, b = a[keep], b[keep]
+    return a, b
+
+
+def _apart(a: np.ndarray, b: np.ndarray, faces: np.ndarray):
+    """The pairs of faces ``(a, b)`` that share no vertex (neighbours touch, they do not cross)."""
+    fa, fb = faces[a], faces[b]
+    shares = ((fa[:, 0:1] == fb) | (fa[:, 1:2] == fb) | (fa[:, 2:3] == fb)).any(axis=1)
+    return a[~shares], b[~shares]
+
+
 def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, faces: np.ndarray, cell: float,
                      max_pairs: int) -> np.ndarray:
     """Unique ``(P, 2)`` pairs of faces that share no vertex and whose AABBs overlap, via a
@@ -135,13 +151,7 @@ def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, faces: np.ndarray, cell: fl
         i = np.repeat(np.arange(first, last), n_after)
         j = i + 1 + np.arange(len(i)) - np.repeat(np.cumsum(n_after) - n_after, n_after)
         keep = (bits[i] | bits[j]) == 7
-        a, b = owner[i[keep]], owner[j[keep]]
-        for k in range(3):  # box overlap, one axis at a time on the survivors
-            keep = (lo_t[k][a] <= hi_t[k][b]) & (lo_t[k][b] <= hi_t[k][a])
-            a, b = a[keep], b[keep]
-        fa, fb = f_int[a], f_int[b]
-        shares = ((fa[:, 0:1] == fb) | (fa[:, 1:2] == fb) | (fa[:, 2:3] == fb)).any(axis=1)
-        a, b = a[~shares], b[~shares]
+        a, b = _apart(*_boxes_meet(owner[i[keep]], owner[j[keep]], lo_t, hi_t), f_int)
         total += len(a)
         if total > max_pairs:
             raise MemoryError("too many candidate pairs")
@@ -300,14 +310,7 @@ def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarra
     # no shared vertex: cheap tests before the narrow phase gathers the triangles
     d = centre[a] - centre[b]
     keep = (a != b) & (np.einsum("ij,ij->i", d, d) <= ((radius[a] + radius[b]) * (1.0 + 1e-9)) ** 2)
-    a, b = a[keep], b[keep]
-    for k in range(3):
-        lo_k, hi_k = spheres.lo[:, k], spheres.hi[:, k]
-        keep = (lo_k[a] <= hi_k[b]) & (lo_k[b] <= hi_k[a])
-        a, b = a[keep], b[keep]
-    fa, fb = f[a], f[b]
-    shares = ((fa[:, 0:1] == fb) | (fa[:, 1:2] == fb) | (fa[:, 2:3] == fb)).any(axis=1)
-    a, b = a[~shares], b[~shares]
+    a, b = _apart(*_boxes_meet(a[keep], b[keep], spheres.lo.T, spheres.hi.T), f)
     found = []
     for start in range(0, len(a), 200_000):  # the narrow phase in blocks: bounded memory
         ca, cb = a[start:start + 200_000], b[start:start + 200_000]
