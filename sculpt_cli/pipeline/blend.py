@@ -205,7 +205,7 @@ def learned_frames_from_model(flow, sv, faces, tv, target_faces, fit_cfg, *, ali
                                  dtype=torch.float32, device=dev)
     code = flow.encode(torch.as_tensor(target, dtype=torch.float32, device=dev), source)
     pts = torch.as_tensor(sv * stretch, dtype=torch.float32, device=dev)
-    raw = flow.apply_chunked(pts, code).double().cpu().numpy()
+    raw = flow.apply_chunked(pts, code).cpu().double().numpy()
     return raw * _undo(stretch, fit_cfg.steps)[:, None, :]
 
 

@@ -58,7 +58,7 @@ class FitResult:
     def frames(self, vertices: np.ndarray) -> np.ndarray:
         """Every step's positions for ``vertices (V, 3)``: ``(T, V, 3) float64``."""
         pts = torch.as_tensor(np.asarray(vertices), dtype=torch.float32, device=self.device)
-        return self.model.apply_chunked(pts, self.code).double().cpu().numpy()
+        return self.model.apply_chunked(pts, self.code).cpu().double().numpy()
 
 
 def fit_flow(
@@ -226,7 +226,7 @@ class PairData:
             self._panel = _FramePanel(self.source.sampler, rng)
         panel = self._panel
         corners = self.source.v[torch.as_tensor(panel.corners, device=self.device)] * self.stretch
-        last = model.apply_chunked(corners, self.code(model))[-1].double().cpu().numpy()
+        last = model.apply_chunked(corners, self.code(model))[-1].cpu().double().numpy()
         weight = face_areas(last, panel.local) / panel.prior
         total = float(weight.sum())
         if not (total > 0 and np.isfinite(total)):  # a collapsed or broken state: source draws only

@@ -266,7 +266,8 @@ def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarra
     # face's ball query to their size and the lists to most of the mesh (a folded 82k-face
     # sphere with 80 mm slivers ran out of 24 GB), so they are paired by other means: a large
     # face with the hot ones by their spheres, a large hot face with every face by boxes.
-    cap = LARGE_FACE_FACTOR * float(np.median(radius))
+    median = float(np.median(radius))
+    cap = LARGE_FACE_FACTOR * median
     is_large = radius > cap
     large = np.flatnonzero(is_large)
     hot_small, hot_large = hot[~is_large[hot]], hot[is_large[hot]]
@@ -276,7 +277,7 @@ def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarra
         # the faces are queried in tiers of radii within a factor of two (a tier's reach is
         # at most twice what its faces need): one reach for all (3.3x the median radius on a
         # blend frame's stretched knot) made four in five candidates miss.
-        m = float(np.median(radius)) or float(radius.max()) or 1.0
+        m = median or float(radius.max()) or 1.0
         small = ~is_large
         tier = np.maximum(np.ceil(np.log2(np.maximum(radius, 1e-300) / m)), 1.0)
         for k in np.unique(tier[small]):
