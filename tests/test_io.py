@@ -386,6 +386,13 @@ def test_draco_glb_without_dracopy_or_damaged_gets_one_line(tmp_path, sphere, mo
     assert r.returncode == 3
     lines = [x for x in (r.stdout + r.stderr).splitlines() if x.strip()]
     assert len(lines) == 1 and "could not be decoded" in lines[0], r.stdout + r.stderr
+    # nor do `sculpt batch`'s worker processes print them (they quiet trimesh as the CLI does)
+    (tmp_path / "rows.csv").write_text(f"source,target,name\n{tmp_path / 'bad.glb'},{tmp_path / 'web.glb'},a\n"
+                                       f"{tmp_path / 'bad.glb'},{tmp_path / 'web.glb'},b\n")
+    r = subprocess.run([sys.executable, "-m", "sculpt_cli.cli", "batch", str(tmp_path / "rows.csv"),
+                        "--out", str(tmp_path / "out"), "--workers", "2"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 1 and "could not be decoded" in r.stdout + r.stderr, r.stdout + r.stderr
+    assert "failed to process" not in r.stdout + r.stderr
 
 
 @pytest.mark.parametrize("scale", [1e39, 1e300])

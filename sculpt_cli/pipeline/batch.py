@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import logging
 import os
 import time
 from dataclasses import asdict, dataclass
@@ -234,7 +235,9 @@ def run_batch(
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         ctx = mp.get_context("spawn")  # torch and fork do not mix
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        level = logging.getLogger("trimesh").level  # the caller's (the CLI quiets trimesh's warnings)
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                                 initargs=(level,)) as pool:
             futures = [pool.submit(run_row, r, str(out), defaults, threads) for r in todo]
             try:
                 for fut in as_completed(futures):
@@ -244,6 +247,11 @@ def run_batch(
                     f.cancel()
                 raise
     return _write_report(out, rows, results, defaults, time.perf_counter() - t0)
+
+
+def _worker_init(trimesh_log_level: int) -> None:
+    """A batch worker process logs trimesh's messages as the process that started it does."""
+    logging.getLogger("trimesh").setLevel(trimesh_log_level)
 
 
 def _write_report(out: Path, rows, results: dict, defaults: BlendConfig, seconds: float) -> dict:
