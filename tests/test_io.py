@@ -395,6 +395,36 @@ def test_draco_glb_without_dracopy_or_damaged_gets_one_line(tmp_path, sphere, mo
     assert "failed to process" not in r.stdout + r.stderr
 
 
+def _glb(doc: dict, binary: bytes) -> bytes:
+    import json
+    import struct
+
+    js = json.dumps(doc).encode()
+    js += b" " * (-len(js) % 4)
+    binary += bytes(-len(binary) % 4)
+    return (b"glTF" + struct.pack("<II", 2, 28 + len(js) + len(binary)) + struct.pack("<I", len(js)) + b"JSON"
+            + js + struct.pack("<I", len(binary)) + b"BIN\x00" + binary)
+
+
+@pytest.mark.parametrize("required", ["EXT_meshopt_compression", "EXT_made_up"])
+def test_glb_that_requires_an_unreadable_extension_is_named(tmp_path, required):
+    # gltfpack's meshopt compression: trimesh read "list index out of range"
+    doc = {"asset": {"version": "2.0"}, "extensionsUsed": [required], "extensionsRequired": [required],
+           "buffers": [{"byteLength": 64}, {"byteLength": 96, "extensions": {required: {"fallback": True}}}],
+           "bufferViews": [{"buffer": 1, "byteOffset": 0, "byteLength": 48,
+                            "extensions": {required: {"buffer": 0, "byteOffset": 0, "byteLength": 32,
+                                                      "byteStride": 12, "mode": "ATTRIBUTES", "count": 4}}}],
+           "accessors": [{"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3"},
+                         {"bufferView": 1, "componentType": 5125, "count": 12, "type": "SCALAR"}],
+           "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1}]}],
+           "nodes": [{"mesh": 0}], "scenes": [{"nodes": [0]}], "scene": 0}
+    (tmp_path / "packed.glb").write_bytes(_glb(doc, b"\x01" * 64))
+    if required == "EXT_meshopt_compression":
+        _expect(tmp_path / "packed.glb", "compressed with EXT_meshopt_compression, which sculpt cannot decode")
+    else:  # any other failure names what the file requires
+        _expect(tmp_path / "packed.glb", "it requires the glTF extensions EXT_made_up")
+
+
 @pytest.mark.parametrize("scale", [1e39, 1e300])
 def test_absurdly_large_coordinates_get_a_one_line_error(tmp_path, sphere, scale):
     # past 32-bit floats' range they became infinities in manifold3d's mesh, and past 1e150

@@ -203,12 +203,33 @@ def _gltf_json(ext: str, data: bytes) -> bytes:
 #: by trimesh with the DracoPy package.
 _DRACO = b"KHR_draco_mesh_compression"
 
+#: glTF compression extensions trimesh cannot decode (gltfpack's meshopt compression): a file
+#: that requires one is refused by name rather than failing inside the parser.
+_UNDECODABLE_GLTF = ("EXT_meshopt_compression", "KHR_meshopt_compression")
+
+
+def _gltf_required(ext: str, data: bytes) -> list[str]:
+    """The ``extensionsRequired`` of a glTF file (empty if none, or if its JSON is unreadable:
+    the parser then reports the file)."""
+    import json
+
+    try:
+        required = json.loads(_gltf_json(ext, data).decode("utf-8", "replace")).get("extensionsRequired", [])
+    except (ValueError, AttributeError):
+        return []
+    return [str(x) for x in required] if isinstance(required, list) else []
+
 
 def _read_trimesh(path: Path, data: bytes) -> trimesh.Trimesh:
     """Parse ``data`` (the bytes of ``path``) into one concatenated triangle mesh."""
     ext = path.suffix.lower()
     if _looks_like_text_document(data[:4096]):
         raise InputError(f"{path}: an HTML/XML document, not a {ext[1:].upper()} mesh")
+    required = _gltf_required(ext, data) if ext in (".glb", ".gltf") else []
+    for name in required:
+        if name in _UNDECODABLE_GLTF:
+            raise InputError(f"{path}: its meshes are compressed with {name}, which sculpt cannot decode; "
+                             "re-export the file without it")
     draco = ext in (".glb", ".gltf") and _DRACO in _gltf_json(ext, data)
     if draco:
         import importlib.util
@@ -239,7 +260,8 @@ def _read_trimesh(path: Path, data: bytes) -> trimesh.Trimesh:
                              "buffer files with it, or use the single-file .glb)") from exc
         if isinstance(exc, IndexError) and "out of bounds" in detail:
             detail = f"a face refers to a vertex the file does not have: {detail}"
-        raise InputError(f"{path}: not a readable {ext[1:].upper()} mesh ({detail[:120]})") from exc
+        needs = f"; it requires the glTF extensions {', '.join(required)}" if required else ""
+        raise InputError(f"{path}: not a readable {ext[1:].upper()} mesh ({detail[:120]}){needs[:200]}") from exc
     if isinstance(loaded, trimesh.Scene):  # an empty scene: nothing with faces inside
         raise InputError(f"{path}: no faces; a point cloud or empty file cannot be used")
     if not isinstance(loaded, trimesh.Trimesh):
