@@ -208,13 +208,13 @@ _DRACO = b"KHR_draco_mesh_compression"
 _UNDECODABLE_GLTF = ("EXT_meshopt_compression", "KHR_meshopt_compression")
 
 
-def _gltf_required(ext: str, data: bytes) -> list[str]:
-    """The ``extensionsRequired`` of a glTF file (empty if none, or if its JSON is unreadable:
-    the parser then reports the file)."""
+def _gltf_required(head: bytes) -> list[str]:
+    """The ``extensionsRequired`` of a glTF file's JSON ``head`` (empty if none, or if the JSON
+    is unreadable: the parser then reports the file)."""
     import json
 
     try:
-        required = json.loads(_gltf_json(ext, data).decode("utf-8", "replace")).get("extensionsRequired", [])
+        required = json.loads(head.decode("utf-8", "replace")).get("extensionsRequired", []) if head else []
     except (ValueError, AttributeError):
         return []
     return [str(x) for x in required] if isinstance(required, list) else []
@@ -225,12 +225,13 @@ def _read_trimesh(path: Path, data: bytes) -> trimesh.Trimesh:
     ext = path.suffix.lower()
     if _looks_like_text_document(data[:4096]):
         raise InputError(f"{path}: an HTML/XML document, not a {ext[1:].upper()} mesh")
-    required = _gltf_required(ext, data) if ext in (".glb", ".gltf") else []
+    head = _gltf_json(ext, data) if ext in (".glb", ".gltf") else b""
+    required = _gltf_required(head)
     for name in required:
         if name in _UNDECODABLE_GLTF:
             raise InputError(f"{path}: its meshes are compressed with {name}, which sculpt cannot decode; "
                              "re-export the file without it")
-    draco = ext in (".glb", ".gltf") and _DRACO in _gltf_json(ext, data)
+    draco = _DRACO in head
     if draco:
         import importlib.util
 
