@@ -27,6 +27,8 @@ def test_read_pairs_csv_and_jsonl(tmp_path):
     assert rows[0].source == str(tmp_path / "a.obj")
     rows = read_pairs('{"source": "a.obj", "target": "b.obj", "seed": 4}\n\n', "p.jsonl", tmp_path)
     assert rows[0].seed == 4
+    rows = read_pairs("source,target\nparts/a.stl.gz,thing.zip\n", "p.csv", tmp_path)
+    assert rows[0].name == "a__thing"  # named without the archive extensions
 
 
 @pytest.mark.parametrize("text,msg", [

@@ -281,3 +281,11 @@ def test_repair_never_overwrites_its_input_and_writes_into_a_folder(tmp_path, sp
     r = runner.invoke(app, ["repair", str(sphere_obj), "--out", str(folder)])
     assert r.exit_code == 0, r.output
     assert (folder / f"{sphere_obj.stem}.stl").is_file()
+    # a compressed input is named without its archive extension: ball.stl.gz -> ball.stl
+    import gzip
+
+    packed = tmp_path / "ball.obj.gz"
+    packed.write_bytes(gzip.compress(sphere_obj.read_bytes()))
+    r = runner.invoke(app, ["repair", str(packed), "--out", str(folder)])
+    assert r.exit_code == 0, r.output
+    assert (folder / "ball.stl").is_file() and not (folder / "ball.obj.stl").exists()

@@ -431,3 +431,76 @@ def test_absurdly_large_coordinates_get_a_one_line_error(tmp_path, sphere, scale
     # KD-tree distances overflowed: `check` printed an internal error for both
     p = write_obj(tmp_path / "huge.obj", sphere.vertices * scale, sphere.faces)
     _expect(p, "coordinates reach")
+
+
+def _zip(path, members: dict) -> None:
+    import zipfile
+
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
+
+
+def test_a_download_zip_with_one_mesh_reads_as_that_mesh(tmp_path, sphere):
+    # the shape of a Thingiverse "download all files" archive, with macOS's resource copies
+    stl = sphere.export(file_type="stl")
+    _zip(tmp_path / "thing.zip", {"README.txt": "by someone", "images/a.png": b"\x89PNG\r\n",
+                                  "files/ball.STL": stl, "__MACOSX/files/._ball.STL": b"\x00\x05junk"})
+    loaded = load_mesh(tmp_path / "thing.zip")
+    assert loaded.mesh.is_watertight and len(loaded.mesh.faces) == len(sphere.faces)
+    assert abs(loaded.mesh.volume - sphere.volume) < 1e-4 * sphere.volume
+    assert loaded.summary()["member"] == "files/ball.STL"
+
+
+def test_a_zipped_gltf_finds_its_buffers_in_the_archive(tmp_path, sphere):
+    import trimesh
+
+    files = trimesh.Scene(sphere).export(file_type="gltf")
+    assert any(k.endswith(".bin") for k in files)  # the buffer is a separate member
+    _zip(tmp_path / "model.zip", {f"model/{k}": v for k, v in files.items()})
+    assert len(load_mesh(tmp_path / "model.zip").mesh.faces) == len(sphere.faces)
+
+
+@pytest.mark.parametrize("members, pattern", [
+    ({"a.stl": "A", "b.obj": "B"}, r"holds 2 mesh files \(a.stl, b.obj\); extract the one to use"),
+    ({"notes.txt": "x"}, "holds no mesh file"),
+])
+def test_a_zip_without_exactly_one_mesh_says_what_it_holds(tmp_path, members, pattern):
+    _zip(tmp_path / "parts.zip", members)
+    _expect(tmp_path / "parts.zip", pattern)
+
+
+def test_damaged_or_oversized_archives_get_a_one_line_error(tmp_path, sphere):
+    (tmp_path / "cut.zip").write_bytes(b"PK\x03\x04" + bytes(40))
+    _expect(tmp_path / "cut.zip", "not a readable zip archive")
+    (tmp_path / "cut.stl.gz").write_bytes(b"\x1f\x8b\x08\x00" + bytes(12))
+    _expect(tmp_path / "cut.stl.gz", "not a readable gzip file")
+    # a member that unpacks past the face limit's size is refused before it is inflated
+    _zip(tmp_path / "bomb.zip", {"big.obj": b"v 0 0 0\n" * 200_000})
+    _expect(tmp_path / "bomb.zip", r"bomb.zip \(big.obj\): 2 MB unpacked is too large", max_faces=1000)
+    import gzip
+
+    (tmp_path / "bomb.obj.gz").write_bytes(gzip.compress(b"v 0 0 0\n" * 200_000))
+    _expect(tmp_path / "bomb.obj.gz", "unpacks to over 1 MB", max_faces=1000)
+
+
+def test_a_gzipped_mesh_reads_by_its_inner_extension(tmp_path, sphere):
+    import gzip
+
+    (tmp_path / "ball.stl.gz").write_bytes(gzip.compress(sphere.export(file_type="stl")))
+    assert load_mesh(tmp_path / "ball.stl.gz").mesh.is_watertight
+    (tmp_path / "ball.gz").write_bytes(gzip.compress(b"x"))
+    _expect(tmp_path / "ball.gz", "a gzip file, but not of a mesh")
+
+
+@pytest.mark.parametrize("fmt, name, pattern", [
+    ("stl", "ball.obj", "is a binary STL file, not an OBJ as its name says; rename it to ball.stl"),
+    ("stl_ascii", "ball.off", "is an ASCII STL file, not an OFF as its name says; rename it to ball.stl"),
+    ("glb", "ball.stl", r"is a GLB \(binary glTF\) file, not an STL as its name says; rename it to ball.glb"),
+    ("ply", "ball.obj", "is a PLY file, not an OBJ as its name says; rename it to ball.ply"),
+])
+def test_a_file_named_as_another_format_says_what_it_is(tmp_path, sphere, fmt, name, pattern):
+    # an STL saved as .obj read as "no faces (a point cloud?)"
+    data = sphere.export(file_type=fmt)
+    (tmp_path / name).write_bytes(data.encode() if isinstance(data, str) else data)
+    _expect(tmp_path / name, pattern)

@@ -6,10 +6,14 @@ failure becomes an :class:`~sculpt_cli.errors.InputError` that names the file.
 
 from __future__ import annotations
 
+import gzip
 import hashlib
+import io
 import os
 import re
 import tempfile
+import zipfile
+import zlib
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +27,10 @@ from .clean import CleanReport, clean_mesh
 
 #: Extensions sculpt reads (geometry only; textures and materials are ignored).
 SUPPORTED_INPUT = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf", ".3mf")
+
+#: Archives sculpt opens to read the one mesh inside: a ``.zip`` (how Thingiverse and
+#: Printables hand out a model's files) or a gzip-compressed mesh (``part.stl.gz``).
+ARCHIVES = (".zip", ".gz")
 
 #: Default limit on input triangles; ``max_faces`` overrides it.
 DEFAULT_MAX_FACES = 2_000_000
@@ -39,6 +47,7 @@ class LoadedMesh:
         raw_vertices: vertex count as read from the file.
         raw_faces: face count as read from the file.
         report: what cleaning changed.
+        member: for a zip input, the archive member the mesh was read from.
     """
 
     path: Path
@@ -47,11 +56,13 @@ class LoadedMesh:
     raw_vertices: int
     raw_faces: int
     report: CleanReport
+    member: str | None = None
 
     def summary(self) -> dict:
         """A JSON-ready description for reports."""
         return {
             "path": str(self.path),
+            **({"member": self.member} if self.member else {}),
             "sha256": self.sha256,
             "vertices_read": self.raw_vertices,
             "faces_read": self.raw_faces,
@@ -220,11 +231,126 @@ def _gltf_required(head: bytes) -> list[str]:
     return [str(x) for x in required] if isinstance(required, list) else []
 
 
-def _read_trimesh(path: Path, data: bytes) -> trimesh.Trimesh:
-    """Parse ``data`` (the bytes of ``path``) into one concatenated triangle mesh."""
+def _content_format(data: bytes) -> str | None:
+    """What a file's bytes say it is, where they say it unambiguously (a magic number, or a
+    binary STL's size matching its declared triangle count), as a description; else ``None``."""
+    if data[:4] == b"glTF":
+        return "a GLB (binary glTF) file"
+    if data[:3] == b"ply" and data[3:4] in (b"\n", b"\r"):
+        return "a PLY file"
+    if data[:4] == b"PK\x03\x04":
+        return "a 3MF file" if b"3D/3dmodel.model" in data else "a zip archive"
+    if data[:2] == b"\x1f\x8b":
+        return "a gzip-compressed file"
+    if _stl_is_binary(data):
+        return "a binary STL file"
+    if data.lstrip()[:5].lower() == b"solid" and b"facet" in data[:4096].lower():
+        return "an ASCII STL file"
+    return None
+
+
+#: The descriptions of :func:`_content_format` that each extension's files may carry.
+_FORMAT_OF = {".stl": ("a binary STL file", "an ASCII STL file"), ".ply": ("a PLY file",),
+              ".glb": ("a GLB (binary glTF) file",), ".3mf": ("a 3MF file", "a zip archive")}
+_EXTENSION_OF = {"a GLB (binary glTF) file": ".glb", "a PLY file": ".ply", "a 3MF file": ".3mf",
+                 "a zip archive": ".zip", "a gzip-compressed file": ".gz", "a binary STL file": ".stl",
+                 "an ASCII STL file": ".stl"}
+
+
+def _refuse_other_format(path: str, ext: str, data: bytes) -> None:
+    """Refuse a file whose bytes are plainly another format than its name says (an STL saved as
+    ``.obj`` otherwise read as "no faces"), naming what it is and the name to give it."""
+    found = _content_format(data)
+    if found is None or found in _FORMAT_OF.get(ext, ()):
+        return
+    new = Path(path).with_suffix(_EXTENSION_OF[found]).name if Path(path).suffix.lower() == ext else None
+    hint = f"; rename it to {new}" if new else ""
+    article = "an" if ext in (".obj", ".stl", ".off") else "a"
+    raise InputError(f"{path}: is {found}, not {article} {ext[1:].upper()} as its name says{hint}")
+
+
+def _inner_extension(path: Path) -> str:
+    """The mesh format of an input path: its extension, or for ``name.stl.gz`` the ``.stl``."""
     ext = path.suffix.lower()
+    return Path(path.stem).suffix.lower() if ext == ".gz" else ext
+
+
+def is_mesh_input(path: str | os.PathLike) -> bool:
+    """Whether a file's name is one sculpt reads (a mesh, a .zip, or a gzip-compressed mesh),
+    for picking the meshes out of a folder."""
+    path = Path(path)
+    return _inner_extension(path) in SUPPORTED_INPUT or path.suffix.lower() == ".zip"
+
+
+def mesh_stem(path: str | os.PathLike) -> str:
+    """An input's name without its mesh and archive extensions (``part.stl.gz`` -> ``part``),
+    for naming what is made from it."""
+    path = Path(path)
+    return Path(path.stem).stem if path.suffix.lower() == ".gz" else path.stem
+
+
+def _beside(path: Path, ext: str):
+    """A resolver for the buffer files of a .gltf (which lie beside it), else ``None``."""
+    return trimesh.resolvers.FilePathResolver(str(path.resolve().parent)) if ext == ".gltf" else None
+
+
+def _unpack(path: Path, data: bytes, max_bytes: int) -> tuple[str, str, bytes, object, str | None]:
+    """The mesh inside an archive input, or the file itself.
+
+    Returns ``(name for messages, mesh extension, mesh bytes, gltf resolver, zip member)``. A zip must
+    hold exactly one mesh file (macOS's ``__MACOSX`` copies are not counted); no member is
+    decompressed beyond ``max_bytes``, so a zip bomb is refused, not unpacked.
+    """
+    ext = path.suffix.lower()
+    if ext == ".gz":
+        inner = _inner_extension(path)
+        try:
+            with gzip.GzipFile(fileobj=io.BytesIO(data)) as fh:
+                out = fh.read(max_bytes + 1)
+        except (OSError, EOFError, zlib.error) as exc:
+            raise InputError(f"{path}: not a readable gzip file ({exc})") from exc
+        if len(out) > max_bytes:
+            raise InputError(f"{path}: unpacks to over {max_bytes / 1e6:,.0f} MB, too large for the face limit; "
+                             "simplify it first or raise --max-faces")
+        return str(path), inner, out, _beside(path, inner), None
+    if ext != ".zip":
+        return str(path), ext, data, _beside(path, ext), None
+    try:
+        archive = zipfile.ZipFile(io.BytesIO(data))
+        infos = [i for i in archive.infolist() if not i.is_dir()]
+    except (zipfile.BadZipFile, OSError, ValueError) as exc:
+        raise InputError(f"{path}: not a readable zip archive ({exc})") from exc
+    meshes = [i for i in infos if Path(i.filename).suffix.lower() in SUPPORTED_INPUT
+              and not i.filename.startswith("__MACOSX/") and not Path(i.filename).name.startswith("._")]
+    if len(meshes) != 1:
+        names = ", ".join(i.filename for i in meshes[:4]) + (", ..." if len(meshes) > 4 else "")
+        raise InputError(f"{path}: holds {len(meshes)} mesh files ({names}); extract the one to use"
+                         if meshes else f"{path}: holds no mesh file ({', '.join(SUPPORTED_INPUT)})")
+    info = meshes[0]
+    name, inner = f"{path} ({info.filename})", Path(info.filename).suffix.lower()
+    if info.file_size > max_bytes:
+        raise InputError(f"{name}: {info.file_size / 1e6:,.0f} MB unpacked is too large for the face limit; "
+                         "simplify it first or raise --max-faces")
+    try:
+        out = archive.read(info)
+        resolver = None
+        if inner == ".gltf":  # its buffers lie beside it in the archive
+            folder = str(Path(info.filename).parent).replace("\\", "/").strip(".")
+            files = {i.filename: archive.read(i) for i in infos
+                     if i.file_size <= max_bytes and i.filename.startswith(folder)}
+            resolver = trimesh.resolvers.ZipResolver(files, namespace=folder or None)
+    except (zipfile.BadZipFile, OSError, RuntimeError, NotImplementedError) as exc:
+        # RuntimeError: encrypted; NotImplementedError: a compression method zipfile lacks
+        raise InputError(f"{name}: cannot be unpacked ({exc})") from exc
+    return name, inner, out, resolver, info.filename
+
+
+def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Trimesh:
+    """Parse ``data``, a mesh file named ``path`` (for messages) of format ``ext``, into one
+    concatenated triangle mesh; ``resolver`` finds a .gltf's buffer files."""
     if _looks_like_text_document(data[:4096]):
         raise InputError(f"{path}: an HTML/XML document, not a {ext[1:].upper()} mesh")
+    _refuse_other_format(path, ext, data)
     head = _gltf_json(ext, data) if ext in (".glb", ".gltf") else b""
     required = _gltf_required(head)
     for name in required:
@@ -241,14 +367,12 @@ def _read_trimesh(path: Path, data: bytes) -> trimesh.Trimesh:
     data = _text_safe(ext, data)
     kwargs: dict = {"skip_materials": True} if ext == ".obj" else {}
     if ext == ".gltf":  # its buffers are usually separate .bin files beside it
-        kwargs["resolver"] = trimesh.resolvers.FilePathResolver(str(path.resolve().parent))
+        kwargs["resolver"] = resolver
     if ext == ".ply":
         fast = _ascii_ply_triangles(data)
         if fast is not None:
             return fast
     try:
-        import io
-
         loaded = trimesh.load(
             io.BytesIO(data), file_type=ext[1:], force="mesh", process=False, **kwargs
         )
@@ -332,10 +456,13 @@ def check_input_path(path: str | os.PathLike) -> Path:
     if path.is_dir():
         raise InputError(f"{path}: is a folder, not a mesh file")
     ext = path.suffix.lower()
-    if ext not in SUPPORTED_INPUT:
+    if ext == ".gz" and _inner_extension(path) not in SUPPORTED_INPUT:
+        raise InputError(f"{path}: a gzip file, but not of a mesh: expected a name such as part.stl.gz "
+                         f"(with one of {', '.join(SUPPORTED_INPUT)} before the .gz)")
+    if ext not in SUPPORTED_INPUT + ARCHIVES:
         raise InputError(
             f"{path}: unknown mesh extension {ext or '(none)'!r}; "
-            f"expected one of {', '.join(SUPPORTED_INPUT)}"
+            f"expected one of {', '.join(SUPPORTED_INPUT)} (or a .zip, or one of them gzip-compressed)"
         )
     return path
 
@@ -344,7 +471,8 @@ def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> Loade
     """Read a mesh file, check it, and clean it into a usable triangle mesh.
 
     Args:
-        path: an OBJ, STL, PLY, OFF, GLB/glTF or 3MF file.
+        path: an OBJ, STL, PLY, OFF, GLB/glTF or 3MF file, a gzip-compressed one
+            (``part.stl.gz``), or a zip archive holding exactly one of them.
         max_faces: refuse files with more triangles than this (default 2,000,000).
 
     Returns:
@@ -358,7 +486,6 @@ def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> Loade
     limit = DEFAULT_MAX_FACES if max_faces is None else int(max_faces)
     if limit < 1:
         raise UsageError(f"--max-faces must be at least 1, got {limit}")
-    ext = path.suffix.lower()
     _refuse_oversized(path, limit)
     try:
         data = path.read_bytes()
@@ -366,20 +493,23 @@ def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> Loade
         raise InputError(f"{path}: cannot be read ({exc.strerror or exc})") from exc
     if not data.strip():
         raise InputError(f"{path}: empty file")
-    raw = _read_trimesh(path, data)
+    name, ext, body, resolver, member = _unpack(path, data, MAX_BYTES_PER_FACE * max(limit, 1000))
+    if not body.strip():
+        raise InputError(f"{name}: empty file")
+    raw = _read_trimesh(name, ext, body, resolver)
     vertices = np.asarray(raw.vertices)
     faces = np.asarray(raw.faces)
     if len(faces) == 0:
-        if ext == ".stl" and not _stl_is_binary(data) and b"endsolid" not in data[-4096:].lower():
-            raise InputError(f"{path}: ASCII STL that stops before its 'endsolid' (a truncated file?)")
-        raise InputError(f"{path}: no faces (a point cloud?); sculpt needs triangles")
+        if ext == ".stl" and not _stl_is_binary(body) and b"endsolid" not in body[-4096:].lower():
+            raise InputError(f"{name}: ASCII STL that stops before its 'endsolid' (a truncated file?)")
+        raise InputError(f"{name}: no faces (a point cloud?); sculpt needs triangles")
     if len(faces) > limit:
         raise InputError(
-            f"{path}: {len(faces):,} faces is over the limit of {limit:,}; "
+            f"{name}: {len(faces):,} faces is over the limit of {limit:,}; "
             "simplify it first or raise --max-faces"
         )
-    mesh = mesh_from_arrays(vertices, faces, name=str(path))
-    cleaned, report = clean_mesh(mesh, name=str(path))
+    mesh = mesh_from_arrays(vertices, faces, name=name)
+    cleaned, report = clean_mesh(mesh, name=name)
     return LoadedMesh(
         path=path,
         mesh=cleaned,
@@ -387,6 +517,7 @@ def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> Loade
         raw_vertices=int(len(vertices)),
         raw_faces=int(len(faces)),
         report=report,
+        member=member,
     )
 
 

@@ -19,7 +19,7 @@ from typing import Callable
 
 from ..config import BlendConfig, ExportConfig, FitConfig
 from ..errors import InputError, SculptError, UsageError
-from ..geometry.io import SUPPORTED_INPUT, check_writable_dir, write_atomic
+from ..geometry.io import check_writable_dir, is_mesh_input, mesh_stem, write_atomic
 from .device import usable_cores
 
 OPTIONAL = {"steps": int, "size": float, "faces": int, "seed": int, "name": str, "format": str}
@@ -60,7 +60,7 @@ def _row(raw: dict, where: str, base: Path) -> BatchRow:
         except (TypeError, ValueError):
             raise InputError(f"{where}: {key}={v!r} is not a valid {kind.__name__}") from None
     src, tgt = (str((base / raw[k]) if not Path(raw[k]).is_absolute() else Path(raw[k])) for k in ("source", "target"))
-    name = values.pop("name", None) or f"{Path(src).stem}__{Path(tgt).stem}"
+    name = values.pop("name", None) or f"{mesh_stem(src)}__{mesh_stem(tgt)}"
     return BatchRow(source=src, target=tgt, name=name, **values)
 
 
@@ -100,10 +100,10 @@ def read_pairs(text: str, origin: str, base: Path) -> list[BatchRow]:
 
 def all_pairs(folder: Path) -> list[BatchRow]:
     """Every ordered pair of the mesh files in ``folder``."""
-    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in SUPPORTED_INPUT)
+    files = sorted(p for p in folder.iterdir() if p.is_file() and is_mesh_input(p))
     if len(files) < 2:
         raise InputError(f"{folder}: --all-pairs needs at least two mesh files, found {len(files)}")
-    return [BatchRow(str(a), str(b), f"{a.stem}__{b.stem}") for a in files for b in files if a != b]
+    return [BatchRow(str(a), str(b), f"{mesh_stem(a)}__{mesh_stem(b)}") for a in files for b in files if a != b]
 
 
 def _config(row: BatchRow, defaults: BlendConfig, threads: int) -> BlendConfig:

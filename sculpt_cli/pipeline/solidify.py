@@ -11,7 +11,7 @@ from ..config import check_size_mm
 from ..errors import InputError, OutputError, UsageError
 from ..geometry import load_mesh
 from ..geometry.sampling import SurfaceSampler
-from ..geometry.io import check_format, check_input_path
+from ..geometry.io import check_format, check_input_path, mesh_stem
 from ..printable import check_solid, make_printable, place_on_bed, write_mesh
 from ..printable.repair import place_repaired
 from ..printable.solid import shared_edges, to_manifold
@@ -151,7 +151,7 @@ def repair_file(
     source = check_input_path(source)
     out = Path(out)
     if out.is_dir():  # a folder: the repaired file goes inside it, named after the input
-        out = out / f"{source.stem}.{check_format(fmt or 'stl')}"
+        out = out / f"{mesh_stem(source)}.{check_format(fmt or 'stl')}"
     fmt = check_format(fmt or out.suffix.lstrip(".") or "stl")
     if out.exists() and out.resolve() == source.resolve():
         raise OutputError(f"{out}: is the input file; write the repaired mesh elsewhere")

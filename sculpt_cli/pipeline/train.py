@@ -24,7 +24,7 @@ from torch import nn
 from ..config import FitConfig, train_fit_defaults
 from ..errors import InputError, UsageError
 from ..geometry import load_mesh, normalize_frame, surface_chamfer
-from ..geometry.io import SUPPORTED_INPUT
+from ..geometry.io import is_mesh_input
 from ..model.checkpoint import load_checkpoint, save_checkpoint
 from ..model.optim import Adam
 from .device import default_threads, resolve_device, seed_everything
@@ -94,7 +94,7 @@ class _Shape:
 def _load_shapes(folder: Path, limit: int) -> list[_Shape]:
     if not folder.is_dir():
         raise InputError(f"{folder}: not a folder of meshes")
-    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in SUPPORTED_INPUT)[:limit]
+    files = sorted(p for p in folder.iterdir() if p.is_file() and is_mesh_input(p))[:limit]
     if len(files) < 3:
         raise InputError(f"{folder}: training needs at least 3 meshes, found {len(files)}")
     shapes = []
