@@ -246,7 +246,8 @@ def _mm(x: float) -> str:
     epilog=(
         "Examples:\n\n"
         "  sculpt repair scan.stl --out scan_fixed.stl\n\n"
-        "  sculpt repair model.obj --out model.3mf --faces 20000 --size 80"
+        "  sculpt repair model.obj --out model.3mf --faces 20000 --size 80\n\n"
+        "  sculpt repair leaf.stl --out leaf_2mm.stl --min-wall 2"
     )
 )
 def repair(
@@ -254,6 +255,10 @@ def repair(
     out: Path = typer.Option(..., "--out", "-o", help="Output file (.stl, .obj, .ply, .3mf)."),
     faces: int = typer.Option(ExportConfig.faces, "--faces", help="Triangle budget."),
     size: float = typer.Option(ExportConfig.size_mm, "--size", help="Longest extent in mm; 0 keeps the units."),
+    min_wall: float = typer.Option(
+        0.0, "--min-wall",
+        help="A mesh that must be rebuilt is thickened so sheets and open surfaces print as walls this thick, mm "
+             "(0: not thickened; a flat sheet is then refused)."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing output."),
     as_json: bool = typer.Option(False, "--json", help="Print what was done as JSON."),
     max_faces: int = typer.Option(BlendConfig.max_faces, help="Refuse inputs with more triangles."),
@@ -268,7 +273,7 @@ def repair(
     show = not quiet and err.is_terminal  # a rebuild of a large scan takes tens of seconds
     with _reported(debug), (err.status(f"repairing {source.name}") if show else nullcontext()):
         result = repair_file(source, out, faces=faces, size_mm=size or None, force=force,
-                             max_faces=max_faces)
+                             max_faces=max_faces, min_wall_mm=min_wall)
     typer.echo(json.dumps(result, indent=2) if as_json else result["output"])
 
 

@@ -138,8 +138,6 @@ def _bad_inputs(tmp_path, sphere):
     (tmp_path / "cloud.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 1\n")
     cases["no_faces"] = tmp_path / "cloud.obj"
     cases["one_point"] = write_obj(tmp_path / "dot.obj", np.ones((3, 3)), [[0, 1, 2]])
-    cases["flat_sheet"] = write_obj(tmp_path / "sheet.obj", [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
-                                    [[0, 1, 2], [0, 2, 3]])
     (tmp_path / "model.dwg").write_text("x")
     cases["unknown_extension"] = tmp_path / "model.dwg"
     return cases
@@ -154,6 +152,27 @@ def test_every_bad_input_is_one_line_exit_3_nothing_written(tmp_path, sphere, sp
         assert len(lines) == 1 and path.name in lines[0], (name, r.output)
         assert "Traceback" not in r.output
         assert not out.exists(), name
+
+
+def test_a_flat_sheet_source_blends_as_a_plate_of_min_wall(tmp_path, sphere_obj):
+    """A sheet encloses nothing, so it was refused as a source; it is now rebuilt as a wall of
+    --min-wall (1 mm at the frames' 100 mm), and --min-wall 0 refuses it, saying so."""
+    from .conftest import write_obj
+
+    sheet = write_obj(tmp_path / "sheet.obj", [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], [[0, 1, 2], [0, 2, 3]])
+    r = runner.invoke(app, ["blend", str(sheet), str(sphere_obj), "--out", str(tmp_path / "none"),
+                            "--iterations", "5", "--min-wall", "0"])
+    assert r.exit_code == 3 and "a --min-wall above 0" in r.output and not (tmp_path / "none").exists()
+    out = tmp_path / "plate"
+    r = runner.invoke(app, ["blend", str(sheet), str(sphere_obj), "--out", str(out), "--steps", "2",
+                            "--iterations", "30", "--no-baseline", "--json"])
+    assert r.exit_code == 0, r.output
+    report = json.loads(r.output)
+    assert "thickened" in " ".join(report["inputs"]["source_rebuilt"]["actions"])
+    from sculpt_cli.geometry import load_mesh
+
+    first = load_mesh(out / "frame_01.stl").mesh
+    assert first.is_watertight and first.volume > 0
 
 
 def test_too_large_and_unwritable_output(tmp_path, sphere_obj):

@@ -664,4 +664,45 @@ def test_a_flat_sheet_in_a_grid_plane_is_refused_cleanly_not_crashed(tmp_path):
     assert r.returncode == 3, (r.returncode, r.stderr[-500:])
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "plane.stl" in lines[0] and "encloses no volume" in lines[0]
+    assert "--min-wall" in lines[0]  # says how to print it
     assert not out.exists()
+    # with a wall it prints as a plate that thick (scaled back to 100 mm with its rim)
+    r = subprocess.run([sys.executable, "-m", "sculpt_cli", "repair", str(src), "--out", str(out),
+                        "--min-wall", "2"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, (r.returncode, r.stderr[-500:])
+    plate = trimesh.load(out)
+    assert check_solid(plate.vertices, plate.faces).printable
+    assert np.ptp(plate.vertices, axis=0) == pytest.approx([100, 100, 2 * 100 / 102], rel=0.02)
+    assert plate.volume == pytest.approx(100 * 100 * 2 * (100 / 102) ** 3, rel=0.05)
+
+
+@pytest.mark.parametrize("thickness_mm", [0.2, 0.5])
+def test_a_thin_plate_with_a_hole_rebuilds_instead_of_crashing(tmp_path, thickness_mm):
+    """A 100 x 100 mm plate thinner than the rebuild's grid cells, with a hole: manifold3d's
+    level set moved none of its grid points onto the surface before its table filled, and
+    read before the start of an array (SIGSEGV, exit 139). A real process, as above."""
+    import subprocess
+    import sys
+
+    box = trimesh.creation.box((100, 100, thickness_mm)).subdivide().subdivide().subdivide()
+    src = tmp_path / "plate.stl"
+    trimesh.Trimesh(box.vertices, box.faces[3:]).export(src)  # three triangles missing
+    out = tmp_path / "plate_fixed.stl"
+    r = subprocess.run([sys.executable, "-m", "sculpt_cli", "repair", str(src), "--out", str(out),
+                        "--faces", "20000"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, (r.returncode, r.stderr[-500:])
+    plate = trimesh.load(out)
+    assert check_solid(plate.vertices, plate.faces).printable
+    assert np.ptp(plate.vertices, axis=0)[:2] == pytest.approx([100, 100], abs=1.0)
+
+
+def test_the_level_set_s_seed_ball_never_reaches_the_result():
+    """Every level set starts with a seed ball below the grid (so manifold3d moves a vertex
+    before it meets a thin sheet); it is dropped, leaving exactly the mesh's own bodies."""
+    from sculpt_cli.printable import repair
+
+    ball = trimesh.creation.icosphere(subdivisions=3)
+    v, f, edge = repair.winding_remesh(ball.vertices, ball.faces, 5000)
+    assert v[:, 0].min() > ball.vertices[:, 0].min() - 2 * edge
+    assert trimesh.Trimesh(v, f).body_count == 1
+    assert trimesh.Trimesh(v, f).volume == pytest.approx(ball.volume, rel=0.02)

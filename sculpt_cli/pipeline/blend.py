@@ -320,12 +320,20 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
     source_rebuilt = None
     if not src_check.printable:
         # rebuilt once, before fitting, so every frame inherits clean connectivity
-        src_vertices, src_faces, rec = make_printable(
-            src_vertices, src_faces, min(config.export.faces, max(len(src_faces), 20_000)), before=src_check)
+        budget = min(config.export.faces, max(len(src_faces), 20_000))
+        v_in, f_in = src_vertices, src_faces
+        src_vertices, src_faces, rec = make_printable(v_in, f_in, budget, before=src_check)
+        if rec.after.status == "NoVolume" and config.export.min_wall_mm > 0:
+            # a sheet with nothing inside (a flat panel, a relief's single surface): a wall of
+            # --min-wall at the frames' size, in the source's own units
+            mm = config.export.size_mm / float(np.ptp(v_in, axis=0).max())
+            src_vertices, src_faces, rec = make_printable(v_in, f_in, budget, before=src_check,
+                                                          thicken=config.export.min_wall_mm / 2 / mm)
         source_rebuilt = rec.as_dict()
         if not rec.after.printable:
             raise InputError(f"{src.path}: not a closed solid and could not be rebuilt as one "
-                             f"({rec.after.status}); a flat sheet or open surface encloses no volume")
+                             f"({rec.after.status}); a flat sheet or open surface encloses no volume"
+                             + ("" if config.export.min_wall_mm > 0 else " (a --min-wall above 0 gives it one)"))
     source_refined = None
     if 0 < len(src_faces) < config.min_source_faces:
         from ..printable import refine_to_faces

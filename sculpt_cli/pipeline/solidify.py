@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -132,6 +133,7 @@ def repair_file(
     fmt: str | None = None,
     force: bool = False,
     max_faces: int | None = None,
+    min_wall_mm: float = 0.0,
 ) -> dict:
     """Any mesh file to a printable solid file; returns what was done.
 
@@ -143,6 +145,10 @@ def repair_file(
         size_mm: scale the longest extent to this and rest on z = 0 (``None``: keep units).
         fmt: ``stl``, ``obj``, ``ply`` or ``3mf``.
         force: overwrite ``out`` if it exists.
+        max_faces: refuse inputs with more triangles than this.
+        min_wall_mm: a mesh that must be rebuilt is pushed out by half this (mm once
+            ``size_mm`` has scaled it, else the file's units), so a sheet or surface that
+            encloses nothing (which is otherwise refused) prints as a wall this thick.
 
     Raises:
         SculptError: bad input, bad options, unwritable output, or a mesh that cannot be
@@ -161,15 +167,17 @@ def repair_file(
         check_size_mm(size_mm)
     if faces < 4:
         raise UsageError(f"--faces must be at least 4, got {faces}")
+    if not 0 <= min_wall_mm < math.inf:
+        raise UsageError(f"--min-wall must be >= 0 mm, got {min_wall_mm}")
     loaded = load_mesh(source, max_faces=max_faces)
     v, f = np.asarray(loaded.mesh.vertices), np.asarray(loaded.mesh.faces)
     if size_mm is not None:
         v = place_on_bed(v, size_mm)  # scale first, so tolerances are in mm
-    v2, f2, rec = make_printable(v, f, faces)
+    v2, f2, rec = make_printable(v, f, faces, thicken=min_wall_mm / 2)
     if not rec.after.printable:
         if rec.after.status == "NoVolume":
             raise InputError(f"{loaded.path}: encloses no volume (a flat sheet or open surface "
-                             "with nothing inside); cannot be made a solid")
+                             "with nothing inside); pass --min-wall MM to print it as a wall that thick")
         raise InputError(f"{loaded.path}: could not be made a printable solid "
                          f"(status {rec.after.status}, volume {rec.after.volume:.3g})")
     if size_mm is not None:

@@ -231,6 +231,31 @@ def grid_edge(vertices: np.ndarray, faces: np.ndarray, target_faces: int,
     return max(edge, (2.0 * box / max_grid_points) ** (1.0 / 3.0), 1e-6 * float(ext.max()))
 
 
+#: manifold3d's level set (3.5) keeps the grid points near the surface in a hash table that
+#: it enlarges when full, reading the last vertex it has moved onto the surface; if none has
+#: moved yet it reads before the start of its array and crashes the process (SIGSEGV). A
+#: sheet or plate thinner than about 0.8 grid cells moves none (each grid point is about as
+#: far from one side as the other), and one over about 25 cells wide fills the table: a
+#: 100 x 100 x 0.5 mm plate rebuilt for 50k faces, or a sheet given a thin wall. So every
+#: level set starts with a ball of radius ``_SEED_RADIUS`` cells in ``_SEED_CELLS`` cells
+#: added below the grid's low-x end, which the level set reaches first and whose vertices
+#: move; its body, apart from the mesh by the grid's padding, is dropped afterwards.
+_SEED_CELLS = 4
+_SEED_RADIUS = 0.9
+
+
+def _without_seed(v: np.ndarray, f: np.ndarray, x0: float) -> tuple[np.ndarray, np.ndarray]:
+    """A level set without the seed ball's body: the faces below ``x0`` and their vertices."""
+    keep = ~(v[f, 0] < x0).any(axis=1)
+    if keep.all():
+        return v, f
+    f = f[keep]
+    used = np.zeros(len(v), dtype=bool)
+    used[f] = True
+    remap = np.cumsum(used) - 1
+    return v[used], remap[f]
+
+
 def winding_remesh(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -277,6 +302,12 @@ def winding_remesh(
     # it is for those (samples lie within band / 2 of every surface point); far points are
     # then more than band / 2 >= edge from the surface, as the far-sign shortcut needs.
     band = 2.0 * (edge + thicken)
+    # A seed ball in cells added below the grid's low-x end, so the level set moves a vertex
+    # before it meets the mesh (see _SEED_CELLS); its body is dropped from the result.
+    mesh_x0 = bounds[0]
+    bounds[0] -= _SEED_CELLS * edge
+    seed_at = np.array([bounds[0] + 0.5 * _SEED_CELLS * edge, 0.5 * (bounds[1] + bounds[4]),
+                        0.5 * (bounds[2] + bounds[5])])
     cache = {} if cache is None else cache
     grid = (tuple(bounds), edge, v.shape, f.shape, float(v.sum()))  # the grid, for this mesh
     if cache.get("grid") != grid:
@@ -302,6 +333,8 @@ def winding_remesh(
         # on such a field when it came within rounding of the level along a grid plane (a flat
         # 1 x 1 x 0 sheet lying in one, not thickened)
         return np.empty((0, 3)), np.empty((0, 3), dtype=np.int64), edge
+    seed = _SEED_RADIUS * edge - np.linalg.norm(pts - seed_at, axis=1) - thicken
+    values = np.maximum(values, seed)
     # grid points on the level (within rounding) are taken as just outside, for the same reason
     near_level = np.abs(values + thicken) <= 1e-9 * edge
     answers = np.where(near_level, -thicken - 1e-9 * edge, values).tolist()
@@ -320,12 +353,14 @@ def winding_remesh(
         d = state["table"].get((x, y, z))
         if d is None:
             d = float(_signed_distance(v, f, np.array([[x, y, z]]))[0][0])
+            d = max(d, _SEED_RADIUS * edge - float(np.linalg.norm(np.array([x, y, z]) - seed_at)) - thicken)
         return d
 
     solid = manifold3d.Manifold.level_set(sdf, bounds, edge, level=-thicken)
     mesh = solid.to_mesh()
     out_v = np.asarray(mesh.vert_properties[:, :3], dtype=np.float64).reshape(-1, 3)
     out_f = np.asarray(mesh.tri_verts, dtype=np.int64).reshape(-1, 3)
+    out_v, out_f = _without_seed(out_v, out_f, mesh_x0)
     if len(out_f) == 0 or (max_faces is not None and len(out_f) > max_faces):
         return out_v, out_f, edge
     out_v, out_f = _tidy(out_v, out_f)
