@@ -412,6 +412,30 @@ def test_thinnest_wall_on_shapes_with_known_thickness():
     assert thinnest_wall(*open_cap) is None  # not a solid: no wall to speak of
 
 
+def test_ray_distances_both_ways_see_walls_and_gaps_against_brute_force():
+    """Two 3 mm slabs 1 mm apart: inward rays see 3 mm walls; both ways, the facing sides
+    see the 1 mm gap, whichever way their normals point (a soup's orientation is unknown)."""
+    from sculpt_cli.printable.solid import surface_ray_distances
+
+    lower = trimesh.creation.box([10, 10, 3])
+    upper = trimesh.creation.box([10, 10, 3])
+    upper.apply_translation([0, 0, 4])
+    pair = _cat(lower, upper)
+    inward = surface_ray_distances(pair.vertices, pair.faces, 512)
+    both = surface_ray_distances(pair.vertices, pair.faces, 512, both_ways=True)
+    flipped = surface_ray_distances(pair.vertices, pair.faces[:, ::-1], 512, both_ways=True)
+    assert np.allclose(both, flipped)
+    # brute force: the sample points' walls and gaps along z, from the same draws
+    from sculpt_cli.geometry.sampling import SurfaceSampler
+
+    face, w = SurfaceSampler(pair.vertices, pair.faces).barycentric(512, np.random.default_rng(0))
+    z = np.einsum("nk,nk->n", w, pair.vertices[pair.faces[face]][:, :, 2])
+    normal_z = np.abs(pair.face_normals[face][:, 2]) > 0.5
+    assert normal_z.sum() > 100 and np.allclose(inward[normal_z], 3.0, atol=1e-3)
+    expect = np.where(np.isclose(z, 1.5) | np.isclose(z, 2.5), 1.0, 3.0)  # facing sides: the gap
+    assert np.allclose(both[normal_z], expect[normal_z], atol=1e-3)
+
+
 def test_a_few_separate_folds_beyond_the_fraction_are_still_smoothed_in_place():
     """Several small folds on a coarse mesh: more crossing pairs than LOCAL_FRACTION of its
     faces, fewer than LOCAL_MIN_PAIRS. Blend frames of low-poly sources look like this, and
@@ -676,11 +700,14 @@ def test_a_flat_sheet_in_a_grid_plane_is_refused_cleanly_not_crashed(tmp_path):
     assert plate.volume == pytest.approx(100 * 100 * 2 * (100 / 102) ** 3, rel=0.05)
 
 
-@pytest.mark.parametrize("thickness_mm", [0.2, 0.5])
+@pytest.mark.parametrize("thickness_mm", [0.2, 1.0])
 def test_a_thin_plate_with_a_hole_rebuilds_instead_of_crashing(tmp_path, thickness_mm):
     """A 100 x 100 mm plate thinner than the rebuild's grid cells, with a hole: manifold3d's
     level set moved none of its grid points onto the surface before its table filled, and
-    read before the start of an array (SIGSEGV, exit 139). A real process, as above."""
+    read before the start of an array (SIGSEGV, exit 139). A real process, as above. The
+    1 mm plate, thin over all its surface, is rebuilt on a grid fine enough for it: a solid
+    plate, where the face budget's 2.3 mm cells made lace (genus 1,681, 60 % of its volume);
+    the 0.2 mm one is too thin for the finest grid allowed (a third of the budget's cells)."""
     import subprocess
     import sys
 
@@ -689,11 +716,15 @@ def test_a_thin_plate_with_a_hole_rebuilds_instead_of_crashing(tmp_path, thickne
     trimesh.Trimesh(box.vertices, box.faces[3:]).export(src)  # three triangles missing
     out = tmp_path / "plate_fixed.stl"
     r = subprocess.run([sys.executable, "-m", "sculpt_cli", "repair", str(src), "--out", str(out),
-                        "--faces", "20000"], capture_output=True, text=True, timeout=300)
+                        "--faces", "20000", "--size", "0"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, (r.returncode, r.stderr[-500:])
     plate = trimesh.load(out)
-    assert check_solid(plate.vertices, plate.faces).printable
+    check = check_solid(plate.vertices, plate.faces)
+    assert check.printable
     assert np.ptp(plate.vertices, axis=0)[:2] == pytest.approx([100, 100], abs=1.0)
+    if thickness_mm >= 1.0:
+        assert check.genus == 0 and check.bodies == 1
+        assert check.volume == pytest.approx(100 * 100 * thickness_mm, rel=0.03)
 
 
 def test_the_level_set_s_seed_ball_never_reaches_the_result():

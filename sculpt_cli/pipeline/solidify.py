@@ -11,11 +11,10 @@ import numpy as np
 from ..config import check_size_mm
 from ..errors import InputError, OutputError, UsageError
 from ..geometry import load_mesh
-from ..geometry.sampling import SurfaceSampler
 from ..geometry.io import check_format, check_input_path, mesh_stem
 from ..printable import check_solid, make_printable, place_on_bed, write_mesh
 from ..printable.repair import place_repaired
-from ..printable.solid import shared_edges, to_manifold
+from ..printable.solid import shared_edges, surface_ray_distances, to_manifold
 
 
 def thinnest_wall(vertices: np.ndarray, faces: np.ndarray, samples: int = 2048, seed: int = 0,
@@ -24,35 +23,19 @@ def thinnest_wall(vertices: np.ndarray, faces: np.ndarray, samples: int = 2048, 
     along the face normal and measure the distance to the next surface; return the 2nd
     percentile (the thinnest 2 % of the surface, not one stray sample).
 
-    Rays are cast all at once (point-cloud-utils' Embree intersector): 2,048 rays take a
-    few milliseconds, so the estimate is stable from seed to seed (with the 256 rays cast one
-    by one before, frame 8 of the README pair read 0.08-0.27 mm over five seeds).
+    2,048 rays cast at once (:func:`~sculpt_cli.printable.solid.surface_ray_distances`) keep
+    the estimate stable from seed to seed (with the 256 rays cast one by one before, frame 8
+    of the README pair read 0.08-0.27 mm over five seeds).
 
     ``None`` when the mesh is not a valid solid. ``manifold`` is the mesh's
     :func:`~sculpt_cli.printable.solid.to_manifold`, when the caller already has it.
     """
-    import point_cloud_utils as pcu
-
     m = manifold if manifold is not None else to_manifold(vertices, faces)
     if m.status().name != "NoError" or m.is_empty():
         return None
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    sampler = SurfaceSampler(v, f)
-    face, w = sampler.barycentric(samples, np.random.default_rng(seed))
-    tri = v[f[face]]
-    pts = np.einsum("nk,nkd->nd", w, tri)
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-    centre = v.mean(axis=0)  # Embree works in float32: intersect near the origin
-    size = float(np.ptp(v, axis=0).max())
-    eps = 1e-5 * size
-    hit_face, _, t = pcu.ray_mesh_intersection(
-        np.ascontiguousarray(v - centre, dtype=np.float32), np.ascontiguousarray(f, dtype=np.int32),
-        np.ascontiguousarray(pts - centre - eps * n, dtype=np.float32), np.ascontiguousarray(-n, dtype=np.float32))
-    t = np.asarray(t, dtype=np.float64).reshape(-1)
-    ok = np.isfinite(t) & (np.asarray(hit_face).reshape(-1) >= 0)
-    return float(np.percentile(t[ok] + eps, 2)) if ok.any() else None
+    t = surface_ray_distances(vertices, faces, samples, seed)
+    t = t[np.isfinite(t)]
+    return float(np.percentile(t, 2)) if len(t) else None
 
 
 def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict:

@@ -221,12 +221,16 @@ def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: flo
 
 
 def grid_edge(vertices: np.ndarray, faces: np.ndarray, target_faces: int,
-              max_grid_points: int = 3_000_000) -> float:
-    """The level-set grid spacing :func:`winding_remesh` uses for this mesh and budget."""
+              max_grid_points: int = 3_000_000, feature: float = math.inf) -> float:
+    """The level-set grid spacing :func:`winding_remesh` uses for this mesh and budget: sized
+    for ``target_faces``, but fine enough for walls and gaps of ``feature`` (at most
+    :data:`FEATURE_REFINE` times finer), and coarse enough for ``max_grid_points``."""
     v = np.asarray(vertices, dtype=np.float64)
     area = float(face_areas(v, np.asarray(faces)).sum())
     ext = v.max(axis=0) - v.min(axis=0)
     edge = math.sqrt(_TRIANGLES_PER_AREA_OVER_EDGE2 * area / max(target_faces, 100))
+    if feature < edge:
+        edge = max(feature / FEATURE_CELLS, edge / FEATURE_REFINE)
     box = float(np.prod(ext + 0.1 * float(ext.max())))
     return max(edge, (2.0 * box / max_grid_points) ** (1.0 / 3.0), 1e-6 * float(ext.max()))
 
@@ -266,6 +270,7 @@ def winding_remesh(
     pad_for: float = 0.0,
     cache: dict | None = None,
     max_faces: int | None = None,
+    feature: float = math.inf,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Rebuild a mesh as a closed surface around its winding-number interior.
 
@@ -276,7 +281,8 @@ def winding_remesh(
     which also turns sheets thinner than ``2 * thicken`` (collapsed folds, open panels)
     into solid slabs instead of losing them between grid points.
 
-    The grid spacing is chosen so the result has about ``target_faces`` triangles, but
+    The grid spacing is chosen so the result has about ``target_faces`` triangles, finer
+    where the mesh has walls or gaps of only ``feature`` (see :func:`grid_edge`), but
     never more than ``max_grid_points`` grid points.
 
     Repeated rebuilds of one mesh at growing ``thicken`` (the repair ladder) pass the same
@@ -293,7 +299,7 @@ def winding_remesh(
     f = np.asarray(faces, dtype=np.int64)
     lo, hi = v.min(axis=0), v.max(axis=0)
     ext = hi - lo
-    edge = grid_edge(v, f, target_faces, max_grid_points)
+    edge = grid_edge(v, f, target_faces, max_grid_points, feature)
     pad = max(0.05 * float(ext.max()), 2.0 * edge) + max(thicken, pad_for)
     bounds = [*(lo - pad), *(hi + pad)]
     # Exact values matter only at the ends of grid edges the level set crosses: within
@@ -605,6 +611,16 @@ SPECK_FRACTION = 1e-3
 #: A rebuild over this multiple of the face budget is redone on a coarser grid.
 BUDGET_SLACK = 1.05
 
+#: A rebuild whose thinnest walls or gaps (:func:`_thinnest_feature`) are under one cell of
+#: the face budget's grid uses cells this many times finer than them, but at most
+#: ``FEATURE_REFINE`` times finer than the budget's: a level set loses walls under about 0.8
+#: of its cells (a 100 x 100 x 1 mm plate with a hole, rebuilt for 50k faces on 1.46 mm cells,
+#: came out as lace of genus 4,624).
+FEATURE_CELLS = 1.25
+FEATURE_REFINE = 3.0
+#: Gaps narrower than this fraction of a cell are not refined for (the rebuild fuses them).
+FEATURE_FLOOR = 0.2
+
 #: A level set over this multiple of the face budget is redone on a coarser grid at once,
 #: skipping its clean-up, checks and simplification: a raw range scan (face000, 166k faces)
 #: rebuilt at 165k faces for a budget of 50k, and no decimation kept that a solid.
@@ -747,10 +763,16 @@ def make_printable(
                 rec.actions.append(f"simplified to {len(f)} faces")
             rec.after = checked or after
             return v, f, rec
-    v, f, rec.actions, rec.after, rec.simplify = _rebuild(v0, f0, target_faces, target_faces, thicken,
-                                                          thicken_cells, oversize=OVERSIZE * target_faces)
+    feature = _thinnest_feature(v0, f0, target_faces, thicken, thicken_cells)
+    fine = math.isfinite(feature)  # walls or gaps under a cell: a finer grid, kept whatever its faces
+    v, f, rec.actions, rec.after, rec.simplify = _rebuild(
+        v0, f0, target_faces, target_faces, thicken, thicken_cells,
+        oversize=None if fine else OVERSIZE * target_faces, feature=feature)
+    if fine:
+        rec.actions.insert(0, f"grid refined for walls or gaps {feature:.3g} thin (under one cell of the "
+                              f"face budget's grid, {grid_edge(v0, f0, target_faces):.3g}, which loses them)")
     abandoned = rec.after.status == "OverBudget"
-    if (rec.after.printable or abandoned) and len(f) > BUDGET_SLACK * target_faces:
+    if not fine and (rec.after.printable or abandoned) and len(f) > BUDGET_SLACK * target_faces:
         # The level set came out over budget (an open sheet's has two sides, and a cap where
         # its winding number crosses 1/2, so more area than the grid was sized for) and either
         # far over it, or no decimation kept it a solid (thin slabs cross themselves when
@@ -769,15 +791,40 @@ def make_printable(
     return v, f, rec
 
 
+def _thinnest_feature(v: np.ndarray, f: np.ndarray, target_faces: int, thicken: float,
+                      thicken_cells: float) -> float:
+    """The wall or gap thickness of the thinnest tenth of the surface (the 10th percentile of
+    2,048 surface samples' distances, both ways along the normal, to the next surface), if it
+    is under one cell of a rebuild for ``target_faces``; else ``inf``. A part that is thin
+    over so much of its surface (a plate, a shell) is lost on coarser cells; a few thin details
+    (the teapot's lid rim: 3.6 % of its surface under one cell) are left to the budget's grid,
+    which fuses or thickens them, at a third of the time. Walls count with the first rung's thickening on each side, so a rebuild thickened
+    by half a cell or more (blend frames) never refines; gaps under :data:`FEATURE_FLOOR`
+    cells (near-coincident sheets, which the rebuild fuses) are not counted."""
+    from .solid import surface_ray_distances
+
+    edge = grid_edge(v, f, target_faces)
+    first = max(thicken, thicken_cells * edge)
+    if 2.0 * first >= edge or len(f) == 0:
+        return math.inf
+    t = surface_ray_distances(v, f, 2048, both_ways=True)
+    t = t[np.isfinite(t) & (t >= FEATURE_FLOOR * edge)]
+    if len(t) < 200:
+        return math.inf
+    feature = float(np.percentile(t, 10)) + 2.0 * first
+    return feature if feature < edge else math.inf
+
+
 def _rebuild(v0: np.ndarray, f0: np.ndarray, target_faces: int, grid_faces: int, thicken: float,
-             thicken_cells: float, oversize: float | None = None):
-    """The rebuild ladder of :func:`make_printable`, its grid sized for ``grid_faces``.
+             thicken_cells: float, oversize: float | None = None, feature: float = math.inf):
+    """The rebuild ladder of :func:`make_printable`, its grid sized for ``grid_faces`` (and
+    for walls of ``feature``, see :func:`grid_edge`).
 
     A level set of more than ``oversize`` faces is given up at once (its status
     ``OverBudget``), before the clean-up, checks and simplification it would not survive.
     Returns ``(vertices, faces, actions, after (SolidCheck), simplify record)``.
     """
-    edge = grid_edge(v0, f0, grid_faces)
+    edge = grid_edge(v0, f0, grid_faces, feature=feature)
     ladder = sorted({max(thicken, thicken_cells * edge), max(thicken, 0.5 * edge), max(thicken, 1.0 * edge)})
     attempt = 0
     grid_cache: dict = {}  # the rungs share one grid and its distances
@@ -786,7 +833,7 @@ def _rebuild(v0: np.ndarray, f0: np.ndarray, target_faces: int, grid_faces: int,
         actions: list[str] = []
         limit = None if oversize is None else int(oversize)
         v, f, edge = winding_remesh(v0, f0, grid_faces, thicken=ladder[attempt], pad_for=ladder[-1],
-                                    cache=grid_cache, max_faces=limit)
+                                    cache=grid_cache, max_faces=limit, feature=feature)
         actions.append(f"remeshed (winding-number level set, edge {edge:.4g}"
                        + (f", thickened {ladder[attempt]:.3g})" if ladder[attempt] else ")"))
         if len(f) == 0:  # nothing encloses any volume: a flat sheet, a line, ...

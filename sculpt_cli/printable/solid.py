@@ -227,3 +227,37 @@ def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4):
                                 "reduction": round(reduction, 4), "attempts": attempt + 1}, check
         reduction *= 0.5
     return vertices, faces, {"simplified": False, "reason": "every simplification broke the solid"}, None
+
+
+def surface_ray_distances(vertices: np.ndarray, faces: np.ndarray, samples: int = 2048, seed: int = 0,
+                          *, both_ways: bool = False) -> np.ndarray:
+    """From area-uniform surface samples, the distance along each sample's face normal to the
+    next surface: inward (against the normal: a wall's thickness), or with ``both_ways`` the
+    nearer of inward and outward (a wall's thickness or a gap's width, whichever is less, and
+    orientation-free). ``(S,) float64``, ``inf`` where a ray meets nothing.
+
+    Rays are cast all at once (point-cloud-utils' Embree intersector): 2,048 take a few
+    milliseconds.
+    """
+    import point_cloud_utils as pcu
+
+    from ..geometry.sampling import SurfaceSampler
+
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    face, w = SurfaceSampler(v, f).barycentric(samples, np.random.default_rng(seed))
+    tri = v[f[face]]
+    pts = np.einsum("nk,nkd->nd", w, tri)
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    centre = v.mean(axis=0)  # Embree works in float32: intersect near the origin
+    eps = 1e-5 * float(np.ptp(v, axis=0).max())
+    signs = (-1.0, 1.0) if both_ways else (-1.0,)
+    d = np.concatenate([sign * n for sign in signs])  # one intersector for all the rays
+    origin = np.tile(pts - centre, (len(signs), 1)) + eps * d
+    hit, _, t = pcu.ray_mesh_intersection(
+        np.ascontiguousarray(v - centre, dtype=np.float32), np.ascontiguousarray(f, dtype=np.int32),
+        np.ascontiguousarray(origin, dtype=np.float32), np.ascontiguousarray(d, dtype=np.float32))
+    t = np.asarray(t, dtype=np.float64).reshape(len(signs), -1) + eps
+    t[~(np.isfinite(t) & (np.asarray(hit).reshape(len(signs), -1) >= 0))] = np.inf
+    return t.min(axis=0)
