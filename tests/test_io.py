@@ -342,6 +342,11 @@ def test_gltf_reads_the_buffers_beside_it_and_names_a_missing_one(tmp_path, sphe
     assert len(m.mesh.faces) == len(sphere.faces)
     assert abs(m.mesh.volume - sphere.volume) < 1e-3 * sphere.volume
     missing = next(name for name in files if name.endswith(".bin"))
+    # the recorded digest covers the geometry in the buffer, not only the .gltf's JSON
+    buffer = bytearray(files[missing])
+    buffer[0] ^= 1
+    (tmp_path / missing).write_bytes(bytes(buffer))
+    assert load_mesh(tmp_path / "model.gltf").sha256 != m.sha256
     (tmp_path / missing).unlink()
     _expect(tmp_path / "model.gltf", f"refers to {missing}, which is not beside it")
 

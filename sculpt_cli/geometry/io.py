@@ -43,7 +43,7 @@ class LoadedMesh:
     Attributes:
         path: the file it came from.
         mesh: the cleaned triangle mesh, ``vertices (V, 3) float64``, ``faces (F, 3) int64``.
-        sha256: hex digest of the file's bytes.
+        sha256: hex digest of the file's bytes (a .gltf's: and of the buffer files it reads).
         raw_vertices: vertex count as read from the file.
         raw_faces: face count as read from the file.
         report: what cleaning changed.
@@ -289,9 +289,23 @@ def mesh_stem(path: str | os.PathLike) -> str:
     return Path(path.stem).stem if path.suffix.lower() == ".gz" else path.stem
 
 
+class _RecordingResolver(trimesh.resolvers.FilePathResolver):
+    """Reads the files a .gltf refers to from beside it, and keeps what it read (so the
+    input's digest covers its buffers, where a .gltf keeps its geometry)."""
+
+    def __init__(self, folder: str):
+        super().__init__(folder)
+        self.read: dict[str, bytes] = {}
+
+    def get(self, name):
+        data = super().get(name)
+        self.read[str(name)] = data
+        return data
+
+
 def _beside(path: Path, ext: str):
     """A resolver for the buffer files of a .gltf (which lie beside it), else ``None``."""
-    return trimesh.resolvers.FilePathResolver(str(path.resolve().parent)) if ext == ".gltf" else None
+    return _RecordingResolver(str(path.resolve().parent)) if ext == ".gltf" else None
 
 
 def _unpack(path: Path, data: bytes, max_bytes: int) -> tuple[str, str, bytes, object, str | None]:
@@ -467,6 +481,14 @@ def check_input_path(path: str | os.PathLike) -> Path:
     return path
 
 
+def _digest(data: bytes, resolver) -> str:
+    """sha256 of an input's bytes, then of each file its resolver read (by name, sorted)."""
+    h = hashlib.sha256(data)
+    for name, body in sorted(getattr(resolver, "read", {}).items()):
+        h.update(name.encode("utf-8", "replace") + b"\0" + bytes(body))
+    return h.hexdigest()
+
+
 def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> LoadedMesh:
     """Read a mesh file, check it, and clean it into a usable triangle mesh.
 
@@ -513,7 +535,7 @@ def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> Loade
     return LoadedMesh(
         path=path,
         mesh=cleaned,
-        sha256=hashlib.sha256(data).hexdigest(),
+        sha256=_digest(data, resolver),
         raw_vertices=int(len(vertices)),
         raw_faces=int(len(faces)),
         report=report,
