@@ -209,6 +209,19 @@ def test_check_piped_prints_one_tab_separated_line_per_file(tmp_path, sphere_obj
     assert all(len(row) == len(lines[0].split("\t")) for row in rows)
 
 
+def test_check_says_what_mends_a_mesh_that_would_not_print(tmp_path, sphere_obj):
+    from .conftest import write_obj
+
+    holed = write_obj(tmp_path / "holed.obj", [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]],
+                      [[0, 2, 1], [0, 1, 3], [0, 3, 2]])
+    sheet = write_obj(tmp_path / "sheet.obj", [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], [[0, 1, 2], [0, 2, 3]])
+    reports = json.loads(runner.invoke(app, ["check", str(holed), str(sheet), str(sphere_obj), "--json"]).stdout)
+    notes = {Path(r["file"]).name: r["notes"] for r in reports}
+    assert any("not a closed solid" in n and "`sculpt repair`" in n for n in notes["holed.obj"])
+    assert any("flat sheet" in n and "--min-wall" in n for n in notes["sheet.obj"])
+    assert notes[sphere_obj.name] == []  # a printable mesh gets no such note
+
+
 def test_check_keeps_a_tiny_part_s_size_and_says_it_is_probably_in_other_units(tmp_path, sphere):
     from .conftest import write_obj
 

@@ -63,6 +63,8 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
     if c.crossings_uncounted:
         notes.append("more overlapping triangles than sculpt can count crossings for (a triangle soup?); "
                      "`sculpt repair` rebuilds it as one solid")
+    elif not c.printable:
+        notes.append(_what_repair_does(c, lo, hi))
     joints = shared_edges(v, f)
     if joints:
         notes.append(f"{joints} edge(s) shared by more than two faces: parts touch along an edge "
@@ -89,6 +91,19 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
         "cleaning": loaded.report.as_dict(),
         "notes": notes,
     }
+
+
+def _what_repair_does(c, lo: np.ndarray, hi: np.ndarray) -> str:
+    """The note on a mesh that is not printable: what is wrong, and the command that mends it."""
+    ext = hi - lo
+    if len(ext) and float(ext.min()) <= 1e-6 * float(ext.max()):
+        return ("a flat sheet with nothing inside: `sculpt repair --min-wall MM` prints it as a plate "
+                "that thick")
+    if not c.watertight:
+        return "not a closed solid (holes, or loose triangles): `sculpt repair` rebuilds it as one"
+    if c.self_intersections:
+        return f"{c.self_intersections} crossing triangle pair(s): `sculpt repair` mends them"
+    return "not a printable solid: `sculpt repair` rebuilds it as one"
 
 
 #: A part whose longest side is under this many millimetres is most likely in other units.
