@@ -88,6 +88,24 @@ def test_default_threads_follow_omp_num_threads(monkeypatch):
     assert default_threads() == min(4, usable_cores())
 
 
+def test_all_pairs_names_are_unique_when_two_files_share_a_stem(tmp_path, sphere, box_obj):
+    # cube.stl beside cube.obj (a model kept in two formats) both named cube__ball: one row's
+    # folder would have held the other's frames
+    import gzip
+
+    from sculpt_cli.pipeline.batch import all_pairs
+
+    folder = tmp_path / "meshes"
+    folder.mkdir()
+    sphere.export(folder / "ball.stl")
+    (folder / "cube.obj").write_bytes(box_obj.read_bytes())
+    (folder / "cube.stl.gz").write_bytes(gzip.compress(sphere.export(file_type="stl")))
+    (folder / "notes.txt").write_text("not a mesh")
+    names = sorted(r.name for r in all_pairs(folder))
+    assert len(names) == 6 == len(set(names))
+    assert "ball__cube.obj" in names and "cube.stl.gz__ball" in names
+
+
 def test_batch_all_pairs_in_two_processes(tmp_path, sphere, box_obj):
     folder = tmp_path / "meshes"
     folder.mkdir()

@@ -103,7 +103,10 @@ def all_pairs(folder: Path) -> list[BatchRow]:
     files = sorted(p for p in folder.iterdir() if p.is_file() and is_mesh_input(p))
     if len(files) < 2:
         raise InputError(f"{folder}: --all-pairs needs at least two mesh files, found {len(files)}")
-    return [BatchRow(str(a), str(b), f"{mesh_stem(a)}__{mesh_stem(b)}") for a in files for b in files if a != b]
+    stems = [mesh_stem(p) for p in files]
+    # cube.stl beside cube.obj: both would write DIR/cube__.../, so such files go by their whole name
+    label = {p: s if stems.count(s) == 1 else p.name for p, s in zip(files, stems)}
+    return [BatchRow(str(a), str(b), f"{label[a]}__{label[b]}") for a in files for b in files if a != b]
 
 
 def _config(row: BatchRow, defaults: BlendConfig, threads: int) -> BlendConfig:
