@@ -793,12 +793,14 @@ def make_printable(
 
 def _thinnest_feature(v: np.ndarray, f: np.ndarray, target_faces: int, thicken: float,
                       thicken_cells: float) -> float:
-    """The wall or gap thickness of the thinnest tenth of the surface (the 10th percentile of
-    2,048 surface samples' distances, both ways along the normal, to the next surface), if it
-    is under one cell of a rebuild for ``target_faces``; else ``inf``. A part that is thin
-    over so much of its surface (a plate, a shell) is lost on coarser cells; a few thin details
-    (the teapot's lid rim: 3.6 % of its surface under one cell) are left to the budget's grid,
-    which fuses or thickens them, at a third of the time. Walls count with the first rung's thickening on each side, so a rebuild thickened
+    """The wall or gap thickness of half of the surface (the median of 2,048 surface samples'
+    distances, both ways along the normal, to the next surface), if it is under one cell of a
+    rebuild for ``target_faces``; else ``inf``. A part that thin over so much of its surface
+    (a plate, a shell: their walls read the same at every percentile) is lost on coarser cells;
+    thin details and folds are left to the budget's grid, which fuses or thickens them (the
+    teapot's lid rim, 3.6 % of its surface under one cell: refined, it took three times as long;
+    the benchmark's folded frame, a quarter of its surface in folds under 0.75 cells: seven
+    times as long, and no simplification reached its budget). Walls count with the first rung's thickening on each side, so a rebuild thickened
     by half a cell or more (blend frames) never refines; gaps under :data:`FEATURE_FLOOR`
     cells (near-coincident sheets, which the rebuild fuses) are not counted."""
     from .solid import surface_ray_distances
@@ -811,7 +813,7 @@ def _thinnest_feature(v: np.ndarray, f: np.ndarray, target_faces: int, thicken: 
     t = t[np.isfinite(t) & (t >= FEATURE_FLOOR * edge)]
     if len(t) < 200:
         return math.inf
-    feature = float(np.percentile(t, 10)) + 2.0 * first
+    feature = float(np.median(t)) + 2.0 * first
     return feature if feature < edge else math.inf
 
 
