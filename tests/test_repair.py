@@ -737,3 +737,36 @@ def test_the_level_set_s_seed_ball_never_reaches_the_result():
     assert v[:, 0].min() > ball.vertices[:, 0].min() - 2 * edge
     assert trimesh.Trimesh(v, f).body_count == 1
     assert trimesh.Trimesh(v, f).volume == pytest.approx(ball.volume, rel=0.02)
+
+
+def test_a_decimation_s_few_crossings_are_smoothed_not_given_up():
+    """A decimation that folds a few triangles through each other was thrown away for gentler
+    ones, then for a rebuild on a coarser grid: the benchmark's folded 82k-face frame, rebuilt as
+    blend rebuilds frames, decimated to its 50k budget with 10 crossing pairs and ended at 39k
+    faces from a second level set, in 6 s instead of 4."""
+    from sculpt_cli.printable.solid import MEND_MAX_MOVE, _mend_crossings
+
+    ball = trimesh.creation.icosphere(4, radius=50)
+    limit = MEND_MAX_MOVE * np.linalg.norm(np.ptp(ball.vertices, axis=0))
+    for reach, mendable in ((1.6, True), (2.2, False)):  # a vertex pulled past its neighbour
+        v = ball.vertices.copy()
+        v[0] += (v[ball.vertex_neighbors[0][0]] - v[0]) * reach
+        before = check_solid(v, ball.faces)
+        assert before.closed_outward and before.self_intersections > 0
+        v2, after, mended = _mend_crossings(v, ball.faces, before)
+        if mendable:
+            assert mended == before.self_intersections and after.printable
+            assert len(self_intersections(v2, ball.faces)) == 0  # the brute-force search agrees
+            assert np.linalg.norm(v2 - v, axis=1).max() <= limit
+        else:  # mending would move a vertex too far: the decimation is left to fail as before
+            assert mended == 0 and not after.printable and np.array_equal(v2, v)
+
+    s = trimesh.creation.icosphere(subdivisions=6)
+    folded = s.vertices * 50
+    top = folded[:, 2] > 15
+    folded[top, 2] -= 80
+    folded[top, 0] += 1.5
+    out_v, out_f, rec = make_printable(folded, s.faces, 50_000, thicken=0.5, thicken_cells=0.5)
+    assert rec.after.printable and check_solid(out_v, out_f).printable
+    assert rec.simplify.get("crossings_smoothed", 0) > 0
+    assert not any("coarser grid" in a for a in rec.actions) and len(out_f) <= 50_000 * 1.05

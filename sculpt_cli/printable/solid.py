@@ -7,7 +7,7 @@ as well.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import fast_simplification
 import manifold3d
@@ -203,6 +203,34 @@ def simplify_solid(
     return v, f, record
 
 
+#: A decimation that leaves at most this many crossing triangle pairs (where it collapsed edges
+#: across a thin fold) has them smoothed away in place rather than being redone gentler: the
+#: benchmark's folded 82k-face frame, thickened as blend rebuilds frames, decimated to its
+#: budget with 10 crossing pairs, and the gentler attempts and a rebuild on a coarser grid
+#: took 6 s.
+MEND_PAIRS = 40
+#: ... moving no vertex further than this fraction of the bounding-box diagonal (about an edge
+#: of a 50k-face decimation of a 100 mm part, which is what decimation itself moves the surface
+#: by; the folded frame's 10 pairs: 1.7 mm of 166).
+MEND_MAX_MOVE = 0.02
+
+
+def _mend_crossings(v: np.ndarray, f: np.ndarray, check: SolidCheck) -> tuple[np.ndarray, SolidCheck, int]:
+    """Smooth a decimated solid's few crossing pairs in place (vertices only), moving no vertex
+    more than :data:`MEND_MAX_MOVE` of the diagonal: ``(vertices, check, pairs mended)``, or the
+    input's with 0."""
+    from .repair import untangle
+
+    v2, left = untangle(v, f, pairs=check.crossing_pairs)
+    moved = float(np.linalg.norm(v2 - v, axis=1).max()) if len(v) else 0.0
+    if len(left) or moved > MEND_MAX_MOVE * float(np.linalg.norm(np.ptp(v, axis=0))):
+        return v, check, 0
+    after = check_solid(v2, f, intersections=False)  # untangle's search ended exact: none cross
+    if not after.printable:
+        return v, check, 0
+    return v2, replace(after, self_intersections=0), int(check.self_intersections)
+
+
 def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4):
     """:func:`simplify_solid`, also returning the :class:`SolidCheck` of a simplified
     result (``None`` when nothing was simplified), so callers need not check it again.
@@ -222,9 +250,15 @@ def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4):
             v3 = np.asarray(out.vert_properties[:, :3], dtype=np.float64)
             f3 = np.asarray(out.tri_verts, dtype=np.int64)
             check = check_solid(v3, f3)
+            mended = 0
+            if not check.printable and check.closed_outward and 0 < (check.self_intersections or 0) <= MEND_PAIRS:
+                v3, check, mended = _mend_crossings(v3, f3, check)
             if check.printable:
-                return v3, f3, {"simplified": True, "from_faces": n, "to_faces": int(len(f3)),
-                                "reduction": round(reduction, 4), "attempts": attempt + 1}, check
+                record = {"simplified": True, "from_faces": n, "to_faces": int(len(f3)),
+                          "reduction": round(reduction, 4), "attempts": attempt + 1}
+                if mended:
+                    record["crossings_smoothed"] = mended
+                return v3, f3, record, check
         reduction *= 0.5
     return vertices, faces, {"simplified": False, "reason": "every simplification broke the solid"}, None
 
