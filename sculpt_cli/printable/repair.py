@@ -314,6 +314,11 @@ def winding_remesh(
     bounds[0] -= _SEED_CELLS * edge
     seed_at = np.array([bounds[0] + 0.5 * _SEED_CELLS * edge, 0.5 * (bounds[1] + bounds[4]),
                         0.5 * (bounds[2] + bounds[5])])
+
+    def seed(p: np.ndarray) -> np.ndarray:
+        """The seed ball's field at points ``(N, 3)``, on the level set's scale."""
+        return _SEED_RADIUS * edge - np.linalg.norm(p - seed_at, axis=1) - thicken
+
     cache = {} if cache is None else cache
     grid = (tuple(bounds), edge, v.shape, f.shape, float(v.sum()))  # the grid, for this mesh
     if cache.get("grid") != grid:
@@ -339,8 +344,7 @@ def winding_remesh(
         # on such a field when it came within rounding of the level along a grid plane (a flat
         # 1 x 1 x 0 sheet lying in one, not thickened)
         return np.empty((0, 3)), np.empty((0, 3), dtype=np.int64), edge
-    seed = _SEED_RADIUS * edge - np.linalg.norm(pts - seed_at, axis=1) - thicken
-    values = np.maximum(values, seed)
+    values = np.maximum(values, seed(pts))
     # grid points on the level (within rounding) are taken as just outside, for the same reason
     near_level = np.abs(values + thicken) <= 1e-9 * edge
     answers = np.where(near_level, -thicken - 1e-9 * edge, values).tolist()
@@ -358,8 +362,8 @@ def winding_remesh(
             state["table"] = dict(zip(seen, answers))
         d = state["table"].get((x, y, z))
         if d is None:
-            d = float(_signed_distance(v, f, np.array([[x, y, z]]))[0][0])
-            d = max(d, _SEED_RADIUS * edge - float(np.linalg.norm(np.array([x, y, z]) - seed_at)) - thicken)
+            p = np.array([[x, y, z]])
+            d = max(float(_signed_distance(v, f, p)[0][0]), float(seed(p)[0]))
         return d
 
     solid = manifold3d.Manifold.level_set(sdf, bounds, edge, level=-thicken)
@@ -611,8 +615,8 @@ SPECK_FRACTION = 1e-3
 #: A rebuild over this multiple of the face budget is redone on a coarser grid.
 BUDGET_SLACK = 1.05
 
-#: A rebuild whose thinnest walls or gaps (:func:`_thinnest_feature`) are under one cell of
-#: the face budget's grid uses cells this many times finer than them, but at most
+#: A rebuild whose walls or gaps over half its surface (:func:`_wall_to_resolve`) are under one
+#: cell of the face budget's grid uses cells this many times finer than them, but at most
 #: ``FEATURE_REFINE`` times finer than the budget's: a level set loses walls under about 0.8
 #: of its cells (a 100 x 100 x 1 mm plate with a hole, rebuilt for 50k faces on 1.46 mm cells,
 #: came out as lace of genus 4,624).
@@ -763,7 +767,7 @@ def make_printable(
                 rec.actions.append(f"simplified to {len(f)} faces")
             rec.after = checked or after
             return v, f, rec
-    feature = _thinnest_feature(v0, f0, target_faces, thicken, thicken_cells)
+    feature = _wall_to_resolve(v0, f0, target_faces, thicken, thicken_cells)
     fine = math.isfinite(feature)  # walls or gaps under a cell: a finer grid, kept whatever its faces
     v, f, rec.actions, rec.after, rec.simplify = _rebuild(
         v0, f0, target_faces, target_faces, thicken, thicken_cells,
@@ -791,18 +795,21 @@ def make_printable(
     return v, f, rec
 
 
-def _thinnest_feature(v: np.ndarray, f: np.ndarray, target_faces: int, thicken: float,
-                      thicken_cells: float) -> float:
+def _wall_to_resolve(v: np.ndarray, f: np.ndarray, target_faces: int, thicken: float,
+                     thicken_cells: float) -> float:
     """The wall or gap thickness of half of the surface (the median of 2,048 surface samples'
     distances, both ways along the normal, to the next surface), if it is under one cell of a
-    rebuild for ``target_faces``; else ``inf``. A part that thin over so much of its surface
-    (a plate, a shell: their walls read the same at every percentile) is lost on coarser cells;
-    thin details and folds are left to the budget's grid, which fuses or thickens them (the
-    teapot's lid rim, 3.6 % of its surface under one cell: refined, it took three times as long;
-    the benchmark's folded frame, a quarter of its surface in folds under 0.75 cells: seven
-    times as long, and no simplification reached its budget). Walls count with the first rung's thickening on each side, so a rebuild thickened
-    by half a cell or more (blend frames) never refines; gaps under :data:`FEATURE_FLOOR`
-    cells (near-coincident sheets, which the rebuild fuses) are not counted."""
+    rebuild for ``target_faces``; else ``inf``.
+
+    A part that thin over so much of its surface (a plate, a shell: their walls read the same
+    at every percentile) is lost on coarser cells; thin details and folds are left to the
+    budget's grid, which fuses or thickens them (the teapot's lid rim, 3.6 % of its surface
+    under one cell: refined, it took three times as long; the benchmark's folded frame, a
+    quarter of its surface in folds under 0.75 cells: seven times as long, and no decimation
+    reached its budget). Walls count with the first rung's thickening on each side, so a
+    rebuild thickened by half a cell or more (blend frames) never refines; gaps under
+    :data:`FEATURE_FLOOR` cells (near-coincident sheets, which the rebuild fuses) are not
+    counted."""
     from .solid import surface_ray_distances
 
     edge = grid_edge(v, f, target_faces)
