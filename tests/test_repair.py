@@ -701,13 +701,14 @@ def test_a_flat_sheet_in_a_grid_plane_is_refused_cleanly_not_crashed(tmp_path):
 
 
 @pytest.mark.parametrize("thickness_mm", [0.2, 1.0])
-def test_a_thin_plate_with_a_hole_rebuilds_instead_of_crashing(tmp_path, thickness_mm):
+def test_a_thin_plate_with_a_hole_rebuilds_as_a_solid_plate(tmp_path, thickness_mm):
     """A 100 x 100 mm plate thinner than the rebuild's grid cells, with a hole: manifold3d's
     level set moved none of its grid points onto the surface before its table filled, and
-    read before the start of an array (SIGSEGV, exit 139). A real process, as above. The
-    1 mm plate, thin over all its surface, is rebuilt on a grid fine enough for it: a solid
-    plate, where the face budget's 2.3 mm cells made lace (genus 1,681, 60 % of its volume);
-    the 0.2 mm one is too thin for the finest grid allowed (a third of the budget's cells)."""
+    read before the start of an array (SIGSEGV, exit 139); on coarser cells than the plate is
+    thick it made lace (genus 1,681, 60 % of the 1 mm plate's volume). A real process, as
+    above. The 1 mm plate is rebuilt on a grid fine enough for it; the 0.2 mm one, thinner
+    than the finest grid allowed (a third of the budget's cells) keeps, is thickened until
+    that grid keeps it, and says so."""
     import subprocess
     import sys
 
@@ -716,15 +717,19 @@ def test_a_thin_plate_with_a_hole_rebuilds_instead_of_crashing(tmp_path, thickne
     trimesh.Trimesh(box.vertices, box.faces[3:]).export(src)  # three triangles missing
     out = tmp_path / "plate_fixed.stl"
     r = subprocess.run([sys.executable, "-m", "sculpt_cli", "repair", str(src), "--out", str(out),
-                        "--faces", "20000", "--size", "0"], capture_output=True, text=True, timeout=300)
+                        "--faces", "20000", "--size", "0", "--json"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, (r.returncode, r.stderr[-500:])
+    actions = " ".join(json.loads(r.stdout)["repair"]["actions"])
     plate = trimesh.load(out)
     check = check_solid(plate.vertices, plate.faces)
-    assert check.printable
-    assert np.ptp(plate.vertices, axis=0)[:2] == pytest.approx([100, 100], abs=1.0)
+    assert check.printable and check.genus == 0 and check.bodies == 1
+    size = np.ptp(plate.vertices, axis=0)
+    assert size[:2] == pytest.approx([100, 100], abs=1.5)
     if thickness_mm >= 1.0:
-        assert check.genus == 0 and check.bodies == 1
+        assert "thickened" not in actions
         assert check.volume == pytest.approx(100 * 100 * thickness_mm, rel=0.03)
+    else:
+        assert "thickened" in actions and thickness_mm < size[2] < 1.2
 
 
 def test_the_level_set_s_seed_ball_never_reaches_the_result():

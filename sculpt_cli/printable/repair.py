@@ -622,8 +622,10 @@ BUDGET_SLACK = 1.05
 #: came out as lace of genus 4,624).
 FEATURE_CELLS = 1.25
 FEATURE_REFINE = 3.0
-#: Gaps narrower than this fraction of a cell are not refined for (the rebuild fuses them).
-FEATURE_FLOOR = 0.2
+#: Walls or gaps narrower than this fraction of a cell are not counted: near-coincident
+#: sheets, which the rebuild fuses (at 0.2, a 0.2 mm plate, 0.14 of its budget's cells, was not
+#: seen and came out as lace).
+FEATURE_FLOOR = 0.05
 
 #: A level set over this multiple of the face budget is redone on a coarser grid at once,
 #: skipping its clean-up, checks and simplification: a raw range scan (face000, 166k faces)
@@ -769,12 +771,23 @@ def make_printable(
             return v, f, rec
     feature = _wall_to_resolve(v0, f0, target_faces, thicken, thicken_cells)
     fine = math.isfinite(feature)  # walls or gaps under a cell: a finer grid, kept whatever its faces
+    why = ""
+    if fine:
+        cell = grid_edge(v0, f0, target_faces, feature=feature)
+        why = (f"grid refined for walls or gaps {feature:.3g} thin (under one cell of the face budget's "
+               f"grid, {grid_edge(v0, f0, target_faces):.3g}, which loses them)")
+        if feature < 0.999 * FEATURE_CELLS * cell:
+            # thinner than even the finest grid allowed keeps: thickened until it does, a solid
+            # a little thicker than the file instead of lace
+            extra = (FEATURE_CELLS * cell - feature) / 2.0
+            thicken += extra
+            why += (f"; thickened {extra:.3g} on each side, {feature:.3g} being under {FEATURE_CELLS:g} "
+                    f"cells of the finest grid allowed ({cell:.3g})")
     v, f, rec.actions, rec.after, rec.simplify = _rebuild(
         v0, f0, target_faces, target_faces, thicken, thicken_cells,
         oversize=None if fine else OVERSIZE * target_faces, feature=feature)
-    if fine:
-        rec.actions.insert(0, f"grid refined for walls or gaps {feature:.3g} thin (under one cell of the "
-                              f"face budget's grid, {grid_edge(v0, f0, target_faces):.3g}, which loses them)")
+    if why:
+        rec.actions.insert(0, why)
     abandoned = rec.after.status == "OverBudget"
     if not fine and (rec.after.printable or abandoned) and len(f) > BUDGET_SLACK * target_faces:
         # The level set came out over budget (an open sheet's has two sides, and a cap where
