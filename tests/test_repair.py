@@ -623,6 +623,10 @@ def test_a_level_set_far_over_budget_goes_to_a_coarser_grid_at_once(monkeypatch)
         seen.append(len(f))
         return real(v, f, target_faces)
 
+    # this sheet's 2 mm wall is under the budget's 4.8 mm cells, so a real repair now takes the
+    # finer grid below (the test after this one); here the budget's grid is forced, to test
+    # the oversized level set's path on its own
+    monkeypatch.setattr(repair, "_wall_to_resolve", lambda *args: float("inf"))
     monkeypatch.setattr(repair, "simplify_checked", spy)
     out_v, out_f, rec = repair.make_printable(v, f, budget, thicken=1.0)
     assert rec.after.printable and check_solid(out_v, out_f).printable
@@ -630,6 +634,15 @@ def test_a_level_set_far_over_budget_goes_to_a_coarser_grid_at_once(monkeypatch)
     coarser = [a for a in rec.actions if "coarser grid" in a]
     assert coarser and "over 2x the budget" in coarser[0], rec.actions
     assert all(n <= repair.OVERSIZE * budget for n in seen)  # the oversized level set was never decimated
+    monkeypatch.undo()
+    # the real repair: on the 9.3 mm cells of that coarser grid the 2 mm wall was lace (genus
+    # 23, 5,135 mm3); on cells fine enough for it, one solid wall of its area times 2 mm
+    out_v, out_f, rec = repair.make_printable(v, f, budget, thicken=1.0)
+    check = check_solid(out_v, out_f)
+    assert check.printable and check.genus == 0 and check.bodies == 1
+    area = float(trimesh.Trimesh(v, f).area)
+    assert 2.0 * area < check.volume < 1.25 * 2.0 * area  # with its rounded rim; the lace had 0.38x
+    assert len(out_f) <= repair.BUDGET_SLACK * budget
 
 
 def test_an_over_budget_solid_is_decimated_before_its_crossings_are_searched(monkeypatch):

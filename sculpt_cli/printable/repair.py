@@ -822,18 +822,22 @@ def _wall_to_resolve(v: np.ndarray, f: np.ndarray, target_faces: int, thicken: f
     reached its budget). Walls count with the first rung's thickening on each side, so a
     rebuild thickened by half a cell or more (blend frames) never refines; gaps under
     :data:`FEATURE_FLOOR` cells (near-coincident sheets, which the rebuild fuses) are not
-    counted."""
+    counted; a sheet with nothing behind it counts as the wall its thickening makes (a 100 mm
+    sheet given a 0.5 mm wall on the budget's 2.3 mm cells came out as lace)."""
     from .solid import surface_ray_distances
 
     edge = grid_edge(v, f, target_faces)
     first = max(thicken, thicken_cells * edge)
     if 2.0 * first >= edge or len(f) == 0:
         return math.inf
-    t = surface_ray_distances(v, f, 2048, both_ways=True)
-    t = t[np.isfinite(t) & (t >= FEATURE_FLOOR * edge)]
-    if len(t) < 200:
+    raw = surface_ray_distances(v, f, 2048, both_ways=True)
+    near = np.isfinite(raw) & (raw < FEATURE_FLOOR * edge)  # near-coincident sheets: not counted
+    # a ray that meets nothing leaves a sheet: thickened, its wall is the thickening alone
+    walls = np.where(np.isfinite(raw), raw, 0.0 if first > 0 else np.inf)[~near] + 2.0 * first
+    walls = walls[np.isfinite(walls)]
+    if len(walls) < 200:
         return math.inf
-    feature = float(np.median(t)) + 2.0 * first
+    feature = float(np.median(walls))
     return feature if feature < edge else math.inf
 
 
