@@ -503,6 +503,8 @@ def test_a_gzipped_mesh_reads_by_its_inner_extension(tmp_path, sphere):
     ("stl_ascii", "ball.off", "is an ASCII STL file, not an OFF as its name says; rename it to ball.stl"),
     ("glb", "ball.stl", r"is a GLB \(binary glTF\) file, not an STL as its name says; rename it to ball.glb"),
     ("ply", "ball.obj", "is a PLY file, not an OBJ as its name says; rename it to ball.ply"),
+    ("obj", "ball.stl", "is an OBJ file, not an STL as its name says; rename it to ball.obj"),
+    ("off", "ball.ply", "is an OFF file, not a PLY as its name says; rename it to ball.off"),
 ])
 def test_a_file_named_as_another_format_says_what_it_is(tmp_path, sphere, fmt, name, pattern):
     # an STL saved as .obj read as "no faces (a point cloud?)"

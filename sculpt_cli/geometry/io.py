@@ -246,15 +246,22 @@ def _content_format(data: bytes) -> str | None:
         return "a binary STL file"
     if data.lstrip()[:5].lower() == b"solid" and b"facet" in data[:4096].lower():
         return "an ASCII STL file"
+    head = data[:4096]
+    if b"\0" not in head:
+        if re.match(rb"\s*(#[^\n]*\n\s*)*[CN]?OFF\b", head):
+            return "an OFF file"
+        if re.search(rb"^v[ \t]+[-+.\d]", head, re.M) and not re.search(rb"^(ply|solid)\b", head.lstrip()):
+            return "an OBJ file"
     return None
 
 
 #: The descriptions of :func:`_content_format` that each extension's files may carry.
 _FORMAT_OF = {".stl": ("a binary STL file", "an ASCII STL file"), ".ply": ("a PLY file",),
-              ".glb": ("a GLB (binary glTF) file",), ".3mf": ("a 3MF file", "a zip archive")}
+              ".glb": ("a GLB (binary glTF) file",), ".3mf": ("a 3MF file", "a zip archive"),
+              ".obj": ("an OBJ file",), ".off": ("an OFF file",)}
 _EXTENSION_OF = {"a GLB (binary glTF) file": ".glb", "a PLY file": ".ply", "a 3MF file": ".3mf",
                  "a zip archive": ".zip", "a gzip-compressed file": ".gz", "a binary STL file": ".stl",
-                 "an ASCII STL file": ".stl"}
+                 "an ASCII STL file": ".stl", "an OBJ file": ".obj", "an OFF file": ".off"}
 
 
 def _refuse_other_format(path: str, ext: str, data: bytes) -> None:
