@@ -59,17 +59,22 @@ def _model_steps(path: Path) -> int:
 def _reported(debug: bool):
     """The CLI boundary: any error inside becomes one red line and its exit code.
 
-    trimesh's own warnings (logged for library users: "failed to process extension ...")
-    stay out of the output unless ``--debug``; what matters of them sculpt reports itself."""
+    trimesh's own warnings (logged for library users: "failed to process extension ...") and
+    Python warnings from the libraries (numpy's "invalid value encountered in cast" on a damaged
+    file) stay out of the output unless ``--debug``; what matters of them sculpt reports itself."""
     import logging
+    import warnings
 
     logging.getLogger("trimesh").setLevel(logging.WARNING if debug else logging.ERROR)
-    try:
-        yield
-    except (typer.Exit, typer.Abort):
-        raise
-    except (KeyboardInterrupt, Exception) as exc:  # noqa: BLE001 - CLI boundary
-        _fail(exc, debug)
+    with warnings.catch_warnings():
+        if not debug:
+            warnings.simplefilter("ignore")
+        try:
+            yield
+        except (typer.Exit, typer.Abort):
+            raise
+        except (KeyboardInterrupt, Exception) as exc:  # noqa: BLE001 - CLI boundary
+            _fail(exc, debug)
 
 
 def _fail(exc: BaseException, debug: bool) -> None:

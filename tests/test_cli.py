@@ -321,3 +321,29 @@ def test_repair_never_overwrites_its_input_and_writes_into_a_folder(tmp_path, sp
     r = runner.invoke(app, ["repair", str(packed), "--out", str(folder)])
     assert r.exit_code == 0, r.output
     assert (folder / "ball.stl").is_file() and not (folder / "ball.obj.stl").exists()
+
+
+def test_library_warnings_stay_out_of_the_one_line_error(tmp_path):
+    """numpy's RuntimeWarnings from inside a parser (a fuzzed file made trimesh cast invalid
+    values) printed two lines of warning before sculpt's own error. A real process: pytest
+    records warnings itself, so CliRunner never sees them."""
+    (tmp_path / "x.obj").write_text("v 0 0 0\n")
+    code = (
+        "import sys, warnings\n"
+        "import sculpt_cli.pipeline.solidify as s\n"
+        "from sculpt_cli.errors import InputError\n"
+        "def fake(path, **kw):\n"
+        "    warnings.warn('invalid value encountered in cast', RuntimeWarning)\n"
+        "    raise InputError(f'{path}: broken')\n"
+        "s.load_mesh = fake\n"
+        "from sculpt_cli.cli import app\n"
+        "sys.argv = ['sculpt', 'check', sys.argv[1]] + sys.argv[2:]\n"
+        "app()\n"
+    )
+    for extra, expect_warning in (([], False), (["--debug"], True)):
+        r = subprocess.run([sys.executable, "-c", code, str(tmp_path / "x.obj"), *extra],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 3, r.stderr
+        assert ("RuntimeWarning" in r.stderr) == expect_warning, r.stderr
+        if not expect_warning:
+            assert r.stderr.strip().splitlines() == [f"error: {tmp_path / 'x.obj'}: broken"]

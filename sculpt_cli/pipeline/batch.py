@@ -253,8 +253,13 @@ def run_batch(
 
 
 def _worker_init(trimesh_log_level: int) -> None:
-    """A batch worker process logs trimesh's messages as the process that started it does."""
+    """A batch worker process logs trimesh's messages as the process that started it does, and
+    like the CLI shows no library warnings unless it shows trimesh's (``--debug``)."""
     logging.getLogger("trimesh").setLevel(trimesh_log_level)
+    if trimesh_log_level >= logging.ERROR:
+        import warnings
+
+        warnings.simplefilter("ignore")
 
 
 def _write_report(out: Path, rows, results: dict, defaults: BlendConfig, seconds: float) -> dict:
