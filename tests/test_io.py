@@ -340,7 +340,8 @@ def test_gltf_reads_the_buffers_beside_it_and_names_a_missing_one(tmp_path, sphe
         (tmp_path / name).write_bytes(data)
     m = load_mesh(tmp_path / "model.gltf")
     assert len(m.mesh.faces) == len(sphere.faces)
-    assert abs(m.mesh.volume - sphere.volume) < 1e-3 * sphere.volume
+    mm3 = 1000.0 ** 3  # a glTF is in metres; sculpt reads millimetres
+    assert abs(m.mesh.volume - sphere.volume * mm3) < 1e-3 * sphere.volume * mm3
     missing = next(name for name in files if name.endswith(".bin"))
     # the recorded digest covers the geometry in the buffer, not only the .gltf's JSON
     buffer = bytearray(files[missing])
@@ -367,7 +368,8 @@ def test_draco_compressed_glb_reads_as_its_mesh(tmp_path, sphere):
     m = load_mesh(tmp_path / "web.glb")
     assert len(m.mesh.faces) == len(sphere.faces)
     assert m.mesh.is_watertight
-    assert abs(m.mesh.volume - sphere.volume) < 1e-3 * sphere.volume  # 14-bit quantised positions
+    mm3 = 1000.0 ** 3  # a glTF is in metres; sculpt reads millimetres
+    assert abs(m.mesh.volume - sphere.volume * mm3) < 1e-3 * sphere.volume * mm3  # 14-bit quantised positions
 
 
 def test_draco_glb_without_dracopy_or_damaged_gets_one_line(tmp_path, sphere, monkeypatch):
@@ -511,3 +513,30 @@ def test_a_file_named_as_another_format_says_what_it_is(tmp_path, sphere, fmt, n
     data = sphere.export(file_type=fmt)
     (tmp_path / name).write_bytes(data.encode() if isinstance(data, str) else data)
     _expect(tmp_path / name, pattern)
+
+
+@pytest.mark.parametrize("unit, mm", [("inch", 25.4), ("centimeter", 10.0), ("micron", 0.001), (None, 1.0)])
+def test_a_3mf_s_declared_unit_is_converted_to_millimetres(tmp_path, unit, mm):
+    # a 1-inch cube 3MF was checked as a 1 mm one: the unit attribute was ignored
+    import zipfile
+
+    cube = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0, 0, 1), (1, 0, 1), (1, 1, 1), (0, 1, 1)]
+    tris = [(0, 2, 1), (0, 3, 2), (4, 5, 6), (4, 6, 7), (0, 1, 5), (0, 5, 4), (1, 2, 6), (1, 6, 5),
+            (2, 3, 7), (2, 7, 6), (3, 0, 4), (3, 4, 7)]
+    attr = f' unit="{unit}"' if unit else ""
+    model = (f'<?xml version="1.0" encoding="UTF-8"?><model{attr} '
+             'xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02"><resources>'
+             '<object id="1" type="model"><mesh><vertices>'
+             + "".join(f'<vertex x="{x}" y="{y}" z="{z}"/>' for x, y, z in cube) + "</vertices><triangles>"
+             + "".join(f'<triangle v1="{a}" v2="{b}" v3="{c}"/>' for a, b, c in tris)
+             + '</triangles></mesh></object></resources><build><item objectid="1"/></build></model>')
+    rels = ('<?xml version="1.0" encoding="UTF-8"?><Relationships xmlns="http://schemas.openxmlformats.org/'
+            'package/2006/relationships"><Relationship Target="/3D/3dmodel.model" Id="rel0" '
+            'Type="http://schemas.microsoft.com/3dmanufacturing/2013/01/3dmodel"/></Relationships>')
+    with zipfile.ZipFile(tmp_path / "cube.3mf", "w") as z:
+        z.writestr("_rels/.rels", rels)
+        z.writestr("3D/3dmodel.model", model)
+    m = load_mesh(tmp_path / "cube.3mf")
+    assert np.ptp(m.mesh.vertices, axis=0) == pytest.approx([mm] * 3)
+    assert m.summary().get("scaled_to_mm", 1.0) == pytest.approx(mm)
+

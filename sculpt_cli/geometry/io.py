@@ -48,6 +48,9 @@ class LoadedMesh:
         raw_faces: face count as read from the file.
         report: what cleaning changed.
         member: for a zip input, the archive member the mesh was read from.
+        units: the length unit the file declares (3MF's ``unit``, glTF's metres), its
+            coordinates then converted to millimetres; ``None`` for formats without one,
+            whose coordinates are taken as millimetres.
     """
 
     path: Path
@@ -57,12 +60,14 @@ class LoadedMesh:
     raw_faces: int
     report: CleanReport
     member: str | None = None
+    units: str | None = None
 
     def summary(self) -> dict:
         """A JSON-ready description for reports."""
         return {
             "path": str(self.path),
             **({"member": self.member} if self.member else {}),
+            **({"units": self.units, "scaled_to_mm": _mm_per(self.units)} if self.units else {}),
             "sha256": self.sha256,
             "vertices_read": self.raw_vertices,
             "faces_read": self.raw_faces,
@@ -488,6 +493,24 @@ def check_input_path(path: str | os.PathLike) -> Path:
     return path
 
 
+def _declared_units(mesh: trimesh.Trimesh, ext: str) -> str | None:
+    """The length unit a file declares, where its format has one: a 3MF's ``unit`` attribute
+    (millimetres by default; inch, centimetre, metre, micron and foot too), a glTF's metres
+    (its specification's unit). ``None`` when it is millimetres or the format has none."""
+    if ext not in (".3mf", ".glb", ".gltf"):
+        return None
+    units = str(getattr(mesh, "units", None) or ("meters" if ext != ".3mf" else "millimeters")).lower()
+    try:
+        return None if _mm_per(units) == 1.0 else units
+    except (ValueError, KeyError):
+        return None  # a unit trimesh does not know: taken as millimetres, like unitless formats
+
+
+def _mm_per(units: str) -> float:
+    """Millimetres in one ``units`` (trimesh's unit names: ``inch``, ``meters``, ``micron``, ...)."""
+    return float(trimesh.units.unit_conversion(units, "millimeters"))
+
+
 def _digest(data: bytes, resolver) -> str:
     """sha256 of an input's bytes, then of each file its resolver read (by name, sorted)."""
     h = hashlib.sha256(data)
@@ -526,7 +549,8 @@ def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> Loade
     if not body.strip():
         raise InputError(f"{name}: empty file")
     raw = _read_trimesh(name, ext, body, resolver)
-    vertices = np.asarray(raw.vertices)
+    units = _declared_units(raw, ext)
+    vertices = np.asarray(raw.vertices) * (_mm_per(units) if units else 1.0)
     faces = np.asarray(raw.faces)
     if len(faces) == 0:
         if ext == ".stl" and not _stl_is_binary(body) and b"endsolid" not in body[-4096:].lower():
@@ -547,6 +571,7 @@ def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> Loade
         raw_faces=int(len(faces)),
         report=report,
         member=member,
+        units=units,
     )
 
 

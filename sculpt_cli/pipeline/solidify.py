@@ -54,12 +54,13 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
         body_volumes = sorted((_sig(p.volume()) for p in m.decompose()), reverse=True)
     longest = float((hi - lo).max()) if len(v) else 0.0
     notes = []
+    declared = f" (read in {loaded.units}, as the file declares)" if loaded.units else ""
     if 0 < longest < MIN_PLAUSIBLE_MM:
-        notes.append(f"longest side {longest:.3g} mm: is the file in metres or another unit? "
+        notes.append(f"longest side {longest:.3g} mm{declared}: is the file in metres or another unit? "
                      "`sculpt repair --size MM` rescales it")
     elif longest > MAX_PLAUSIBLE_MM:
-        notes.append(f"longest side {longest:.3g} mm: larger than any printer's build volume; is the file "
-                     "in micrometres or another unit? `sculpt repair --size MM` rescales it")
+        notes.append(f"longest side {longest:.3g} mm{declared}: larger than any printer's build volume; is the "
+                     "file in micrometres or another unit? `sculpt repair --size MM` rescales it")
     if c.crossings_uncounted:
         notes.append("more overlapping triangles than sculpt can count crossings for (a triangle soup?); "
                      "`sculpt repair` rebuilds it as one solid")
