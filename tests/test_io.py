@@ -539,4 +539,8 @@ def test_a_3mf_s_declared_unit_is_converted_to_millimetres(tmp_path, unit, mm):
     m = load_mesh(tmp_path / "cube.3mf")
     assert np.ptp(m.mesh.vertices, axis=0) == pytest.approx([mm] * 3)
     assert m.summary().get("scaled_to_mm", 1.0) == pytest.approx(mm)
+    from sculpt_cli.pipeline.solidify import check_file
+
+    report = check_file(tmp_path / "cube.3mf")
+    assert report["bbox_mm"] == pytest.approx([mm] * 3) and report["units"] == (unit if mm != 1.0 else None)
 

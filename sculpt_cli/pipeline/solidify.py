@@ -88,6 +88,7 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
         "shared_edges": joints,
         "faces": int(len(f)),
         "bbox_mm": [_sig(x) for x in (hi - lo)],
+        "units": loaded.units,  # declared by the file and converted to mm (None: mm, or none declared)
         "thinnest_wall_mm": _sig(wall) if wall is not None else None,
         "cleaning": loaded.report.as_dict(),
         "notes": notes,
