@@ -300,7 +300,10 @@ def winding_remesh(
     lo, hi = v.min(axis=0), v.max(axis=0)
     ext = hi - lo
     edge = grid_edge(v, f, target_faces, max_grid_points, feature)
-    pad = max(0.05 * float(ext.max()), 2.0 * edge) + max(thicken, pad_for)
+    # the grid reaches 5 % of the longest side past the mesh (two cells at least), but a grid
+    # refined for thin walls only two cells: a flat plate's grid is mostly that margin
+    margin = 2.0 * edge if math.isfinite(feature) else max(0.05 * float(ext.max()), 2.0 * edge)
+    pad = margin + max(thicken, pad_for)
     bounds = [*(lo - pad), *(hi + pad)]
     # Exact values matter only at the ends of grid edges the level set crosses: within
     # thicken + edge of the surface (a distance changes by at most the edge's length along
