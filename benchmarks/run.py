@@ -176,10 +176,13 @@ def printable_bench() -> list[dict]:
     top = folded[:, 2] > 15
     folded[top, 2] -= 80
     folded[top, 0] += 1.5
+    plate = trimesh.creation.box((100, 100, 1.0)).subdivide().subdivide().subdivide()
+    holed = (plate.vertices, plate.faces[3:])  # a 1 mm plate with a hole: thinner than the budget's cells
     for name, (v, f), kw in (("overlapping bodies 164k faces", (soup.vertices, soup.faces), {}),
                              ("folded frame 82k faces", (folded, s.faces), {}),
                              ("folded frame 82k faces, as blend repairs frames", (folded, s.faces),
-                              {"thicken": 0.5, "thicken_cells": 0.5})):
+                              {"thicken": 0.5, "thicken_cells": 0.5}),
+                             ("100 x 100 x 1 mm plate with a hole", holed, {})):
         t = time.perf_counter()
         v2, f2, rec = make_printable(v, f, 50_000, **kw)
         rows.append({"case": f"repair + simplify {name}", "faces": len(f2),
