@@ -788,3 +788,36 @@ def test_a_decimation_s_few_crossings_are_smoothed_not_given_up():
     assert rec.after.printable and check_solid(out_v, out_f).printable
     assert rec.simplify.get("crossings_smoothed", 0) > 0
     assert not any("coarser grid" in a for a in rec.actions) and len(out_f) <= 50_000 * 1.05
+
+
+def _hollow_ball(outer_r: float, inner_r: float, drop_faces: int = 0) -> trimesh.Trimesh:
+    """A hollow ball as a hollowed print exports it: the cavity's wall faces inward; with
+    ``drop_faces`` triangles missing from the outer wall."""
+    outer, inner = _sphere(4, outer_r), _sphere(4, inner_r)
+    shell = _cat(trimesh.Trimesh(outer.vertices, outer.faces[drop_faces:], process=False),
+                 trimesh.Trimesh(inner.vertices, inner.faces[:, ::-1], process=False))
+    return shell
+
+
+def test_a_hollow_part_keeps_its_cavity():
+    """Every closed body used to be turned outward, the cavity's wall too: a hollow ball read as
+    two overlapping balls (1,020,260 mm3 for a 24,679 mm3 shell), and its repair dropped the
+    cavity as a 'speck' of negative volume, printing a solid ball."""
+    from sculpt_cli.geometry import load_mesh  # noqa: F401  (cleaning is load's)
+    from sculpt_cli.geometry.clean import clean_mesh
+
+    shell = _hollow_ball(50.0, 44.0)
+    expect = _sphere(4, 50.0).volume - _sphere(4, 44.0).volume
+    cleaned, report = clean_mesh(shell)
+    assert report.flipped_faces == 0
+    check = check_solid(cleaned.vertices, cleaned.faces)
+    assert check.printable and check.volume == pytest.approx(expect, rel=1e-6)
+    # an inside-out part is still turned outward when nothing holds it
+    flipped, report = clean_mesh(trimesh.Trimesh(shell.vertices, shell.faces[:, ::-1], process=False))
+    assert check_solid(flipped.vertices, flipped.faces).volume == pytest.approx(expect, rel=1e-6)
+    # with holes in its outer wall it is rebuilt, and the rebuild keeps the hollow
+    holed, _ = clean_mesh(_hollow_ball(50.0, 44.0, drop_faces=5))
+    out_v, out_f, rec = make_printable(holed.vertices, holed.faces, 20_000)
+    after = check_solid(out_v, out_f)
+    assert rec.after.printable and after.printable
+    assert after.volume == pytest.approx(expect, rel=0.1)  # a solid ball would be 4.3x that

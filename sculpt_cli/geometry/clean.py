@@ -104,7 +104,8 @@ def _cyclic_parity(f: np.ndarray) -> np.ndarray:
 
 
 def _orient_bodies(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, int, bool]:
-    """Turn every closed, consistently wound body outward: ``(faces, bodies, watertight)``.
+    """Turn every closed, consistently wound body outward, but those inside another closed body
+    (a hollow part's cavity), which keep the file's winding: ``(faces, bodies, watertight)``.
 
     The same rule as trimesh's ``fix_inversion(multibody=True)``, vectorised, with the body
     count and watertightness (which took trimesh two more passes) from the same edge table:
@@ -145,10 +146,68 @@ def _orient_bodies(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, int, bool]
     tri = v[f]
     volume = np.bincount(label, weights=np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])),
                          minlength=bodies)
-    flip = (closed & (volume < 0))[label]
+    # a body inside another keeps its winding relative to it (a cavity faces the other way)
+    holder = _holders(v, f, label, closed)
+    turn = closed & (volume < 0)
+    for body in sorted(np.flatnonzero(holder >= 0), key=lambda b: _depth(holder, b)):
+        turn[body] = turn[holder[body]]
+    flip = turn[label]
     out = f.copy()
     out[flip] = out[flip][:, ::-1]
     return out, int(bodies), watertight
+
+
+#: Above this many bodies the nesting test is skipped and every closed one is turned outward.
+MAX_NESTING_BODIES = 2000
+
+
+def _depth(holder: np.ndarray, body: int) -> int:
+    """How many bodies hold ``body``, one inside the next."""
+    depth = 0
+    while holder[body] >= 0:
+        body, depth = int(holder[body]), depth + 1
+    return depth
+
+
+def _holders(v: np.ndarray, f: np.ndarray, label: np.ndarray, closed: np.ndarray) -> np.ndarray:
+    """Per body: the innermost body it lies inside (-1 for none), for closed bodies (up to 8
+    of their vertices, spread over them, all have winding number over 1/2 with respect to
+    the other body, which may have holes: a scanned hollow part's outer wall). Such a body
+    keeps its winding relative to the one holding it: a hollow part's cavity faces inward,
+    and turning it outward (as every body was) filled the hollow (a 0.8 mm shell read as two
+    overlapping balls)."""
+    holder = np.full(len(closed), -1, dtype=np.int64)
+    sizes = np.bincount(label, minlength=len(closed))
+    ids = np.flatnonzero(sizes >= 4)  # bodies that can hold others
+    if not closed.any() or len(ids) < 2 or len(ids) > MAX_NESTING_BODIES:
+        return holder
+    corner_body = np.repeat(label, 3)
+    corners = f.ravel()
+    lo = np.full((len(closed), 3), np.inf)
+    hi = np.full((len(closed), 3), -np.inf)
+    np.minimum.at(lo, corner_body, v[corners])
+    np.maximum.at(hi, corner_body, v[corners])
+    inside_box = ((lo[ids][:, None] >= lo[ids][None]) & (hi[ids][:, None] <= hi[ids][None])).all(axis=2)
+    np.fill_diagonal(inside_box, False)  # [i, j]: body ids[i]'s box lies in body ids[j]'s
+    inside_box &= closed[ids][:, None]  # only closed bodies are turned, so only they are asked
+    if not inside_box.any():
+        return holder
+    import point_cloud_utils as pcu
+
+    order = np.argsort(label, kind="stable")
+    first = np.searchsorted(label[order], np.arange(len(closed)))
+    box_volume = np.prod(hi - lo, axis=1)
+    for j in sorted(np.flatnonzero(inside_box.any(axis=0)), key=lambda j: -box_volume[ids[j]]):
+        container = order[first[ids[j]]:first[ids[j]] + sizes[ids[j]]]
+        for i in np.flatnonzero(inside_box[:, j]):
+            faces_i = order[first[ids[i]]:first[ids[i]] + sizes[ids[i]]]
+            pick = f[faces_i[np.linspace(0, len(faces_i) - 1, min(8, len(faces_i))).astype(int)], 0]
+            w = pcu.triangle_soup_fast_winding_number(
+                np.ascontiguousarray(v, dtype=np.float64), np.ascontiguousarray(f[container], dtype=np.int64),
+                np.ascontiguousarray(v[pick], dtype=np.float64))
+            if (np.abs(np.asarray(w, dtype=np.float64).reshape(-1)) > 0.5).all():
+                holder[ids[i]] = ids[j]  # containers go largest first, so the last is innermost
+    return holder
 
 
 def clean_mesh(mesh: trimesh.Trimesh, *, name: str = "mesh", tolerance: float = MERGE_TOLERANCE):

@@ -694,7 +694,9 @@ def separate_pinches(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
 
 
 def drop_specks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-    """Remove bodies under :data:`SPECK_FRACTION` of the total volume; return the count."""
+    """Remove bodies under :data:`SPECK_FRACTION` of the total volume; return the count. A
+    cavity (a part of negative volume: a hollow's inner wall) counts by its size, so it is kept
+    unless it is a speck of void (it was dropped whatever its size, filling the hollow)."""
     m = manifold3d.Manifold(manifold3d.Mesh(
         vert_properties=np.ascontiguousarray(vertices, dtype=np.float32),
         tri_verts=np.ascontiguousarray(faces, dtype=np.uint32)))
@@ -704,7 +706,7 @@ def drop_specks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np
     if len(parts) < 2:
         return vertices, faces, 0
     total = sum(p.volume() for p in parts)
-    keep = [p for p in parts if p.volume() >= SPECK_FRACTION * total]
+    keep = [p for p in parts if abs(p.volume()) >= SPECK_FRACTION * total]
     if len(keep) == len(parts) or not keep:
         return vertices, faces, 0
     out = manifold3d.Manifold.compose(keep).to_mesh()

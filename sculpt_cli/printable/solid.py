@@ -135,9 +135,10 @@ def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool 
         parts = m.decompose()
         # manifold3d normalises orientation; the mesh's own signed volume says if it was inside-out
         body_volumes = [p.volume() for p in parts]
-        bodies = len(parts)
+        solids = _without_cavities(parts, body_volumes)
+        bodies = len(solids) or len(parts)
         genus = int(sum(p.genus() for p in parts))
-        min_body = float(min(body_volumes)) if volume > 0 else -abs(volume)
+        min_body = float(min(solids or body_volumes)) if volume > 0 else -abs(volume)
     else:
         bodies, genus, min_body = 0, 0, 0.0
     check = SolidCheck(status, ok, volume, bodies, min_body, genus, int(len(faces)), 0)
@@ -146,6 +147,34 @@ def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool 
     if intersections:
         return with_crossings(check, vertices, faces, always=True)
     return check
+
+
+def _without_cavities(parts: list, volumes: list[float]) -> list[float]:
+    """The volumes of the solid parts, each net of the cavities inside it: a part of negative
+    volume is a cavity (a hollow part's inner wall, facing in) when a few of its vertices lie
+    inside a part of positive volume. ``[]`` when some negative part is no cavity (an
+    inside-out body), which leaves the plain per-part volumes to decide."""
+    if all(vol > 0 for vol in volumes):
+        return list(volumes)
+    import point_cloud_utils as pcu
+
+    meshes = [p.to_mesh() for p in parts]
+    solid = [i for i, vol in enumerate(volumes) if vol > 0]
+    net = {i: volumes[i] for i in solid}
+    for c in (i for i, vol in enumerate(volumes) if vol <= 0):
+        pts = np.asarray(meshes[c].vert_properties[:, :3], dtype=np.float64)
+        pts = pts[np.linspace(0, len(pts) - 1, min(8, len(pts))).astype(int)]
+        home = None
+        for i in solid:
+            mv = np.asarray(meshes[i].vert_properties[:, :3], dtype=np.float64)
+            mf = np.asarray(meshes[i].tri_verts, dtype=np.int64)
+            w = np.asarray(pcu.triangle_soup_fast_winding_number(mv, mf, pts), dtype=np.float64).reshape(-1)
+            if (w > 0.5).all():
+                home = i if home is None or volumes[i] < volumes[home] else home  # the innermost
+        if home is None:
+            return []
+        net[home] += volumes[c]
+    return [net[i] for i in solid]
 
 
 def with_crossings(check: SolidCheck, vertices: np.ndarray, faces: np.ndarray, *,
