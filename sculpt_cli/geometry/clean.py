@@ -104,8 +104,9 @@ def _cyclic_parity(f: np.ndarray) -> np.ndarray:
 
 
 def _orient_bodies(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, int, bool]:
-    """Turn every closed, consistently wound body outward, but those inside another closed body
-    (a hollow part's cavity), which keep the file's winding: ``(faces, bodies, watertight)``.
+    """Turn every closed, consistently wound body outward, but those inside another body (a
+    hollow part's cavity), which keep their winding relative to it: ``(faces, bodies,
+    watertight)``.
 
     The same rule as trimesh's ``fix_inversion(multibody=True)``, vectorised, with the body
     count and watertightness (which took trimesh two more passes) from the same edge table:
@@ -197,15 +198,21 @@ def _holders(v: np.ndarray, f: np.ndarray, label: np.ndarray, closed: np.ndarray
     order = np.argsort(label, kind="stable")
     first = np.searchsorted(label[order], np.arange(len(closed)))
     box_volume = np.prod(hi - lo, axis=1)
+    def picks(body: int) -> np.ndarray:  # up to 8 vertices spread over the body
+        faces = order[first[body]:first[body] + sizes[body]]
+        return f[faces[np.linspace(0, len(faces) - 1, min(8, len(faces))).astype(int)], 0]
+
     for j in sorted(np.flatnonzero(inside_box.any(axis=0)), key=lambda j: -box_volume[ids[j]]):
         container = order[first[ids[j]]:first[ids[j]] + sizes[ids[j]]]
-        for i in np.flatnonzero(inside_box[:, j]):
-            faces_i = order[first[ids[i]]:first[ids[i]] + sizes[ids[i]]]
-            pick = f[faces_i[np.linspace(0, len(faces_i) - 1, min(8, len(faces_i))).astype(int)], 0]
-            w = pcu.triangle_soup_fast_winding_number(
-                np.ascontiguousarray(v, dtype=np.float64), np.ascontiguousarray(f[container], dtype=np.int64),
-                np.ascontiguousarray(v[pick], dtype=np.float64))
-            if (np.abs(np.asarray(w, dtype=np.float64).reshape(-1)) > 0.5).all():
+        held = np.flatnonzero(inside_box[:, j])
+        points = [picks(ids[i]) for i in held]
+        w = pcu.triangle_soup_fast_winding_number(  # every candidate's points in one query
+            np.ascontiguousarray(v, dtype=np.float64), np.ascontiguousarray(f[container], dtype=np.int64),
+            np.ascontiguousarray(v[np.concatenate(points)], dtype=np.float64))
+        inside = np.abs(np.asarray(w, dtype=np.float64).reshape(-1)) > 0.5
+        ends = np.cumsum([len(p) for p in points])
+        for i, chunk in zip(held, np.split(inside, ends[:-1])):
+            if chunk.all():
                 holder[ids[i]] = ids[j]  # containers go largest first, so the last is innermost
     return holder
 

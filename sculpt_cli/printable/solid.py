@@ -159,6 +159,7 @@ def _without_cavities(parts: list, volumes: list[float]) -> list[float]:
     import point_cloud_utils as pcu
 
     meshes = [p.to_mesh() for p in parts]
+    boxes = [p.bounding_box() for p in parts]  # (min x, y, z, max x, y, z)
     solid = [i for i, vol in enumerate(volumes) if vol > 0]
     net = {i: volumes[i] for i in solid}
     for c in (i for i, vol in enumerate(volumes) if vol <= 0):
@@ -166,6 +167,8 @@ def _without_cavities(parts: list, volumes: list[float]) -> list[float]:
         pts = pts[np.linspace(0, len(pts) - 1, min(8, len(pts))).astype(int)]
         home = None
         for i in solid:
+            if not all(boxes[i][k] <= boxes[c][k] and boxes[c][k + 3] <= boxes[i][k + 3] for k in range(3)):
+                continue  # its box is not inside the solid's: it cannot lie inside it
             mv = np.asarray(meshes[i].vert_properties[:, :3], dtype=np.float64)
             mf = np.asarray(meshes[i].tri_verts, dtype=np.int64)
             w = np.asarray(pcu.triangle_soup_fast_winding_number(mv, mf, pts), dtype=np.float64).reshape(-1)
