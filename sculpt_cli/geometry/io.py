@@ -260,20 +260,23 @@ def _content_format(data: bytes) -> str | None:
     return None
 
 
-#: The descriptions of :func:`_content_format` that each extension's files may carry.
-_FORMAT_OF = {".stl": ("a binary STL file", "an ASCII STL file"), ".ply": ("a PLY file",),
-              ".glb": ("a GLB (binary glTF) file",), ".3mf": ("a 3MF file", "a zip archive"),
-              ".obj": ("an OBJ file",), ".off": ("an OFF file",)}
+#: The extension each description of :func:`_content_format` belongs to.
 _EXTENSION_OF = {"a GLB (binary glTF) file": ".glb", "a PLY file": ".ply", "a 3MF file": ".3mf",
                  "a zip archive": ".zip", "a gzip-compressed file": ".gz", "a binary STL file": ".stl",
                  "an ASCII STL file": ".stl", "an OBJ file": ".obj", "an OFF file": ".off"}
+
+
+def _fits(found: str, ext: str) -> bool:
+    """Whether bytes described as ``found`` may carry the extension ``ext`` (a 3MF is a zip
+    whose model part need not be named as :func:`_content_format` looks for)."""
+    return _EXTENSION_OF[found] == ext or (ext == ".3mf" and found == "a zip archive")
 
 
 def _refuse_other_format(path: str, ext: str, data: bytes) -> None:
     """Refuse a file whose bytes are plainly another format than its name says (an STL saved as
     ``.obj`` otherwise read as "no faces"), naming what it is and the name to give it."""
     found = _content_format(data)
-    if found is None or found in _FORMAT_OF.get(ext, ()):
+    if found is None or _fits(found, ext):
         return
     new = Path(path).with_suffix(_EXTENSION_OF[found]).name if Path(path).suffix.lower() == ext else None
     hint = f"; rename it to {new}" if new else ""

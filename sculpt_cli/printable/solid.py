@@ -156,7 +156,7 @@ def _without_cavities(parts: list, volumes: list[float]) -> list[float]:
     inside-out body), which leaves the plain per-part volumes to decide."""
     if all(vol > 0 for vol in volumes):
         return list(volumes)
-    import point_cloud_utils as pcu
+    from .repair import winding_number
 
     meshes = [p.to_mesh() for p in parts]
     boxes = [p.bounding_box() for p in parts]  # (min x, y, z, max x, y, z)
@@ -171,8 +171,7 @@ def _without_cavities(parts: list, volumes: list[float]) -> list[float]:
                 continue  # its box is not inside the solid's: it cannot lie inside it
             mv = np.asarray(meshes[i].vert_properties[:, :3], dtype=np.float64)
             mf = np.asarray(meshes[i].tri_verts, dtype=np.int64)
-            w = np.asarray(pcu.triangle_soup_fast_winding_number(mv, mf, pts), dtype=np.float64).reshape(-1)
-            if (w > 0.5).all():
+            if (winding_number(mv, mf, pts) > 0.5).all():
                 home = i if home is None or volumes[i] < volumes[home] else home  # the innermost
         if home is None:
             return []
