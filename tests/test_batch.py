@@ -138,3 +138,23 @@ def test_batch_on_a_dask_local_cluster(meshes):
 def test_batch_bad_table_is_exit_3(tmp_path):
     r = runner.invoke(app, ["batch", str(tmp_path / "nope.csv"), "--out", str(tmp_path / "o")])
     assert r.exit_code == 3 and "nope.csv" in r.output
+
+
+def test_a_table_written_for_the_working_directory_is_refused_before_any_blend(tmp_path, sphere_obj,
+                                                                                 monkeypatch):
+    # meshes/ball.obj exists from the shell's folder, the table lies in tables/: every row would
+    # fail with "no such file" after the batch started, so the table is refused at once
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "meshes" / "ball.obj").write_bytes(Path(sphere_obj).read_bytes())
+    (tmp_path / "tables").mkdir()
+    table = tmp_path / "tables" / "pairs.csv"
+    table.write_text("source,target\nmeshes/ball.obj,meshes/ball.obj\n")
+    monkeypatch.chdir(tmp_path)
+    r = runner.invoke(app, ["batch", str(table), "--out", str(tmp_path / "o"), *FAST])
+    assert r.exit_code == 3
+    assert "pairs.csv:2: meshes/ball.obj" in r.output and "relative to the table's folder" in r.output
+    assert not (tmp_path / "o").exists()
+    # written relative to the table, the same row is read as before
+    table.write_text("source,target\n../meshes/ball.obj,../meshes/ball.obj\n")
+    rows = read_pairs(table.read_text(), str(table), table.parent)
+    assert Path(rows[0].source).resolve() == (tmp_path / "meshes" / "ball.obj").resolve()

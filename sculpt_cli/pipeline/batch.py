@@ -59,9 +59,26 @@ def _row(raw: dict, where: str, base: Path) -> BatchRow:
             values[key] = kind(v)
         except (TypeError, ValueError):
             raise InputError(f"{where}: {key}={v!r} is not a valid {kind.__name__}") from None
-    src, tgt = (str((base / raw[k]) if not Path(raw[k]).is_absolute() else Path(raw[k])) for k in ("source", "target"))
+    src, tgt = (_beside_table(raw[k], where, base) for k in ("source", "target"))
     name = values.pop("name", None) or f"{mesh_stem(src)}__{mesh_stem(tgt)}"
     return BatchRow(source=src, target=tgt, name=name, **values)
+
+
+def _beside_table(path: str, where: str, base: Path) -> str:
+    """A table's path, relative to the table's folder ``base`` unless absolute.
+
+    Raises:
+        InputError: the path is missing there but exists from the working directory (a table
+            written for the shell's folder): said at once, not as a failure of every row.
+    """
+    p = Path(path)
+    if p.is_absolute():
+        return str(p)
+    if not (base / p).exists() and p.exists() and base.resolve() != Path.cwd().resolve():
+        raise InputError(f"{where}: {path}: not found beside the table ({base / p}), though it is in the "
+                         f"working directory; paths in a pairs table are relative to the table's folder "
+                         f"({base}): write them relative to it, or absolute")
+    return str(base / p)
 
 
 def read_pairs(text: str, origin: str, base: Path) -> list[BatchRow]:
