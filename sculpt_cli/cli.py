@@ -122,6 +122,9 @@ def blend(
         help="CPU threads for the fit (0: OMP_NUM_THREADS if set, else one per core, at most 4). "
              "Use 1 when several sculpt commands share the cores."),
     size: float = typer.Option(ExportConfig.size_mm, "--size", help="Longest extent of each part in mm."),
+    same_scale: bool = typer.Option(
+        False, "--same-scale",
+        help="One scale for all frames (the largest gets --size), so they keep their relative sizes."),
     faces: int = typer.Option(ExportConfig.faces, "--faces", help="Simplify frames above this many triangles."),
     min_wall: float = typer.Option(ExportConfig.min_wall_mm, "--min-wall",
                                    help="Rebuilt (folded) frames are thickened so folds print this thick, mm."),
@@ -151,7 +154,8 @@ def blend(
             fit=FitConfig(steps=steps, iterations=iterations, seed=seed, device=device, threads=threads,
                           neighbourhood_weight=neighbourhood_weight, fold_weight=fold_weight,
                           area_weight=area_weight),
-            export=ExportConfig(size_mm=size, faces=faces, format=fmt, force=force, min_wall_mm=min_wall),
+            export=ExportConfig(size_mm=size, faces=faces, format=fmt, force=force, min_wall_mm=min_wall,
+                                same_scale=same_scale),
             max_faces=max_faces, model=str(model) if model else None, refine=refine, baseline=baseline,
             min_source_faces=min_source_faces,
         )
@@ -327,6 +331,8 @@ def batch(
     seed: int = typer.Option(0, help="Default seed."),
     device: str = typer.Option("cpu", help="Torch device."),
     size: float = typer.Option(ExportConfig.size_mm, "--size", help="Default longest extent in mm."),
+    same_scale: bool = typer.Option(False, "--same-scale",
+                                    help="One scale for each blend's frames (its largest gets the size)."),
     faces: int = typer.Option(ExportConfig.faces, "--faces", help="Default triangle budget."),
     fmt: str = typer.Option("stl", "--format", help="Default format: stl, obj, ply or 3mf."),
     baseline: bool = typer.Option(False, "--baseline/--no-baseline",
@@ -356,7 +362,7 @@ def batch(
             rows = read_pairs(p.read_text(errors="replace"), str(p), p.parent)
         defaults = BlendConfig(
             fit=FitConfig(steps=steps, iterations=iterations, seed=seed, device=device),
-            export=ExportConfig(size_mm=size, faces=faces, format=fmt), baseline=baseline,
+            export=ExportConfig(size_mm=size, faces=faces, format=fmt, same_scale=same_scale), baseline=baseline,
         )
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       TimeElapsedColumn(), console=err, disable=not show) as bar:

@@ -282,6 +282,12 @@ class ExportConfig:
     size_mm: float = 100.0
     """Longest extent of every written part, in millimetres; parts rest on z = 0."""
 
+    same_scale: bool = False
+    """Scale every frame of a blend by one factor, the one that gives the largest frame a
+    longest extent of ``size_mm``, so the frames keep their sizes relative to each other (a
+    series printed to stand side by side). Off, each frame is scaled to ``size_mm`` on its
+    own (the README pair's frames differ by up to 12 % in longest extent)."""
+
     faces: int = 50_000
     """Simplify frames with more triangles than this (fast-simplification)."""
 

@@ -145,3 +145,20 @@ def test_frames_rebuilt_with_a_wall_are_still_size_mm_long(tmp_path):
         assert np.ptp(m.vertices, axis=0).max() == pytest.approx(60.0, abs=1e-3)
         assert m.vertices[:, 2].min() == pytest.approx(0.0, abs=1e-4)
         assert f["check"]["printable"] and f["volume_mm3"] == pytest.approx(m.volume, rel=1e-3)
+
+
+def test_same_scale_keeps_the_frames_sizes_relative_to_each_other(sphere_to_box, tmp_path):
+    src, tgt, _, result = sphere_to_box
+    cfg = BlendConfig(fit=FitConfig(steps=6, seed=1), export=ExportConfig(same_scale=True))
+    same = blend(src, tgt, tmp_path / "same", cfg)
+    sizes = [float(np.ptp(trimesh.load(p).vertices, axis=0).max()) for p in same.files]
+    # the largest frame gets --size, the others one common factor: the ball (longest side
+    # 0.58 of its diagonal) grows into the box (0.81), so the first frame is about 0.7 of the last
+    assert max(sizes) == pytest.approx(100.0, rel=1e-5)
+    assert sizes[0] < 0.8 * sizes[-1]
+    assert [f["size_mm"] for f in same.report["frames"]] == pytest.approx(sizes, abs=1e-3)
+    # the same fit as without the option: each frame is the other run's, scaled by its size
+    for p, q, size in zip(same.files, result.files, sizes):
+        a, b = trimesh.load(p).vertices, trimesh.load(q).vertices
+        assert np.allclose(a * (100.0 / size), b, atol=2e-3)
+    assert same.report["config"]["export"]["same_scale"] is True

@@ -273,18 +273,30 @@ def _naive_metrics(sv, faces, tv, target_faces, config: BlendConfig, target_job)
     return baseline
 
 
-def _export_frame(frame: np.ndarray, faces: np.ndarray, path: Path, step: int, config: BlendConfig):
-    """Repair, simplify and write one frame ``(V, 3)``; ``(path, report record)``."""
+def frame_sizes(frames: np.ndarray, size_mm: float, same_scale: bool) -> list[float]:
+    """Each frame's longest extent in mm, frames ``(T, V, 3)``: ``size_mm`` for every one, or
+    with ``same_scale`` the sizes one common factor gives (the largest frame ``size_mm``)."""
+    if not same_scale:
+        return [float(size_mm)] * len(frames)
+    longest = np.array([float(np.ptp(f, axis=0).max()) for f in frames])
+    return [float(size_mm * x / longest.max()) for x in longest]
+
+
+def _export_frame(frame: np.ndarray, faces: np.ndarray, path: Path, step: int, config: BlendConfig,
+                  size_mm: float):
+    """Repair, simplify and write one frame ``(V, 3)`` with its longest extent ``size_mm``;
+    ``(path, report record)``."""
     t = time.perf_counter()
-    v_mm = place_on_bed(frame, config.export.size_mm)
+    v_mm = place_on_bed(frame, size_mm)
     budget = min(config.export.faces, max(2 * len(faces), 10_000))
     v_out, f_out, rec = make_printable(v_mm, faces, budget, thicken=config.export.min_wall_mm / 2,
                                        thicken_cells=0.5)
-    v_out = place_repaired(v_out, rec, config.export.size_mm)  # a thickened rebuild grew by its wall
+    v_out = place_repaired(v_out, rec, size_mm)  # a thickened rebuild grew by its wall
     path = write_mesh(path, v_out, f_out, config.export.format, force=True)
     return path, {
         "file": path.name,
         "step": step,
+        "size_mm": round(size_mm, 3),
         "faces": int(len(f_out)),
         "volume_mm3": round(rec.after.volume, 3),
         "source_faces_kept": not any(a.startswith("remeshed") for a in rec.actions),
@@ -366,14 +378,16 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
     pool = ThreadPoolExecutor(max_workers=export_workers(config.export.workers))
     try:
         last = steps - 1
-        jobs = {last: pool.submit(_export_frame, frames[last], faces, out_dir / names[last], steps, config)}
+        sizes = frame_sizes(frames, config.export.size_mm, config.export.same_scale)
+        jobs = {last: pool.submit(_export_frame, frames[last], faces, out_dir / names[last], steps, config,
+                                  sizes[last])}
         target_job = pool.submit(SurfaceReference, tv, tgt.mesh.faces, seed=config.fit.seed + 1)
         baseline_job = pool.submit(_timed, _naive_metrics, sv, faces, tv, tgt.mesh.faces, config, target_job) \
             if config.baseline else None
         learned_job = pool.submit(_timed, _learned_metrics, sv, frames, faces, tv, tgt.mesh.faces, config,
                                   target_job)
         for t in reversed(range(last)):
-            jobs[t] = pool.submit(_export_frame, frames[t], faces, out_dir / names[t], t + 1, config)
+            jobs[t] = pool.submit(_export_frame, frames[t], faces, out_dir / names[t], t + 1, config, sizes[t])
         files, frame_records = [], []
         notify("export", 0, steps, {})
         for t in range(steps):
