@@ -273,7 +273,7 @@ def _naive_metrics(sv, faces, tv, target_faces, config: BlendConfig, target_job)
     return baseline
 
 
-def frame_sizes(frames: np.ndarray, size_mm: float, same_scale: bool) -> list[float]:
+def _frame_sizes(frames: np.ndarray, size_mm: float, same_scale: bool) -> list[float]:
     """Each frame's longest extent in mm, frames ``(T, V, 3)``: ``size_mm`` for every one, or
     with ``same_scale`` the sizes one common factor gives (the largest frame ``size_mm``)."""
     if not same_scale:
@@ -378,7 +378,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
     pool = ThreadPoolExecutor(max_workers=export_workers(config.export.workers))
     try:
         last = steps - 1
-        sizes = frame_sizes(frames, config.export.size_mm, config.export.same_scale)
+        sizes = _frame_sizes(frames, config.export.size_mm, config.export.same_scale)
         jobs = {last: pool.submit(_export_frame, frames[last], faces, out_dir / names[last], steps, config,
                                   sizes[last])}
         target_job = pool.submit(SurfaceReference, tv, tgt.mesh.faces, seed=config.fit.seed + 1)
