@@ -82,7 +82,7 @@ def evaluate(method: str, fn, sname: str, tname: str, steps: int, repair: bool) 
         "edge_distortion": float(np.mean(m["edge_distortion"])), "max_flipped": m["max_flipped"],
         "max_area_10x": m["max_area_10x"], "max_flipped_mid": m["max_flipped_intermediate"],
         "max_area_10x_mid": m["max_area_10x_intermediate"], "self_intersections_max": max(si),
-        "frames_self_intersecting": int(sum(1 for x in si if x)), **info,
+        "frames_self_intersecting": int(sum(1 for x in si if x)), "max_progress_lag": m["max_progress_lag"], **info,
     }
     if repair:
         t1 = time.perf_counter()

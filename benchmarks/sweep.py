@@ -65,7 +65,7 @@ def main() -> int:
                     if args.repair else "")
             print(f"{name:>12} {row['pair']:<28} chamfer {row['chamfer']:.4f} flipped {row['max_flipped_mid']:.4f} "
                   f"area10x {row['max_area_10x_mid']:.4f} SI frames {row['frames_self_intersecting']} "
-                  f"{row['seconds']:.1f} s{kept}", flush=True)
+                  f"{row['seconds']:.1f} s lag {row['max_progress_lag']:.2f}{kept}", flush=True)
     print("\n| setting | overrides | mean Chamfer | worst Chamfer | worst flipped (mid) | worst area-10x (mid) "
           "| SI frames | mean fit s |")
     print("|---|---|---|---|---|---|---|---|")
@@ -74,7 +74,8 @@ def main() -> int:
         print(f"| {name} | {overrides or 'defaults'} | {np.mean([x['chamfer'] for x in r]):.4f} "
               f"| {max(x['chamfer'] for x in r):.4f} | {max(x['max_flipped_mid'] for x in r):.4f} "
               f"| {max(x['max_area_10x_mid'] for x in r):.4f} | {sum(x['frames_self_intersecting'] for x in r)} "
-              f"| {np.mean([x['seconds'] for x in r]):.2f} |"
+              f"| {np.mean([x['seconds'] for x in r]):.2f} | lag mean {np.mean([x['max_progress_lag'] for x in r]):.2f} "
+              f"worst {max(x['max_progress_lag'] for x in r):.2f} |"
               + (f" kept {sum(x['frames_keeping_source_faces'] for x in r)}, repair "
                  f"{sum(x['repair_seconds'] for x in r):.1f} s" if args.repair else ""))
     return 0

@@ -115,6 +115,9 @@ def blend(
     area_weight: float = typer.Option(
         FitConfig.area_weight, "--area-weight",
         help="Weight of the term against faces growing or shrinking over 4x (0 = off)."),
+    pace_weight: float = typer.Option(
+        FitConfig.pace_weight, "--pace-weight",
+        help="Weight of the term spacing the frames evenly along the way (0 = the fit's own pace)."),
     seed: int = typer.Option(0, help="Random seed; the same seed gives the same files."),
     device: str = typer.Option("cpu", help="Torch device: cpu, cuda, cuda:N or auto."),
     threads: int = typer.Option(
@@ -153,7 +156,7 @@ def blend(
         config = BlendConfig(
             fit=FitConfig(steps=steps, iterations=iterations, seed=seed, device=device, threads=threads,
                           neighbourhood_weight=neighbourhood_weight, fold_weight=fold_weight,
-                          area_weight=area_weight),
+                          area_weight=area_weight, pace_weight=pace_weight),
             export=ExportConfig(size_mm=size, faces=faces, format=fmt, force=force, min_wall_mm=min_wall,
                                 same_scale=same_scale),
             max_faces=max_faces, model=str(model) if model else None, refine=refine, baseline=baseline,

@@ -128,6 +128,17 @@ class FitConfig:
     """Weight of the target-to-source half of the Chamfer distance relative to the other
     half; above 1 it pulls harder on target parts the source does not reach yet."""
 
+    pace_weight: float = 0.03
+    """Weight of the pacing term (see ``losses.pace``): every intermediate frame's points
+    ``t / T`` of their final distance from the source, so the frames are spaced evenly along
+    the way instead of leaving most of the change to the last steps. Not in the paper; 0
+    leaves the pace to the fit. On the 12 benchmark pairs (benchmarks/RESULTS.md, thirteenth
+    session) the worst lag of a frame behind an even pace, averaged over the pairs, went
+    0.17 -> 0.04-0.05 at 0.03, with the same closeness (mean Chamfer 0.0080 / 0.0076 ->
+    0.0081 / 0.0077 at seeds 0 / 2) and as many frames keeping the source's triangles (85 /
+    84 of 96 at seed 0); 0.1 evens the frames further (0.02) at a cost in closeness (the
+    README pair 0.0102-0.0105 at seeds 0 and 1 against 0.0077-0.0078)."""
+
     frame_area_share: float = 0.35
     """Fraction of each iteration's source samples drawn by their faces' area on the last
     step's surface (the surface the Chamfer metric samples) instead of on the source, from
@@ -216,6 +227,7 @@ class FitConfig:
         if not self.lr > 0:
             raise UsageError(f"--lr must be positive, got {self.lr}")
         for name in ("neighbourhood_weight", "chamfer_weight", "fold_weight", "area_weight", "coverage_weight",
+                     "pace_weight",
                      "lr", "lr_floor", "input_scale", "input_scale_last", "encoder_input_scale",
                      "fold_margin", "area_factor"):
             if not math.isfinite(getattr(self, name)):
@@ -223,7 +235,7 @@ class FitConfig:
         if self.seed < 0:
             raise UsageError(f"--seed must be >= 0, got {self.seed}")
         if min(self.batch_edges, self.batch_faces, self.neighbourhood_weight, self.chamfer_weight,
-               self.fold_weight, self.area_weight) < 0:
+               self.fold_weight, self.area_weight, self.pace_weight) < 0:
             raise UsageError("loss weights and batch sizes cannot be negative")
         if self.chamfer_target not in ("subset", "pool"):
             raise UsageError(f"chamfer_target {self.chamfer_target!r}: expected 'subset' or 'pool'")
@@ -260,11 +272,12 @@ def train_fit_defaults(**overrides) -> FitConfig:
     ``TrainConfig``): the per-pair defaults but for what learning many shapes needs, measured
     in models/README.md: 3,000 iterations at a peak rate of 2e-3, the encoder seeing
     coordinates x20 and all ``target_points``, and every step seeing the source's code too
-    (every step's coordinates x10, and source samples by source area only: the per-pair
-    fit's rising factors and frame-area draws were measured on per-pair fits only)."""
+    (every step's coordinates x10, source samples by source area only and no pacing term:
+    the per-pair fit's rising factors, frame-area draws and pacing were measured on per-pair
+    fits only)."""
     values = {"iterations": 3000, "lr": 2e-3, "encode_source": True, "encoder_input_scale": 20.0,
               "encoder_points": 0, "input_scale_last": 0.0,  # the bundled model's, not re-measured
-              "frame_area_share": 0.0}
+              "frame_area_share": 0.0, "pace_weight": 0.0}
     return FitConfig(**{**values, **overrides})
 
 

@@ -162,3 +162,17 @@ def test_same_scale_keeps_the_frames_sizes_relative_to_each_other(sphere_to_box,
         a, b = trimesh.load(p).vertices, trimesh.load(q).vertices
         assert np.allclose(a * (100.0 / size), b, atol=2e-3)
     assert same.report["config"]["export"]["same_scale"] is True
+
+
+def test_the_pacing_term_spaces_the_frames_evenly(sphere_to_box, tmp_path):
+    src, tgt, _, _ = sphere_to_box
+    lag, chamfer = {}, {}
+    for w in (0.0, 0.1):
+        cfg = BlendConfig(fit=FitConfig(steps=6, seed=1, iterations=200, pace_weight=w), baseline=False)
+        r = blend(src, tgt, tmp_path / f"pace{w}", cfg)
+        m = r.report["metrics"]["learned"]
+        assert m["progress"][-1] == pytest.approx(1.0) and len(m["progress"]) == 6
+        lag[w], chamfer[w] = m["max_progress_lag"], m["final_chamfer"]["chamfer"]
+    # frame t has gone about t/T of the way, where the fit alone leaves more to the last steps
+    assert lag[0.1] < 0.1 and lag[0.1] < 0.5 * lag[0.0], lag
+    assert chamfer[0.1] <= 0.01

@@ -4,7 +4,7 @@ import pytest
 import numpy as np
 import torch
 
-from sculpt_cli.losses import chamfer_distance, chamfer_distance_bruteforce, neighbourhood_loss
+from sculpt_cli.losses import chamfer_distance, chamfer_distance_bruteforce, neighbourhood_loss, pace_loss
 
 
 @pytest.mark.parametrize("form", ["squared", "l1"])
@@ -292,3 +292,45 @@ def test_frame_area_draws_start_at_frame_area_start():
     plain = params(frame_area_share=0.0)
     assert torch.equal(params(frame_area_share=0.5, frame_area_start=100), plain)
     assert not torch.equal(params(frame_area_share=0.5, frame_area_start=15), plain)
+
+
+def _bruteforce_pace(states):
+    steps = len(states) - 1
+    final = [float(((states[-1][i] - states[0][i]) ** 2).sum()) ** 0.5 for i in range(states.shape[1])]
+    num = 0.0
+    for t in range(1, steps):
+        for i in range(states.shape[1]):
+            r = float(((states[t][i] - states[0][i]) ** 2).sum()) ** 0.5
+            num += (r - t / steps * final[i]) ** 2
+    return (num / ((steps - 1) * states.shape[1])) / (sum(x * x for x in final) / len(final))
+
+
+def test_pace_loss_matches_loop_and_gradcheck():
+    g = torch.Generator().manual_seed(5)
+    p0, pt = (torch.randn(1, 6, 3, generator=g, dtype=torch.float64) for _ in range(2))
+    mid = torch.randn(4, 6, 3, generator=g, dtype=torch.float64, requires_grad=True)
+    states = torch.cat([p0, mid, pt])
+    assert abs(float(pace_loss(states).detach()) - _bruteforce_pace(states.detach())) < 1e-12
+    # the frames between are what it shapes: gradients through them, none into where the points end
+    assert torch.autograd.gradcheck(lambda m: pace_loss(torch.cat([p0, m, pt])), (mid,))
+    end = pt.clone().requires_grad_(True)
+    pace_loss(torch.cat([p0, mid, end])).backward()
+    assert float(end.grad.abs().max()) == 0.0
+
+
+def test_pace_loss_is_zero_on_an_even_pace_and_scale_free():
+    g = torch.Generator().manual_seed(6)
+    p0 = torch.randn(20, 3, generator=g, dtype=torch.float64)
+    d = torch.randn(20, 3, generator=g, dtype=torch.float64)
+    share = torch.arange(0, 9, dtype=torch.float64)[:, None, None] / 8
+    straight = p0 + share * d  # every point t/T of its way at frame t
+    assert float(pace_loss(straight)) < 1e-20
+    # a curved way at the same distances from the source is as even
+    q, _ = torch.linalg.qr(torch.randn(3, 3, generator=g, dtype=torch.float64))
+    curved = straight.clone()
+    curved[4] = p0 + (share[4] * d) @ q.T
+    assert float(pace_loss(curved)) < 1e-20
+    late = p0 + share ** 3 * d  # most of the way in the last steps
+    assert float(pace_loss(late)) > 0.05
+    assert torch.allclose(pace_loss(late * 7.0), pace_loss(late))
+    assert float(pace_loss(straight[:2])) == 0.0  # one step: nothing between

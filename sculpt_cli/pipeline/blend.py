@@ -110,7 +110,12 @@ def frame_metrics(source: np.ndarray, frames: np.ndarray, faces: np.ndarray) -> 
         area.append(area_change_fraction(source, f, faces))
         dist.append(edge_distortion(source, f, edges))
         prev = f
+    total = float(np.linalg.norm(frames[-1] - source, axis=1).mean()) if len(frames) else 0.0
+    progress = [float(np.linalg.norm(f - source, axis=1).mean()) / total if total > 0 else 1.0 for f in frames]
+    lag = max((abs(p - (t + 1) / len(frames)) for t, p in enumerate(progress)), default=0.0)
     return {
+        "progress": [round(x, 4) for x in progress],
+        "max_progress_lag": round(lag, 4),
         "flipped": [round(x, 6) for x in flipped],
         "area_10x": [round(x, 6) for x in area],
         "edge_distortion": [round(x, 6) for x in dist],

@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 from ..config import FitConfig
 from ..geometry.metrics import unique_edges
 from ..geometry.sampling import SurfaceSampler, draw_by_cdf, face_areas, uniform_in_triangle
-from ..losses import chamfer_distance, fold_area_loss, neighbourhood_loss
+from ..losses import chamfer_distance, fold_area_loss, neighbourhood_loss, pace_loss
 from ..model import InterpolationFlow
 from ..model.optim import Adam
 from .device import default_threads, resolve_device, seed_everything
@@ -343,6 +343,11 @@ def batch_loss(b: Batch, traj: list[torch.Tensor], data: PairData, config: FitCo
         loss = loss + fa
     else:
         fa = torch.zeros((), device=device)
+    if config.pace_weight > 0:
+        states = torch.stack([batch[:k]] + [p[:k] for p in traj])  # (T + 1, k, 3)
+        if scales is not None:  # the frames as written
+            states = states * scales[:, None, :]
+        loss = loss + config.pace_weight * pace_loss(states)
     return loss, cd, nb, fa
 
 

@@ -79,6 +79,7 @@ class TrainConfig:
         fit_d.setdefault("encoder_points", 0)
         fit_d.setdefault("input_scale_last", 0.0)  # one factor for every step before the tenth session
         fit_d.setdefault("frame_area_share", 0.0)  # source-area draws only before the eleventh
+        fit_d.setdefault("pace_weight", 0.0)  # no pacing term before the thirteenth
         fit = FitConfig(**fit_d)
         return TrainConfig(fit=fit, **d)
 
