@@ -271,6 +271,7 @@ def main() -> int:
             "frames_self_intersecting": int(sum(r["frames_self_intersecting"] for r in rs)),
             "printable_after_repair": float(np.mean([r["printable_after_repair"] for r in rs])),
             "frames_keeping_source_faces": int(sum(r["frames_keeping_source_faces"] for r in rs)),
+            "mean_max_progress_lag": float(np.mean([r["max_progress_lag"] for r in rs])),
         })
     cpu = platform.processor() or platform.machine()
     try:
@@ -305,7 +306,7 @@ naive produce only a final shape; their frames are straight lines from the sourc
 {_table(rows, ["pair", "method", "source_vertices", "seconds", "chamfer", "hausdorff95", "edge_distortion",
                "max_flipped", "max_area_10x", "max_flipped_mid", "max_area_10x_mid", "self_intersections_max",
                "frames_self_intersecting", "printable_after_repair", "frames_keeping_source_faces",
-               "repair_seconds"])}
+               "repair_seconds", "max_progress_lag"])}
 
 ## Printable stage (targets: validate a clean 100k-face frame <= 0.5 s; repair + simplify a broken one <= 5 s)
 
