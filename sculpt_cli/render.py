@@ -19,6 +19,20 @@ def _shade(vertices: np.ndarray, faces: np.ndarray, light: np.ndarray) -> np.nda
     return np.clip(0.25 + 0.75 * lam[:, None] * base[None, :] + 0.15 * lam[:, None] ** 8, 0, 1)
 
 
+def _for_drawing(vertices: np.ndarray, faces: np.ndarray, max_faces: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(vertices (V', 3), faces (F', 3))`` to draw: the mesh itself, or over ``max_faces``
+    faces decimated to about that many (fast-simplification), so its surface stays whole.
+    A random subset of the faces, as drawn before, left holes the background showed through
+    (a rebuilt 25k-face frame came out speckled)."""
+    if len(faces) <= max_faces:
+        return vertices, faces
+    import fast_simplification
+
+    v, f = fast_simplification.simplify(np.asarray(vertices, dtype=np.float32), np.asarray(faces, dtype=np.int32),
+                                        target_reduction=1.0 - max_faces / len(faces))
+    return np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64)
+
+
 def contact_sheet(meshes: Sequence[tuple[np.ndarray, np.ndarray]], out: str | Path,
                   labels: Sequence[str] | None = None, *, columns: int = 4,
                   elev: float = 20.0, azim: float = -60.0, max_faces: int = 20_000,
@@ -26,8 +40,8 @@ def contact_sheet(meshes: Sequence[tuple[np.ndarray, np.ndarray]], out: str | Pa
     """Render ``(vertices (V, 3), faces (F, 3))`` pairs side by side into one PNG.
 
     Every panel uses the same camera and the same scale (the largest part's extent), so
-    frames can be compared. Larger meshes are drawn with a random subset of at most
-    ``max_faces`` faces, back to front.
+    frames can be compared. Faces are drawn back to front; a mesh of more than ``max_faces``
+    faces is drawn decimated to about that many (see :func:`_for_drawing`).
     """
     import matplotlib
 
@@ -44,12 +58,9 @@ def contact_sheet(meshes: Sequence[tuple[np.ndarray, np.ndarray]], out: str | Pa
     view = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
     light = view + np.array([0.3, -0.2, 0.6])
     light /= np.linalg.norm(light)
-    rng = np.random.default_rng(0)
     for i, (v, f) in enumerate(meshes):
         ax = fig.add_subplot(rows, cols, i + 1, projection="3d")
-        f = np.asarray(f)
-        if len(f) > max_faces:
-            f = f[rng.choice(len(f), max_faces, replace=False)]
+        v, f = _for_drawing(np.asarray(v), np.asarray(f), max_faces)
         c = (v.min(axis=0) + v.max(axis=0)) / 2.0
         depth = (v[f].mean(axis=1) - c) @ view
         f = f[np.argsort(depth)]
