@@ -137,7 +137,8 @@ class FitConfig:
     0.17 -> 0.04-0.05 at 0.03, with the same closeness (mean Chamfer 0.0080 / 0.0076 ->
     0.0081 / 0.0077 at seeds 0 / 2) and as many frames keeping the source's triangles (85 /
     84 of 96 at seed 0); 0.1 evens the frames further (0.02) at a cost in closeness (the
-    README pair 0.0102-0.0105 at seeds 0 and 1 against 0.0077-0.0078)."""
+    README pair 0.0102-0.0105 at seeds 0 and 1 against 0.0077-0.0078). It costs about
+    0.36 ms an iteration (0.15 s of a 400-iteration fit)."""
 
     frame_area_share: float = 0.35
     """Fraction of each iteration's source samples drawn by their faces' area on the last
