@@ -176,3 +176,19 @@ def test_the_pacing_term_spaces_the_frames_evenly(sphere_to_box, tmp_path):
     # frame t has gone about t/T of the way, where the fit alone leaves more to the last steps
     assert lag[0.1] < 0.1 and lag[0.1] < 0.5 * lag[0.0], lag
     assert chamfer[0.1] <= 0.01
+
+
+def test_progress_metric_measures_the_lag_behind_an_even_pace():
+    from sculpt_cli.pipeline.blend import frame_metrics
+
+    s = trimesh.creation.icosphere(subdivisions=2)
+    v, f = np.asarray(s.vertices), np.asarray(s.faces)
+    d = np.random.default_rng(0).normal(size=v.shape)
+    share = np.arange(1, 5)[:, None, None] / 4
+    even = frame_metrics(v, v + share * d, f)  # straight lines at an even pace, as naive frames are
+    assert even["progress"] == pytest.approx([0.25, 0.5, 0.75, 1.0]) and even["max_progress_lag"] == 0.0
+    late = frame_metrics(v, v + share ** 2 * d, f)  # most of the way in the last steps
+    assert late["progress"] == pytest.approx([0.0625, 0.25, 0.5625, 1.0], abs=1e-4)
+    assert late["max_progress_lag"] == pytest.approx(0.25, abs=1e-4)
+    still = frame_metrics(v, np.stack([v] * 4), f)  # nothing moves: nothing lags
+    assert still["max_progress_lag"] == 0.0

@@ -98,7 +98,10 @@ def frame_metrics(source: np.ndarray, frames: np.ndarray, faces: np.ndarray) -> 
     """Per-frame distortion of ``frames (T, V, 3)`` relative to ``source (V, 3)``.
 
     ``flipped``: faces reversed since the previous frame; ``area_10x``: faces whose area
-    share changed over 10x since the source; ``edge_distortion``: mean ``|l/l0 - 1|``.
+    share changed over 10x since the source; ``edge_distortion``: mean ``|l/l0 - 1|``;
+    ``progress``: a frame's mean vertex distance from the source over the last frame's, and
+    ``max_progress_lag`` its largest difference from ``t/T`` (0 for an even pace, and where
+    nothing moves).
     The ``*_intermediate`` maxima leave out the last frame, which must take the target's
     shape (a thin chair leg that becomes a wide wing has to grow).
     """
@@ -111,8 +114,9 @@ def frame_metrics(source: np.ndarray, frames: np.ndarray, faces: np.ndarray) -> 
         dist.append(edge_distortion(source, f, edges))
         prev = f
     total = float(np.linalg.norm(frames[-1] - source, axis=1).mean()) if len(frames) else 0.0
-    progress = [float(np.linalg.norm(f - source, axis=1).mean()) / total if total > 0 else 1.0 for f in frames]
-    lag = max((abs(p - (t + 1) / len(frames)) for t, p in enumerate(progress)), default=0.0)
+    even = [(t + 1) / len(frames) for t in range(len(frames))]
+    progress = [float(np.linalg.norm(f - source, axis=1).mean()) / total for f in frames] if total > 0 else even
+    lag = max((abs(p - e) for p, e in zip(progress, even)), default=0.0)
     return {
         "progress": [round(x, 4) for x in progress],
         "max_progress_lag": round(lag, 4),
