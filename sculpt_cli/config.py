@@ -300,7 +300,7 @@ class ExportConfig:
     """Scale every frame of a blend by one factor, the one that gives the largest frame a
     longest extent of ``size_mm``, so the frames keep their sizes relative to each other (a
     series printed to stand side by side). Off, each frame is scaled to ``size_mm`` on its
-    own (the README pair's frames differ by up to 12 % in longest extent)."""
+    own (the README pair's frames differ by up to 22 % in longest extent)."""
 
     faces: int = 50_000
     """Simplify frames with more triangles than this (fast-simplification)."""
