@@ -318,21 +318,20 @@ def batch_loss(b: Batch, traj: list[torch.Tensor], data: PairData, config: FitCo
                               form=config.chamfer_form, coverage_weight=config.coverage_weight)
     e1 = k + 2 * ne
     scales = data.frame_scales(len(traj)) if config.terms_in_written_frames else None
-    corners = None
-    if nf:
-        corners = torch.stack([batch[e1:]] + [p[e1:] for p in traj])  # (T + 1, 3 nf, 3)
-        if scales is not None:  # the states as the frames are written
-            corners = corners * scales[:, None, :]
-        corners = corners.reshape(len(traj) + 1, nf, 3, 3)
+    def states(sl: slice) -> torch.Tensor:
+        """``(T + 1, n, 3)`` the batch points ``sl`` at the source and after every step, as
+        the frames are written when ``scales`` is set."""
+        out = torch.stack([batch[sl]] + [p[sl] for p in traj])
+        return out * scales[:, None, :] if scales is not None else out
+
+    corners = states(slice(e1, None)).reshape(len(traj) + 1, nf, 3, 3) if nf else None
     if b.face_edges:
         # edges (0,1), (1,2), (2,0) of every followed face: (T + 1, 3 nf, 3) per end
         ends_i = corners.reshape(len(traj) + 1, 3 * nf, 3)
         ends_j = corners[:, :, [1, 2, 0]].reshape(len(traj) + 1, 3 * nf, 3)
         nb = _edge_term(config, ends_i, ends_j)
     elif ne:
-        ends = torch.stack([batch[k:e1]] + [p[k:e1] for p in traj])  # (T + 1, 2 ne, 3)
-        if scales is not None:
-            ends = ends * scales[:, None, :]
+        ends = states(slice(k, e1))  # (T + 1, 2 ne, 3)
         nb = _edge_term(config, ends[:, :ne], ends[:, ne:])
     else:
         nb = torch.zeros((), device=device)
@@ -344,10 +343,7 @@ def batch_loss(b: Batch, traj: list[torch.Tensor], data: PairData, config: FitCo
     else:
         fa = torch.zeros((), device=device)
     if config.pace_weight > 0:
-        states = torch.stack([batch[:k]] + [p[:k] for p in traj])  # (T + 1, k, 3)
-        if scales is not None:  # the frames as written
-            states = states * scales[:, None, :]
-        loss = loss + config.pace_weight * pace_loss(states)
+        loss = loss + config.pace_weight * pace_loss(states(slice(0, k)))
     return loss, cd, nb, fa
 
 
