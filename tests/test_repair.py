@@ -544,6 +544,36 @@ def test_a_pleat_left_after_pushing_apart_is_smoothed_in_place():
     assert np.linalg.norm(out_v - v, axis=1).max() < 3.0 * e
 
 
+def test_many_pleats_left_after_pushing_apart_are_smoothed_too():
+    """A thin part turned inside out with thirty pleats beside it: the push separates the
+    sheets and leaves more pairs than smoothing is tried on first (the pleats' rims), which are
+    smoothed all the same, and the mesh keeps its triangles. Before, only a few pairs left by
+    a push were smoothed and this was rebuilt; mug -> torus knot's last frame was such a case
+    (190 pairs, 48 after the push, 11 after smoothing, 0 after a second push)."""
+    import sculpt_cli.printable.repair as repair
+    from sculpt_cli.printable import self_intersections
+
+    v, f = _dipped_lens(2.4)
+    m = trimesh.Trimesh(v, f, process=False)
+    e, normal = float(m.edges_unique_length.mean()), m.vertex_normals
+    ring = np.flatnonzero((np.abs(np.linalg.norm(v[:, :2], axis=1) - 11.0) < 1.5) & (v[:, 2] > 0))
+    angle = np.arctan2(v[ring, 1], v[ring, 0])
+    for a in np.linspace(-np.pi, np.pi, 30, endpoint=False):  # thirty pleats around the dip
+        i = ring[np.argmin(np.abs(np.angle(np.exp(1j * (angle - a)))))]
+        t = np.cross(normal[i], [0.3, 0.5, 0.8])
+        v[i] += 3.0 * e * t / np.linalg.norm(t) - 0.1 * e * normal[i]
+    pairs = self_intersections(v, f)
+    few = max(repair.LOCAL_MIN_PAIRS, repair.LOCAL_FRACTION * len(f))
+    _, left = repair.untangle(v, f, rounds=repair.PUSH_ROUNDS, patience=1, pairs=pairs, smooth=0.0,
+                              push=repair.PUSH_STEP, probe=repair.PUSH_PROBES[0])
+    assert len(pairs) > few and len(left) > few  # too many to smooth, before the push and after it
+    out_v, out_f, rec = make_printable(v, f, 50_000)
+    assert rec.after.printable and np.array_equal(out_f, f), rec.actions
+    assert "pushed apart along the normals, then smoothed" in rec.actions[0]
+    assert len(self_intersections(out_v, out_f)) == 0
+    assert np.linalg.norm(out_v - v, axis=1).max() < 3.0 * e
+
+
 def test_a_deeper_probe_is_tried_when_the_first_cannot_tell_the_sides(monkeypatch):
     """A lens poked far through itself: probes a tenth of an edge deep see nothing wrong on
     its 68 pairs, probes three tenths deep do, and what they leave is smoothed: the mesh

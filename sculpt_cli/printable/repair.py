@@ -526,6 +526,13 @@ PUSH_ROUNDS = 4
 #: (0.28 mm moves).
 PUSH_PROBES = (0.1, 0.3)
 
+#: Rounds of pushing, each followed by smoothing what it left, while a push still lowers the
+#: crossings. Measured on the 12 benchmark pairs' frames (seeds 0 and 1): mug -> torus knot's
+#: last frame (190 pairs: pushed to 48, smoothed to 11, pushed to 0; 0.5 s, 2.4 mm the largest
+#: move) and airplane_1k -> mug's at seed 1 keep their triangles where one push and no
+#: smoothing of more than a few pairs left them to a 1.2 s rebuild.
+PUSH_CYCLES = 3
+
 #: Crossings are first smoothed (:func:`untangle`) when at most this fraction of the faces
 #: cross, or :data:`LOCAL_MIN_PAIRS` pairs, whichever is more.
 LOCAL_FRACTION = 0.002
@@ -573,8 +580,9 @@ def _untangle_in_place(v: np.ndarray, f: np.ndarray, pairs: np.ndarray) -> tuple
     Where few pairs cross (the usual small pleat) they are first smoothed; what still
     crosses, or all of many crossings, is then pushed apart along the normals (a thin part
     turned inside out), starting from the fewest crossings smoothing reached, with the next
-    :data:`PUSH_PROBES` depth only where the last moved nothing; a few pairs a push leaves
-    are smoothed again.
+    :data:`PUSH_PROBES` depth only where the last moved nothing; what a push leaves is
+    smoothed and pushed again, up to :data:`PUSH_CYCLES` pushes, while pushing still lowers
+    the count.
     """
     how: list[str] = []
     few = max(LOCAL_MIN_PAIRS, LOCAL_FRACTION * len(f))
@@ -590,25 +598,28 @@ def _untangle_in_place(v: np.ndarray, f: np.ndarray, pairs: np.ndarray) -> tuple
             return v2, left
         return v, pairs
 
-    smoothed = False  # smoothing has run (to its patience) on the current state
+    def push(v, pairs):
+        for probe in PUSH_PROBES:  # a deeper probe only where the last could not tell the sides
+            v2, left = untangle(v, f, rounds=PUSH_ROUNDS, patience=1, pairs=pairs, smooth=0.0, push=PUSH_STEP,
+                                probe=probe)
+            if len(left) < len(pairs):
+                note("pushed apart along the normals")
+                return v2, left
+        return v, pairs
+
     if len(pairs) <= few:
         v, pairs = smooth(v, pairs)
-        smoothed = True
-    for probe in PUSH_PROBES:  # a deeper probe only where the last could not tell the sides
+    for _ in range(PUSH_CYCLES):
         if len(pairs) == 0:
             break
-        v2, left = untangle(v, f, rounds=PUSH_ROUNDS, patience=1, pairs=pairs, smooth=0.0, push=PUSH_STEP,
-                            probe=probe)
-        pushed = len(left) < len(pairs)
-        if pushed:
-            v, pairs, smoothed = v2, left, False
-            note("pushed apart along the normals")
-        if 0 < len(pairs) <= few and not smoothed:
-            # what the push left (the rim of a sheet it separated) is a small pleat
-            v, pairs = smooth(v, pairs)
-            smoothed = True
-        if pushed:  # this depth worked where it could; what is left is not for a deeper one
+        n = len(pairs)
+        v, pairs = push(v, pairs)
+        if len(pairs) == n:  # nothing here for a push: a fold, not two sheets through each other
             break
+        if len(pairs):
+            # what a push leaves (the rims of the sheets it separated) are pleats, however
+            # many: smoothed, which can open the sheets enough for the next push to tell them apart
+            v, pairs = smooth(v, pairs)
     return v, pairs, ", then ".join(how)
 
 
