@@ -128,6 +128,16 @@ class FitConfig:
     """Weight of the target-to-source half of the Chamfer distance relative to the other
     half; above 1 it pulls harder on target parts the source does not reach yet."""
 
+    coverage_from_all: bool = True
+    """The target-to-source half of the Chamfer term finds each target point's nearest among
+    every mapped point of the batch (the 512 samples and the 384 corners of the followed faces)
+    instead of the samples alone, whose spacing on the last surface is otherwise a floor under
+    that half (and, on a curved surface, pulls the samples inwards). Measured on the 12
+    benchmark pairs (benchmarks/RESULTS.md, fourteenth session): mean Chamfer 0.0081 -> 0.0074
+    at seed 0, every one of the 10 example pairs through the CLI closer (vase -> mug 0.0074 ->
+    0.0050, though it still grows no handle at this seed), as many frames keeping the source's triangles (85 of 96),
+    about 0.4 ms more an iteration (0.15-0.2 s a fit). Off: the samples alone, as before."""
+
     pace_weight: float = 0.03
     """Weight of the pacing term (see ``losses.pace``): every intermediate frame's points
     ``t / T`` of their final distance from the source, so the frames are spaced evenly along
@@ -273,12 +283,12 @@ def train_fit_defaults(**overrides) -> FitConfig:
     ``TrainConfig``): the per-pair defaults but for what learning many shapes needs, measured
     in models/README.md: 3,000 iterations at a peak rate of 2e-3, the encoder seeing
     coordinates x20 and all ``target_points``, and every step seeing the source's code too
-    (every step's coordinates x10, source samples by source area only and no pacing term:
-    the per-pair fit's rising factors, frame-area draws and pacing were measured on per-pair
-    fits only)."""
+    (every step's coordinates x10, source samples by source area only, no pacing term and the
+    coverage half from the samples only: the per-pair fit's rising factors, frame-area draws,
+    pacing and coverage from every mapped point were measured on per-pair fits only)."""
     values = {"iterations": 3000, "lr": 2e-3, "encode_source": True, "encoder_input_scale": 20.0,
               "encoder_points": 0, "input_scale_last": 0.0,  # the bundled model's, not re-measured
-              "frame_area_share": 0.0, "pace_weight": 0.0}
+              "frame_area_share": 0.0, "pace_weight": 0.0, "coverage_from_all": False}
     return FitConfig(**{**values, **overrides})
 
 

@@ -103,6 +103,29 @@ def test_chamfer_coverage_subset_matches_bruteforce():
     assert torch.allclose(ga, gb)
 
 
+@pytest.mark.parametrize("form", ["squared", "l1"])
+def test_chamfer_coverage_among_more_points_matches_bruteforce(form):
+    """The target-to-prediction half against every mapped point (the samples and more), the
+    other half from the samples only: values and gradients (float64 gradcheck too)."""
+    g = torch.Generator().manual_seed(7)
+    everything = torch.randn(21, 3, generator=g, dtype=torch.float64, requires_grad=True)
+    target = torch.randn(30, 3, generator=g, dtype=torch.float64, requires_grad=True)
+
+    def fast(allp, t):
+        return chamfer_distance(allp[:8], t, form=form, coverage_pred=allp)
+
+    red = (lambda x: x.mean()) if form == "squared" else (lambda x: x.sqrt().mean())
+    d = (everything[:, None] - target[None]).pow(2).sum(-1)
+    ref = red(d[:8].min(1).values) + red(d.min(0).values)
+    value = fast(everything, target)
+    assert torch.allclose(value, ref, rtol=1e-9, atol=1e-12)
+    for a, b in zip(torch.autograd.grad(value, (everything, target)), torch.autograd.grad(ref, (everything, target))):
+        assert torch.allclose(a, b, rtol=1e-6, atol=1e-12)
+    # the samples alone cover worse, so the term with more points to cover from is lower
+    assert value < chamfer_distance(everything[:8], target, form=form)
+    assert torch.autograd.gradcheck(fast, (everything, target))
+
+
 def _corners(states=4, faces=6, seed=3):
     g = torch.Generator().manual_seed(seed)
     return torch.randn(states, faces, 3, 3, generator=g, dtype=torch.float64, requires_grad=True)

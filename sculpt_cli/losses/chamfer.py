@@ -26,6 +26,7 @@ def chamfer_distance(
     form: str = "squared",
     coverage_weight: float = 1.0,
     coverage_subset: torch.Tensor | None = None,
+    coverage_pred: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Symmetric Chamfer distance between ``pred (N, 3)`` and ``target (M, 3)``.
 
@@ -44,6 +45,8 @@ def chamfer_distance(
             target-to-prediction half (default: all). Lets a large target with a prebuilt
             tree serve the prediction-to-target half exactly while the other half uses a
             fresh sample each call.
+        coverage_pred: ``(N', 3)`` the points the target-to-prediction half finds its nearest
+            among (default: ``pred``), e.g. ``pred`` and more mapped points.
 
     Returns:
         A scalar tensor.
@@ -53,9 +56,11 @@ def chamfer_distance(
     idx_pt = torch.as_tensor(_nearest(t_np, p_np, target_tree), device=pred.device)
     cover = target if coverage_subset is None else target[coverage_subset]
     c_np = t_np if coverage_subset is None else cover.detach().cpu().numpy()
-    idx_tp = torch.as_tensor(_nearest(p_np, c_np, None), device=pred.device)
+    among = pred if coverage_pred is None else coverage_pred
+    a_np = p_np if coverage_pred is None else among.detach().cpu().numpy()
+    idx_tp = torch.as_tensor(_nearest(a_np, c_np, None), device=pred.device)
     d_pt = (pred - target[idx_pt]).pow(2).sum(-1)
-    d_tp = (cover - pred[idx_tp]).pow(2).sum(-1)
+    d_tp = (cover - among[idx_tp]).pow(2).sum(-1)
     return _reduce(d_pt, form) + coverage_weight * _reduce(d_tp, form)
 
 

@@ -311,7 +311,8 @@ def batch_loss(b: Batch, traj: list[torch.Tensor], data: PairData, config: FitCo
     out = traj[-1]
     if config.chamfer_target == "pool":
         cd = chamfer_distance(out[:k], data.pool, target_tree=data.pool_tree, form=config.chamfer_form,
-                              coverage_weight=config.coverage_weight, coverage_subset=b.sel)
+                              coverage_weight=config.coverage_weight, coverage_subset=b.sel,
+                              coverage_pred=out if config.coverage_from_all else None)
     else:
         target = data.pool[b.sel]
         cd = chamfer_distance(out[:k], target, target_tree=cKDTree(target.detach().cpu().numpy()),

@@ -80,6 +80,7 @@ class TrainConfig:
         fit_d.setdefault("input_scale_last", 0.0)  # one factor for every step before the tenth session
         fit_d.setdefault("frame_area_share", 0.0)  # source-area draws only before the eleventh
         fit_d.setdefault("pace_weight", 0.0)  # no pacing term before the thirteenth
+        fit_d.setdefault("coverage_from_all", False)  # coverage from the samples before the fourteenth
         fit = FitConfig(**fit_d)
         return TrainConfig(fit=fit, **d)
 
