@@ -574,6 +574,32 @@ def test_many_pleats_left_after_pushing_apart_are_smoothed_too():
     assert np.linalg.norm(out_v - v, axis=1).max() < 3.0 * e
 
 
+def test_a_pleat_in_a_thin_tube_is_smoothed_along_the_surface():
+    """A patch of a mug -> torus knot frame (tests/data, 383 faces, 100 mm part): two pleats,
+    3 crossing pairs, in a tube pressed thin where the knot crosses itself. Smoothing towards
+    the neighbours' mean pulls the surface into the side behind it and never lowers the
+    count; smoothing within each vertex's tangent plane clears them, moving no vertex more
+    than half an edge. Before, that frame was rebuilt (1.2 s, the mug's triangles lost)."""
+    from pathlib import Path
+
+    import sculpt_cli.printable.repair as repair
+    from sculpt_cli.printable import self_intersections
+
+    d = np.load(Path(__file__).parent / "data" / "pleat_in_a_knotted_tube.npz")
+    v, f = d["vertices"], d["faces"].astype(np.int64)
+    pairs = self_intersections(v, f)
+    assert len(pairs) == 3
+    kw = dict(rounds=repair.LOCAL_ROUNDS, patience=repair.LOCAL_PATIENCE, pairs=pairs)
+    _, left = repair.untangle(v, f, **kw)
+    assert len(left) == 3  # the neighbours' mean: no better
+    out, left = repair.untangle(v, f, tangential=True, **kw)
+    assert len(left) == 0 and len(self_intersections(out, f)) == 0
+    edge = float(np.linalg.norm(v[f[:, [1, 2, 0]]] - v[f], axis=2).mean())
+    assert np.linalg.norm(out - v, axis=1).max() < 0.5 * edge
+    _, left, how = repair._untangle_in_place(v, f, pairs)  # the ladder ends with it
+    assert len(left) == 0 and how.endswith("smoothed along the surface"), how
+
+
 def test_a_deeper_probe_is_tried_when_the_first_cannot_tell_the_sides(monkeypatch):
     """A lens poked far through itself: probes a tenth of an edge deep see nothing wrong on
     its 68 pairs, probes three tenths deep do, and what they leave is smoothed: the mesh

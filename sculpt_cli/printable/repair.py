@@ -444,7 +444,7 @@ def _wrong_side(v: np.ndarray, f: np.ndarray, idx: np.ndarray, probe: float) -> 
 
 def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
              patience: int = 8, pairs: np.ndarray | None = None, *, smooth: float = 0.5,
-             push: float = 0.0, probe: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+             push: float = 0.0, probe: float = 0.1, tangential: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Move the vertices around crossing triangles until none cross.
 
     Every round works on the vertices of the crossing pairs and a ring of neighbours that
@@ -459,7 +459,9 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
     after ``patience`` rounds without a new best.
     ``pairs``: the mesh's crossing pairs ``(P, 2)`` when the caller has already searched.
     ``probe``: how far behind and in front of a vertex the push's winding-number probes lie,
-    as a fraction of the mean edge length.
+    as a fraction of the mean edge length. ``tangential``: smoothing moves each vertex only
+    within its tangent plane (towards its neighbours' mean, less the part along its normal),
+    which evens out a pleat without pulling a thin part's side into the side behind it.
     Returns ``(vertices, crossing pairs left (P', 2))``.
     """
     from .intersect import FaceSpheres, crossings_near, self_intersections
@@ -487,7 +489,11 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
         if push > 0:
             sign, normal = _wrong_side(v, f, idx, probe)  # judged before this round's smoothing
         if smooth > 0:
-            v[idx] = (1.0 - smooth) * v[idx] + smooth * rings.means(v)[idx]
+            move = rings.means(v)[idx] - v[idx]
+            if tangential:  # within the surface: no shrinking into a sheet close behind
+                n = _vertex_normals(v, f)[idx]
+                move -= (move * n).sum(axis=1, keepdims=True) * n
+            v[idx] += smooth * move
         if push > 0:
             v[idx] += step * sign[:, None] * normal
         moved_faces = np.flatnonzero(hot[f].any(axis=1))
@@ -582,7 +588,7 @@ def _untangle_in_place(v: np.ndarray, f: np.ndarray, pairs: np.ndarray) -> tuple
     turned inside out), starting from the fewest crossings smoothing reached, with the next
     :data:`PUSH_PROBES` depth only where the last moved nothing; what a push leaves is
     smoothed and pushed again, up to :data:`PUSH_CYCLES` pushes, while pushing still lowers
-    the count.
+    the count; what is still left is smoothed within the surface (``untangle(tangential=True)``).
     """
     how: list[str] = []
     few = max(LOCAL_MIN_PAIRS, LOCAL_FRACTION * len(f))
@@ -620,6 +626,13 @@ def _untangle_in_place(v: np.ndarray, f: np.ndarray, pairs: np.ndarray) -> tuple
             # what a push leaves (the rims of the sheets it separated) are pleats, however
             # many: smoothed, which can open the sheets enough for the next push to tell them apart
             v, pairs = smooth(v, pairs)
+    if len(pairs):
+        # a pleat in a thin part, where smoothing towards the neighbours' mean pulls the
+        # surface into the sheet behind it (more crossings, not fewer): smoothed within the surface
+        v2, left = untangle(v, f, rounds=LOCAL_ROUNDS, patience=LOCAL_PATIENCE, pairs=pairs, tangential=True)
+        if len(left) < len(pairs):
+            v, pairs = v2, left
+            note("smoothed along the surface")
     return v, pairs, ", then ".join(how)
 
 
