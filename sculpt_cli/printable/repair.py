@@ -488,12 +488,12 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
         idx = np.flatnonzero(hot)
         if push > 0:
             sign, normal = _wrong_side(v, f, idx, probe)  # judged before this round's smoothing
-        if smooth > 0:
+        if smooth > 0 and tangential:  # within the surface: no shrinking into a sheet close behind
             move = rings.means(v)[idx] - v[idx]
-            if tangential:  # within the surface: no shrinking into a sheet close behind
-                n = _vertex_normals(v, f)[idx]
-                move -= (move * n).sum(axis=1, keepdims=True) * n
-            v[idx] += smooth * move
+            n = _vertex_normals(v, f)[idx]
+            v[idx] += smooth * (move - (move * n).sum(axis=1, keepdims=True) * n)
+        elif smooth > 0:
+            v[idx] = (1.0 - smooth) * v[idx] + smooth * rings.means(v)[idx]
         if push > 0:
             v[idx] += step * sign[:, None] * normal
         moved_faces = np.flatnonzero(hot[f].any(axis=1))
