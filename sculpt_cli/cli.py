@@ -194,6 +194,8 @@ def blend(
         msg += (f"; max flipped faces {m['learned']['max_flipped']:.2%}"
                 + (f" vs {m['naive']['max_flipped']:.2%}" if m["naive"] else ""))
         err.print(msg + f"; {result.report['timings_s']['total']:.1f} s", highlight=False)
+        for note in result.report["notes"]:
+            err.print(f"[yellow]note:[/yellow] {note}", highlight=False)
     bad = [f["file"] for f in result.report["frames"] if not f["check"]["printable"]]
     if bad:
         err.print(f"[yellow]warning:[/yellow] {len(bad)} frame(s) are not printable solids: {', '.join(bad)}")

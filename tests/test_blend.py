@@ -192,3 +192,46 @@ def test_progress_metric_measures_the_lag_behind_an_even_pace():
     assert late["max_progress_lag"] == pytest.approx(0.25, abs=1e-4)
     still = frame_metrics(v, np.stack([v] * 4), f)  # nothing moves: nothing lags
     assert still["max_progress_lag"] == 0.0
+
+
+def test_topology_notes_say_what_the_sources_surface_cannot_become():
+    """A ball cannot become a torus (genus 0 -> 1): the last frame spans the hole with a sheet;
+    a torus keeps its hole; two parts stay one. Nothing is said where the topologies agree,
+    or where the target is not a closed solid (its genus means nothing then)."""
+    from sculpt_cli.pipeline.blend import topology_notes
+
+    def check(mesh):
+        return check_solid(mesh.vertices, mesh.faces, intersections=False)
+
+    ball = check(trimesh.creation.icosphere(subdivisions=3))
+    torus = check(trimesh.creation.torus(major_radius=1.0, minor_radius=0.3))
+    assert (ball.genus, torus.genus) == (0, 1)
+    two = trimesh.util.concatenate([trimesh.creation.icosphere(subdivisions=2),
+                                    trimesh.creation.icosphere(subdivisions=2).apply_translation([3, 0, 0])])
+    assert check(two).bodies == 2
+    [n] = topology_notes(ball, torus)
+    assert "the target has 1 hole(s) through it and the source 0" in n and "sheet" in n
+    [n] = topology_notes(torus, ball)
+    assert "the source has 1 hole(s)" in n
+    [n] = topology_notes(ball, check(two))
+    assert "the target is 2 separate parts and the source 1" in n
+    assert topology_notes(ball, ball) == [] and topology_notes(torus, torus) == []
+    open_box = trimesh.creation.box()
+    open_check = check_solid(open_box.vertices, open_box.faces[2:], intersections=False)
+    assert not open_check.watertight and topology_notes(ball, open_check) == []
+
+
+def test_blend_json_carries_the_topology_notes(sphere_to_box, tmp_path):
+    """The ball -> rounded box pair agrees (no note); a ball -> torus blend says why its last
+    frame cannot follow the hole, in blend.json."""
+    from .conftest import write_obj
+
+    _, _, _, result = sphere_to_box
+    assert result.report["notes"] == []
+    src, _, _, _ = sphere_to_box
+    t = trimesh.creation.torus(major_radius=1.0, minor_radius=0.35)
+    tgt = write_obj(tmp_path / "torus.obj", t.vertices, t.faces)
+    cfg = BlendConfig(fit=FitConfig(steps=2, seed=0, iterations=20), baseline=False)
+    r = blend(src, tgt, tmp_path / "out", cfg)
+    report = json.loads(r.report_path.read_text())
+    assert len(report["notes"]) == 1 and "hole(s) through it" in report["notes"][0]

@@ -282,6 +282,28 @@ def _naive_metrics(sv, faces, tv, target_faces, config: BlendConfig, target_job)
     return baseline
 
 
+def topology_notes(source, target) -> list[str]:
+    """What the source's surface cannot become, from the :class:`~sculpt_cli.printable.SolidCheck`
+    of the source as fitted and of the target: every frame is the source's own surface
+    moved, so holes through the target that the source lacks are spanned by sheets in the
+    last frame, and a source's holes the target lacks stay, squeezed. Empty when either is
+    not a closed solid (its genus says nothing then) or both agree."""
+    if not (source.watertight and target.watertight):
+        return []
+    notes = []
+    if target.genus > source.genus:
+        notes.append(f"the target has {target.genus} hole(s) through it and the source {source.genus}: every "
+                     "frame is the source's surface moved, so the last one spans the target's extra hole(s) with "
+                     "a sheet (a source with as many holes fits closer)")
+    elif target.genus < source.genus:
+        notes.append(f"the source has {source.genus} hole(s) through it and the target {target.genus}: every "
+                     "frame keeps them, so the last one squeezes them shut rather than closing them")
+    if target.bodies > source.bodies:
+        notes.append(f"the target is {target.bodies} separate parts and the source {source.bodies}: every frame "
+                     f"stays {source.bodies}, joined where the target's parts are apart")
+    return notes
+
+
 def _frame_sizes(frames: np.ndarray, size_mm: float, same_scale: bool) -> list[float]:
     """Each frame's longest extent in mm, frames ``(T, V, 3)``: ``size_mm`` for every one, or
     with ``same_scale`` the sizes one common factor gives (the largest frame ``size_mm``)."""
@@ -339,6 +361,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
     src_vertices, src_faces = np.asarray(src.mesh.vertices), np.asarray(src.mesh.faces, dtype=np.int64)
     src_check = check_solid(src_vertices, src_faces, intersections="if_closed")
     source_rebuilt = None
+    fitted_check = src_check  # of the source as fitted: the frames' topology
     if not src_check.printable:
         # rebuilt once, before fitting, so every frame inherits clean connectivity
         budget = min(config.export.faces, max(len(src_faces), 20_000))
@@ -351,6 +374,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
             src_vertices, src_faces, rec = make_printable(v_in, f_in, budget, before=src_check,
                                                           thicken=config.export.min_wall_mm / 2 / mm)
         source_rebuilt = rec.as_dict()
+        fitted_check = rec.after
         if not rec.after.printable:
             raise InputError(f"{src.path}: not a closed solid and could not be rebuilt as one "
                              f"({rec.after.status}); a flat sheet or open surface encloses no volume"
@@ -391,6 +415,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
         jobs = {last: pool.submit(_export_frame, frames[last], faces, out_dir / names[last], steps, config,
                                   sizes[last])}
         target_job = pool.submit(SurfaceReference, tv, tgt.mesh.faces, seed=config.fit.seed + 1)
+        target_check_job = pool.submit(check_solid, tv, tgt.mesh.faces, intersections=False)
         baseline_job = pool.submit(_timed, _naive_metrics, sv, faces, tv, tgt.mesh.faces, config, target_job) \
             if config.baseline else None
         learned_job = pool.submit(_timed, _learned_metrics, sv, frames, faces, tv, tgt.mesh.faces, config,
@@ -409,6 +434,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
         baseline = None
         if baseline_job is not None:
             baseline, timings["baseline"] = baseline_job.result()
+        notes = topology_notes(fitted_check, target_check_job.result())
     finally:
         pool.shutdown(wait=True, cancel_futures=True)  # on an error or Ctrl-C: no new frames
     timings["export"] = time.perf_counter() - t4
@@ -429,6 +455,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
                 "box_stretch": [round(float(s), 6) for s in stretch]},
         "frames": frame_records,
         "metrics": {"learned": learned, "naive": baseline},
+        "notes": notes,
         "timings_s": {k: round(v, 3) for k, v in timings.items()},
     }
     report_path = out_dir / "blend.json"
