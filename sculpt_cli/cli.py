@@ -119,6 +119,10 @@ def blend(
         FitConfig.pace_weight, "--pace-weight",
         help="Weight of the term spacing the frames evenly along the way (0 = the fit's own pace)."),
     seed: int = typer.Option(0, help="Random seed; the same seed gives the same files."),
+    tries: int = typer.Option(
+        BlendConfig.tries, "--tries",
+        help="Fit this many times (seeds --seed, --seed + 1, ...) and keep the fit closest to the target; "
+             "each try costs one fit."),
     device: str = typer.Option("cpu", help="Torch device: cpu, cuda, cuda:N or auto."),
     threads: int = typer.Option(
         FitConfig.threads, "--threads", min=0,
@@ -160,7 +164,7 @@ def blend(
             export=ExportConfig(size_mm=size, faces=faces, format=fmt, force=force, min_wall_mm=min_wall,
                                 same_scale=same_scale),
             max_faces=max_faces, model=str(model) if model else None, refine=refine, baseline=baseline,
-            min_source_faces=min_source_faces,
+            min_source_faces=min_source_faces, tries=tries,
         )
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
                       TimeElapsedColumn(), console=err, disable=not show, transient=False) as bar:

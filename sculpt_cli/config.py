@@ -310,7 +310,7 @@ class ExportConfig:
     """Scale every frame of a blend by one factor, the one that gives the largest frame a
     longest extent of ``size_mm``, so the frames keep their sizes relative to each other (a
     series printed to stand side by side). Off, each frame is scaled to ``size_mm`` on its
-    own (the README pair's frames differ by up to 22 % in longest extent)."""
+    own (the README pair's frames differ by up to 24 % in longest extent)."""
 
     faces: int = 50_000
     """Simplify frames with more triangles than this (fast-simplification)."""
@@ -369,6 +369,13 @@ class BlendConfig:
     baseline: bool = True
     """Also measure naive straight-line interpolation on the same pair, for the report."""
 
+    tries: int = 1
+    """Fit the pair this many times, with seeds ``fit.seed``, ``fit.seed + 1``, ..., and keep
+    the fit whose last frame is closest to the target (the final Chamfer distance, on 4,000
+    samples each way against 50,000). A fit settles in different places from seed to seed
+    (vase -> mug: 0.0042 to 0.0101 over seeds 0-3, the handle a bulge, a spike or absent);
+    each try costs one fit. 1 = one fit with ``fit.seed``."""
+
     min_source_faces: int = 4000
     """A source with fewer triangles is refined first: manifold3d splits every edge longer
     than the length that gives about this many (the surface itself does not change), so
@@ -378,6 +385,11 @@ class BlendConfig:
     def validate(self) -> "BlendConfig":
         self.fit.validate()
         self.export.validate()
+        if self.tries < 1:
+            raise UsageError(f"--tries must be at least 1, got {self.tries}")
+        if self.tries > 1 and self.model and self.refine <= 0:
+            raise UsageError("--tries needs a fit: a trained --model used zero-shot gives the same frames "
+                             "every time (add --refine N to fine-tune it on the pair)")
         if self.min_source_faces < 0:
             raise UsageError(f"--min-source-faces must be >= 0, got {self.min_source_faces}")
         if self.refine < 0:

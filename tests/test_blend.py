@@ -235,3 +235,27 @@ def test_blend_json_carries_the_topology_notes(sphere_to_box, tmp_path):
     r = blend(src, tgt, tmp_path / "out", cfg)
     report = json.loads(r.report_path.read_text())
     assert len(report["notes"]) == 1 and "hole(s) through it" in report["notes"][0]
+
+
+def test_tries_keeps_the_closest_of_several_fits_and_its_files_are_that_seeds(sphere_to_box, tmp_path):
+    """--tries 3 fits seeds 5, 6, 7 and keeps the one whose last frame is closest to the
+    target; the files are byte for byte those of a single fit with the chosen seed."""
+    from sculpt_cli.errors import UsageError
+
+    src, tgt, _, _ = sphere_to_box
+    fit = FitConfig(steps=2, seed=5, iterations=25)
+    r = blend(src, tgt, tmp_path / "best", BlendConfig(fit=fit, tries=3, baseline=False))
+    tries = r.report["fit"]["tries"]
+    assert [t["seed"] for t in tries] == [5, 6, 7]
+    chosen = min(tries, key=lambda t: t["chamfer"])["seed"]
+    assert r.report["fit"]["seed"] == chosen
+    assert len({t["chamfer"] for t in tries}) > 1  # the seeds do fit differently
+    single = blend(src, tgt, tmp_path / "single",
+                   BlendConfig(fit=FitConfig(steps=2, seed=chosen, iterations=25), baseline=False))
+    assert single.report["fit"]["tries"] == []
+    for a, b in zip(r.files, single.files):
+        assert a.read_bytes() == b.read_bytes()
+    with pytest.raises(UsageError, match="--tries must be at least 1"):
+        BlendConfig(tries=0).validate()
+    with pytest.raises(UsageError, match="--tries needs a fit"):
+        BlendConfig(tries=2, model="models/default.pt").validate()

@@ -130,8 +130,44 @@ def frame_metrics(source: np.ndarray, frames: np.ndarray, faces: np.ndarray) -> 
     }
 
 
+#: Samples each way, and reference samples, of the Chamfer distance that picks the best of
+#: ``BlendConfig.tries`` fits: a quarter of the report's and its reference's, enough to rank
+#: fits that differ by more than the estimator's noise (about 0.001), in 0.03-0.05 s a try.
+TRY_SAMPLES, TRY_REFERENCE_SAMPLES = 4_000, 50_000
+
+
 def learned_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_faces: np.ndarray,
                    config: BlendConfig, progress=None):
+    """:func:`fitted_frames`, or with ``config.tries`` above 1 the best of that many fits
+    (seeds ``config.fit.seed`` onwards): the one whose last frame is closest to the target.
+    ``fit.tries`` then lists every try's seed and Chamfer distance; the returned ``fit`` is the
+    chosen one's, its ``seconds`` the time of all tries."""
+    if config.tries <= 1:
+        return fitted_frames(sv, faces, tv, target_faces, config, progress)
+    from ..geometry.metrics import SurfaceReference, surface_chamfer
+
+    reference = SurfaceReference(tv, target_faces, samples=TRY_SAMPLES, reference_samples=TRY_REFERENCE_SAMPLES,
+                                 seed=config.fit.seed + 4)  # surface_chamfer(seed=s) pairs with seed s + 1
+    best, tries, seconds = None, [], 0.0
+    for k in range(config.tries):
+        cfg = replace(config, fit=replace(config.fit, seed=config.fit.seed + k), tries=1)
+        relay = None if progress is None else (
+            lambda i, n, loss, k=k: progress(k * n + i, config.tries * n, loss))
+        frames, fit, stretch = fitted_frames(sv, faces, tv, target_faces, cfg, relay)
+        chamfer = surface_chamfer(frames[-1], faces, tv, target_faces, samples=TRY_SAMPLES,
+                                  reference_samples=TRY_REFERENCE_SAMPLES, seed=config.fit.seed + 3,
+                                  target=reference)["chamfer"]
+        tries.append({"seed": cfg.fit.seed, "chamfer": round(float(chamfer), 6), "iterations": fit.iterations})
+        seconds += fit.seconds
+        if best is None or chamfer < best[0]:
+            best = (chamfer, frames, fit, stretch)
+    _, frames, fit, stretch = best
+    fit.tries, fit.seconds = tries, seconds
+    return frames, fit, stretch
+
+
+def fitted_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_faces: np.ndarray,
+                  config: BlendConfig, progress=None):
     """Fit the flow on normalised meshes (or use a trained model) and return every frame.
 
     Args:
@@ -450,6 +486,8 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
         "device": str(fit.device),
         "versions": _versions(),
         "fit": {"iterations": fit.iterations, "seconds": round(fit.seconds, 3),
+                "seed": min(fit.tries, key=lambda t: t["chamfer"])["seed"] if fit.tries else config.fit.seed,
+                "tries": fit.tries,
                 "stopped_early": fit.stopped_early, "threads": fit.threads,
                 "final_loss": fit.history["loss"][-1] if fit.history["loss"] else None,
                 "box_stretch": [round(float(s), 6) for s in stretch]},

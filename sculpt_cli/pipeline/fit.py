@@ -42,6 +42,8 @@ class FitResult:
         stopped_early: whether a plateau ended the fit before ``iterations``.
         apply_seconds: time spent applying the flow to every vertex (set by the caller).
         threads: CPU threads torch used (results are reproducible for one thread count).
+        tries: with ``BlendConfig.tries`` above 1, each try's ``seed``, final ``chamfer`` and
+            ``iterations`` (set by the caller); empty for a single fit.
     """
 
     model: InterpolationFlow
@@ -53,6 +55,7 @@ class FitResult:
     stopped_early: bool = False
     apply_seconds: float = 0.0
     threads: int = 0
+    tries: list = field(default_factory=list)
 
     @torch.no_grad()
     def frames(self, vertices: np.ndarray) -> np.ndarray:
