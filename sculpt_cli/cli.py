@@ -338,6 +338,8 @@ def batch(
     steps: int = typer.Option(8, "--steps", "-n", help="Default steps per blend."),
     iterations: int = typer.Option(FitConfig.iterations, help="Most fitting iterations per blend."),
     seed: int = typer.Option(0, help="Default seed."),
+    tries: int = typer.Option(BlendConfig.tries, "--tries",
+                              help="Fits per blend (seeds seed, seed + 1, ...); each keeps its closest."),
     device: str = typer.Option("cpu", help="Torch device."),
     size: float = typer.Option(ExportConfig.size_mm, "--size", help="Default longest extent in mm."),
     same_scale: bool = typer.Option(False, "--same-scale",
@@ -372,6 +374,7 @@ def batch(
         defaults = BlendConfig(
             fit=FitConfig(steps=steps, iterations=iterations, seed=seed, device=device),
             export=ExportConfig(size_mm=size, faces=faces, format=fmt, same_scale=same_scale), baseline=baseline,
+            tries=tries,
         )
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       TimeElapsedColumn(), console=err, disable=not show) as bar:

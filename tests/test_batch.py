@@ -75,6 +75,16 @@ def test_batch_from_stdin_jsonl(meshes):
     assert len(report["rows"][0]["files"]) == 3  # the row's own steps win
 
 
+def test_batch_tries_fits_each_row_several_times(meshes):
+    d, a, b = meshes
+    lines = json.dumps({"source": str(a), "target": str(b), "name": "s2b", "seed": 4}) + "\n"
+    r = runner.invoke(app, ["batch", "-", "--out", str(d / "o"), "-j", "1", "--tries", "2", *FAST], input=lines)
+    assert r.exit_code == 0, r.output
+    fit = json.loads((d / "o" / "s2b" / "blend.json").read_text())["fit"]
+    assert [t["seed"] for t in fit["tries"]] == [4, 5]  # from the row's own seed
+    assert fit["seed"] == min(fit["tries"], key=lambda t: t["chamfer"])["seed"]
+
+
 def test_default_threads_follow_omp_num_threads(monkeypatch):
     from sculpt_cli.pipeline.device import default_threads, usable_cores
 

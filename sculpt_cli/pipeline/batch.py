@@ -141,7 +141,8 @@ def _config(row: BatchRow, defaults: BlendConfig, threads: int) -> BlendConfig:
         exp.format = row.format
     exp.force = True  # resume decides what to skip; a row that runs owns its folder
     return BlendConfig(fit=fit, export=exp, max_faces=defaults.max_faces, align_boxes=defaults.align_boxes,
-                       baseline=defaults.baseline, min_source_faces=defaults.min_source_faces)
+                       baseline=defaults.baseline, min_source_faces=defaults.min_source_faces,
+                       tries=defaults.tries)
 
 
 def is_complete(row_dir: Path) -> bool:
