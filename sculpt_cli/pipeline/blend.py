@@ -143,7 +143,9 @@ def learned_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_fac
     ``fit.tries`` then lists every try's seed and Chamfer distance; the returned ``fit`` is the
     chosen one's, its ``seconds`` the time of all tries."""
     if config.tries <= 1:
-        return fitted_frames(sv, faces, tv, target_faces, config, progress)
+        frames, fit, stretch = fitted_frames(sv, faces, tv, target_faces, config, progress)
+        fit.seed = config.fit.seed
+        return frames, fit, stretch
     from ..geometry.metrics import SurfaceReference, surface_chamfer
 
     reference = SurfaceReference(tv, target_faces, samples=TRY_SAMPLES, reference_samples=TRY_REFERENCE_SAMPLES,
@@ -161,6 +163,7 @@ def learned_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_fac
         seconds += fit.seconds
         if best is None or chamfer < best[0]:
             best = (chamfer, frames, fit, stretch)
+            fit.seed = cfg.fit.seed
     _, frames, fit, stretch = best
     fit.tries, fit.seconds = tries, seconds
     return frames, fit, stretch
@@ -486,7 +489,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
         "device": str(fit.device),
         "versions": _versions(),
         "fit": {"iterations": fit.iterations, "seconds": round(fit.seconds, 3),
-                "seed": min(fit.tries, key=lambda t: t["chamfer"])["seed"] if fit.tries else config.fit.seed,
+                "seed": fit.seed,
                 "tries": fit.tries,
                 "stopped_early": fit.stopped_early, "threads": fit.threads,
                 "final_loss": fit.history["loss"][-1] if fit.history["loss"] else None,

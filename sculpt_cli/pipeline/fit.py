@@ -44,6 +44,7 @@ class FitResult:
         threads: CPU threads torch used (results are reproducible for one thread count).
         tries: with ``BlendConfig.tries`` above 1, each try's ``seed``, final ``chamfer`` and
             ``iterations`` (set by the caller); empty for a single fit.
+        seed: the seed the frames came from (with tries, the chosen one's; set by the caller).
     """
 
     model: InterpolationFlow
@@ -56,6 +57,7 @@ class FitResult:
     apply_seconds: float = 0.0
     threads: int = 0
     tries: list = field(default_factory=list)
+    seed: int | None = None
 
     @torch.no_grad()
     def frames(self, vertices: np.ndarray) -> np.ndarray:
