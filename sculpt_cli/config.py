@@ -136,7 +136,7 @@ class FitConfig:
     benchmark pairs (benchmarks/RESULTS.md, fourteenth session): mean Chamfer 0.0081 -> 0.0074
     at seed 0, every one of the 10 example pairs through the CLI closer (vase -> mug 0.0074 ->
     0.0050, though it still grows no handle at this seed), as many frames keeping the
-    source's triangles (85 of 96 against 84 with the same repair), about 0.4 ms more an
+    source's triangles (85 of 96, as without it under the same repair), about 0.4 ms more an
     iteration (0.15-0.2 s a fit). Off: the samples alone, as before."""
 
     pace_weight: float = 0.03
