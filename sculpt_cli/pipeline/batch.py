@@ -13,7 +13,7 @@ import json
 import logging
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -140,9 +140,7 @@ def _config(row: BatchRow, defaults: BlendConfig, threads: int) -> BlendConfig:
     if row.format is not None:
         exp.format = row.format
     exp.force = True  # resume decides what to skip; a row that runs owns its folder
-    return BlendConfig(fit=fit, export=exp, max_faces=defaults.max_faces, align_boxes=defaults.align_boxes,
-                       baseline=defaults.baseline, min_source_faces=defaults.min_source_faces,
-                       tries=defaults.tries)
+    return replace(defaults, fit=fit, export=exp)  # every other setting as the batch's defaults
 
 
 def is_complete(row_dir: Path) -> bool:

@@ -292,8 +292,8 @@ def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarra
             near = np.flatnonzero(np.all((centre >= lo) & (centre <= hi), axis=1) & small & (tier == k))
             if len(near) == 0:
                 continue
-            # unsorted lists, flattened in one pass: 30-40 % less time on a frame's 2,400 moved
-            # faces (the pairs found are sorted at the end either way)
+            # unsorted lists (30-40 % faster queries on a frame's 2,400 moved faces), flattened in
+            # one pass; the pairs found are sorted at the end either way
             lists = cKDTree(centre[near]).query_ball_point(centre[hot_small], reach, workers=1,
                                                            return_sorted=False)
             counts = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))

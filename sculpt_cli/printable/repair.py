@@ -597,10 +597,10 @@ def _untangle_in_place(v: np.ndarray, f: np.ndarray, pairs: np.ndarray) -> tuple
         if not how or how[-1] != step:
             how.append(step)
 
-    def smooth(v, pairs):
-        v2, left = untangle(v, f, rounds=LOCAL_ROUNDS, patience=LOCAL_PATIENCE, pairs=pairs)
+    def smooth(v, pairs, tangential=False):
+        v2, left = untangle(v, f, rounds=LOCAL_ROUNDS, patience=LOCAL_PATIENCE, pairs=pairs, tangential=tangential)
         if len(left) < len(pairs):
-            note("smoothed")
+            note("smoothed along the surface" if tangential else "smoothed")
             return v2, left
         return v, pairs
 
@@ -629,10 +629,7 @@ def _untangle_in_place(v: np.ndarray, f: np.ndarray, pairs: np.ndarray) -> tuple
     if len(pairs):
         # a pleat in a thin part, where smoothing towards the neighbours' mean pulls the
         # surface into the sheet behind it (more crossings, not fewer): smoothed within the surface
-        v2, left = untangle(v, f, rounds=LOCAL_ROUNDS, patience=LOCAL_PATIENCE, pairs=pairs, tangential=True)
-        if len(left) < len(pairs):
-            v, pairs = v2, left
-            note("smoothed along the surface")
+        v, pairs = smooth(v, pairs, tangential=True)
     return v, pairs, ", then ".join(how)
 
 
