@@ -52,7 +52,7 @@ def _mesh(name: str):
             man = man.simplify(0.004 * float(np.ptp(m.vertices, axis=0).max()))
         out = man.to_mesh()
         return np.asarray(out.vert_properties[:, :3], np.float64), np.asarray(out.tri_verts, np.int64)
-    m = load_mesh(EX / f"{name}.obj").mesh
+    m = load_mesh(Path(name) if Path(name).suffix else EX / f"{name}.obj").mesh
     return np.asarray(m.vertices), np.asarray(m.faces)
 
 

@@ -118,6 +118,10 @@ def blend(
     pace_weight: float = typer.Option(
         FitConfig.pace_weight, "--pace-weight",
         help="Weight of the term spacing the frames evenly along the way (0 = the fit's own pace)."),
+    coverage_facing: float = typer.Option(
+        FitConfig.coverage_facing, "--coverage-facing",
+        help="How much a target point's match must face its way where its nearest point faces away "
+             "(lets a solid hollow out into a cup or bowl; 0 = plain nearest points)."),
     seed: int = typer.Option(0, help="Random seed; the same seed gives the same files."),
     tries: int = typer.Option(
         BlendConfig.tries, "--tries",
@@ -160,7 +164,7 @@ def blend(
         config = BlendConfig(
             fit=FitConfig(steps=steps, iterations=iterations, seed=seed, device=device, threads=threads,
                           neighbourhood_weight=neighbourhood_weight, fold_weight=fold_weight,
-                          area_weight=area_weight, pace_weight=pace_weight),
+                          area_weight=area_weight, pace_weight=pace_weight, coverage_facing=coverage_facing),
             export=ExportConfig(size_mm=size, faces=faces, format=fmt, force=force, min_wall_mm=min_wall,
                                 same_scale=same_scale),
             max_faces=max_faces, model=str(model) if model else None, refine=refine, baseline=baseline,

@@ -139,6 +139,19 @@ class FitConfig:
     source's triangles (85 of 96, as without it under the same repair), about 0.4 ms more an
     iteration (0.15-0.2 s a fit). Off: the samples alone, as before."""
 
+    coverage_facing: float = 0.2
+    """The Chamfer term's coverage half pairs a target point with its nearest mapped point,
+    unless that point faces away from it (their unit normals' dot product below 0): then with
+    the mapped point nearest in ``(position, coverage_facing * normal)`` space. Without it the
+    inside of a cup, a bowl or a planter is "covered" by the outside of a solid lump just
+    behind its wall, so a ball fitted to a cup stayed a ball; with it the inner wall pulls
+    in surface that faces it. A sample's normal is its face's on the last step's surface
+    (refreshed every ``frame_area_every`` iterations), a followed face's corner the face's in
+    this iteration. Not in the paper; 0 turns it off. Measured (benchmarks/RESULTS.md,
+    fifteenth session): sphere -> cup 0.0168 -> 0.0052, sphere -> bowl 0.0189 -> 0.0023,
+    sphere -> mug 0.0148 -> 0.0071, box -> mug 0.0155 -> 0.0064; on the 12 benchmark pairs
+    mean Chamfer as before (0.0076), fewer frames crossing themselves."""
+
     pace_weight: float = 0.03
     """Weight of the pacing term (see ``losses.pace``): every intermediate frame's points
     ``t / T`` of their final distance from the source, so the frames are spaced evenly along
@@ -239,16 +252,18 @@ class FitConfig:
         if not self.lr > 0:
             raise UsageError(f"--lr must be positive, got {self.lr}")
         for name in ("neighbourhood_weight", "chamfer_weight", "fold_weight", "area_weight", "coverage_weight",
-                     "pace_weight",
+                     "pace_weight", "coverage_facing",
                      "lr", "lr_floor", "input_scale", "input_scale_last", "encoder_input_scale",
                      "fold_margin", "area_factor"):
             if not math.isfinite(getattr(self, name)):
                 raise UsageError(f"--{name.replace('_', '-')} must be a finite number, got {getattr(self, name)}")
         if self.seed < 0:
             raise UsageError(f"--seed must be >= 0, got {self.seed}")
-        if min(self.batch_edges, self.batch_faces, self.neighbourhood_weight, self.chamfer_weight,
-               self.fold_weight, self.area_weight, self.pace_weight) < 0:
-            raise UsageError("loss weights and batch sizes cannot be negative")
+        for name in ("batch_edges", "batch_faces", "neighbourhood_weight", "chamfer_weight", "fold_weight",
+                     "area_weight", "pace_weight", "coverage_facing"):
+            if getattr(self, name) < 0:
+                raise UsageError(f"--{name.replace('_', '-')}: loss weights and batch sizes cannot be negative, "
+                                 f"got {getattr(self, name)}")
         if self.chamfer_target not in ("subset", "pool"):
             raise UsageError(f"chamfer_target {self.chamfer_target!r}: expected 'subset' or 'pool'")
         if self.lr_schedule not in ("plateau", "cosine"):
@@ -286,10 +301,11 @@ def train_fit_defaults(**overrides) -> FitConfig:
     coordinates x20 and all ``target_points``, and every step seeing the source's code too
     (every step's coordinates x10, source samples by source area only, no pacing term and the
     coverage half from the samples only: the per-pair fit's rising factors, frame-area draws,
-    pacing and coverage from every mapped point were measured on per-pair fits only)."""
+    pacing, coverage from every mapped point and facing-aware coverage were measured on
+    per-pair fits only)."""
     values = {"iterations": 3000, "lr": 2e-3, "encode_source": True, "encoder_input_scale": 20.0,
               "encoder_points": 0, "input_scale_last": 0.0,  # the bundled model's, not re-measured
-              "frame_area_share": 0.0, "pace_weight": 0.0, "coverage_from_all": False}
+              "frame_area_share": 0.0, "pace_weight": 0.0, "coverage_from_all": False, "coverage_facing": 0.0}
     return FitConfig(**{**values, **overrides})
 
 

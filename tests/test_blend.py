@@ -259,3 +259,30 @@ def test_tries_keeps_the_closest_of_several_fits_and_its_files_are_that_seeds(sp
         BlendConfig(tries=0).validate()
     with pytest.raises(UsageError, match="--tries needs a fit"):
         BlendConfig(tries=2, model="models/default.pt").validate()
+
+
+def test_facing_coverage_lets_a_ball_become_a_cup():
+    """A solid ball fitted to a cup: with plain nearest-point coverage the cup's inside is
+    "covered" by the outside of a lump just behind its wall and the fit stays a lump; with
+    ``coverage_facing`` the inside pulls in surface facing it and the ball hollows out."""
+    import manifold3d as m3
+
+    from sculpt_cli.geometry.metrics import surface_chamfer
+    from sculpt_cli.geometry.normalize import normalize_frame
+    from sculpt_cli.pipeline.fit import fit_flow
+
+    cylinder = m3.Manifold.cylinder
+    cup = (cylinder(1.2, 0.5, 0.6, 48) - cylinder(1.2, 0.45, 0.55, 48).translate([0, 0, 0.1])).to_mesh()
+    cv, cf = np.asarray(cup.vert_properties[:, :3], np.float64), np.asarray(cup.tri_verts, np.int64)
+    ball = trimesh.creation.icosphere(subdivisions=3)
+    sv = normalize_frame(ball.vertices).to_normalized(np.asarray(ball.vertices))
+    tv = normalize_frame(cv).to_normalized(cv)
+
+    def chamfer(facing):
+        fit = fit_flow(sv, ball.faces, tv, cf, FitConfig(iterations=250, coverage_facing=facing, threads=1))
+        return surface_chamfer(fit.frames(sv)[-1], ball.faces, tv, cf, samples=4000, reference_samples=40_000)
+
+    plain, facing = chamfer(0.0), chamfer(0.2)
+    assert facing["chamfer"] < 0.6 * plain["chamfer"]
+    assert facing["chamfer"] < 0.01
+    assert facing["b_to_a"] < 0.7 * plain["b_to_a"]  # the cup's inside is what gets covered

@@ -55,7 +55,8 @@ def test_bad_option_is_exit_2(tmp_path, sphere_obj):
 
 @pytest.mark.parametrize("option,value", [("--size", "inf"), ("--size", "nan"), ("--min-wall", "nan"),
                                           ("--seed", "-1"), ("--neighbourhood-weight", "nan"),
-                                          ("--area-weight", "inf")])
+                                          ("--area-weight", "inf"), ("--coverage-facing", "nan"),
+                                          ("--coverage-facing", "-0.1")])
 def test_non_finite_or_negative_numbers_are_refused_before_any_work(tmp_path, sphere_obj, option, value):
     # --size inf wrote frames of infinite coordinates (exit 0); --seed -1 and a NaN weight
     # were internal errors

@@ -357,3 +357,79 @@ def test_pace_loss_is_zero_on_an_even_pace_and_scale_free():
     assert float(pace_loss(late)) > 0.05
     assert torch.allclose(pace_loss(late * 7.0), pace_loss(late))
     assert float(pace_loss(straight[:2])) == 0.0  # one step: nothing between
+
+
+def _random_normals(g, n):
+    return torch.nn.functional.normalize(torch.randn(n, 3, generator=g, dtype=torch.float64), dim=1).numpy()
+
+
+@pytest.mark.parametrize("form", ["squared", "l1"])
+def test_chamfer_facing_rule_matches_bruteforce(form):
+    """With ``facing_weight`` a covering target point whose nearest prediction point faces
+    away is paired with the point nearest in (position, weight * normal) space; unknown
+    (NaN) normals never face away and are never re-paired to. Values and gradients against
+    the one-point-at-a-time reference, and a float64 gradcheck."""
+    g = torch.Generator().manual_seed(11)
+    pred = torch.randn(19, 3, generator=g, dtype=torch.float64, requires_grad=True)
+    target = torch.randn(27, 3, generator=g, dtype=torch.float64, requires_grad=True)
+    pn, tn = _random_normals(g, 19), _random_normals(g, 27)
+    pn[[2, 9]] = np.nan
+
+    def fast(p, t):
+        return chamfer_distance(p, t, form=form, facing_weight=0.7, cover_normals=tn, among_normals=pn)
+
+    value = fast(pred, target)
+    ref = chamfer_distance_bruteforce(pred, target, form, facing_weight=0.7, target_normals=tn, pred_normals=pn)
+    assert torch.allclose(value, ref, rtol=1e-9, atol=1e-12)
+    for a, b in zip(torch.autograd.grad(value, (pred, target)), torch.autograd.grad(ref, (pred, target))):
+        assert torch.allclose(a, b, rtol=1e-6, atol=1e-12)
+    # random normals: about half the plain pairs face away, so the rule changes the term
+    assert not torch.allclose(value, chamfer_distance(pred, target, form=form))
+    assert torch.autograd.gradcheck(fast, (pred, target))
+
+
+def test_facing_rule_pairs_the_inside_of_a_wall_with_surface_that_faces_it():
+    """A target point on the inside of a thin wall whose nearest candidate is the outside
+    just behind it (facing away) is paired with the farther candidate facing its way; a
+    point whose nearest faces its way keeps it, and so does every point without the rule."""
+    from sculpt_cli.losses.chamfer import _facing
+
+    among = np.array([[0.0, 0.0, 0.02],    # outside of the wall, facing +z
+                      [0.3, 0.0, -0.2],    # farther, facing -z like the inner wall
+                      [5.0, 0.0, 0.0]])    # far away, facing -z too
+    among_n = np.array([[0, 0, 1.0], [0, 0, -1.0], [0, 0, -1.0]])
+    cover = np.array([[0.0, 0.0, 0.0],     # inner wall, facing -z
+                      [0.0, 0.0, 0.05]])   # above the outside, facing +z
+    cover_n = np.array([[0, 0, -1.0], [0, 0, 1.0]])
+    plain = np.array([0, 0])
+    assert list(_facing(among, cover, plain, among_n, cover_n, 0.2)) == [1, 0]
+    # a rule too weak to outweigh the extra distance keeps the plain pair
+    assert list(_facing(among, cover, plain, among_n, cover_n, 0.01)) == [0, 0]
+
+
+def test_panel_stand_ins_never_take_the_normal_across_a_thin_wall(monkeypatch):
+    """A large source followed on a panel gives every other face the last-step normal of a
+    panel face facing its way: on a hollow ball with a wall 2 % of its size thick, the
+    nearest panel face by position alone is often across the wall."""
+    import trimesh
+
+    import sculpt_cli.pipeline.fit as fit_mod
+    from sculpt_cli.geometry.sampling import SurfaceSampler, unit_normals
+    from sculpt_cli.pipeline.fit import _FramePanel
+
+    monkeypatch.setattr(fit_mod, "FRAME_ALL_VERTICES", 100)
+    monkeypatch.setattr(fit_mod, "FRAME_PANEL_FACES", 200)
+    outer = trimesh.creation.icosphere(subdivisions=4)
+    inner = trimesh.creation.icosphere(subdivisions=4)
+    inner.vertices *= 0.98
+    inner.faces = inner.faces[:, ::-1]
+    shell = trimesh.util.concatenate([outer, inner])
+    v, f = np.asarray(shell.vertices), np.asarray(shell.faces)
+    panel = _FramePanel(SurfaceSampler(v, f), np.random.default_rng(0))
+    stand_in = panel.stand_in()
+    n = unit_normals(v, f)
+    assert len(panel.faces) < len(f) and stand_in.shape == (len(f),)
+    assert np.all(np.einsum("ij,ij->i", n, n[stand_in]) > 0.5)
+    centroids = v[f].mean(axis=1)
+    by_position = panel.faces[fit_mod.cKDTree(centroids[panel.faces]).query(centroids)[1]]
+    assert np.mean(np.einsum("ij,ij->i", n, n[by_position]) < 0) > 0.05  # what the normals avoid

@@ -12,6 +12,15 @@ def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
 
 
+def unit_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``(F, 3) float64`` unit normals of ``faces (F, 3)`` on ``vertices (V, 3)``, by the
+    right-hand rule (zero for a face without area)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    n = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+
+
 class SurfaceSampler:
     """Draws area-uniform points on a fixed triangle mesh, many times, cheaply.
 

@@ -27,6 +27,9 @@ def chamfer_distance(
     coverage_weight: float = 1.0,
     coverage_subset: torch.Tensor | None = None,
     coverage_pred: torch.Tensor | None = None,
+    facing_weight: float = 0.0,
+    cover_normals: np.ndarray | None = None,
+    among_normals: np.ndarray | None = None,
 ) -> torch.Tensor:
     """Symmetric Chamfer distance between ``pred (N, 3)`` and ``target (M, 3)``.
 
@@ -47,6 +50,13 @@ def chamfer_distance(
             fresh sample each call.
         coverage_pred: ``(N', 3)`` the points the target-to-prediction half finds its nearest
             among (default: ``pred``), e.g. ``pred`` and more mapped points.
+        facing_weight: above 0, a target point whose nearest prediction point faces away from
+            it (unit normals with a negative dot product) is paired instead with the point
+            nearest in ``(position, facing_weight * normal)`` space, see :func:`_facing`. Needs
+            ``cover_normals`` ``(S, 3)`` (the covering target points', in their order) and
+            ``among_normals`` ``(N', 3)`` (the candidates'; a row of NaN: unknown, never facing
+            away and never re-paired to). Only which points pair changes; distances, and so
+            gradients, stay those between positions.
 
     Returns:
         A scalar tensor.
@@ -58,10 +68,36 @@ def chamfer_distance(
     c_np = t_np if coverage_subset is None else cover.detach().cpu().numpy()
     among = pred if coverage_pred is None else coverage_pred
     a_np = p_np if coverage_pred is None else among.detach().cpu().numpy()
-    idx_tp = torch.as_tensor(_nearest(a_np, c_np, None), device=pred.device)
+    idx_tp = _nearest(a_np, c_np, None)
+    if facing_weight > 0:
+        idx_tp = _facing(a_np, c_np, idx_tp, np.asarray(among_normals), np.asarray(cover_normals), facing_weight)
+    idx_tp = torch.as_tensor(idx_tp, device=pred.device)
     d_pt = (pred - target[idx_pt]).pow(2).sum(-1)
     d_tp = (cover - among[idx_tp]).pow(2).sum(-1)
     return _reduce(d_pt, form) + coverage_weight * _reduce(d_tp, form)
+
+
+def _facing(among: np.ndarray, cover: np.ndarray, idx: np.ndarray, among_n: np.ndarray, cover_n: np.ndarray,
+            weight: float) -> np.ndarray:
+    """Re-pair the cover points whose nearest ``among[idx]`` faces away from them.
+
+    ``among (N, 3)``, ``cover (S, 3)``, ``idx (S,)`` the plain nearest, ``among_n (N, 3)`` and
+    ``cover_n (S, 3)`` unit normals (NaN rows in ``among_n``: unknown). A cover point with
+    ``cover_n . among_n[idx] < 0`` is paired with the candidate minimising
+    ``|x - c|^2 + weight^2 |n_x - n_c|^2``: a near point facing the same way wins over the
+    point just behind a thin wall. Returns ``(S,)`` int indices into ``among``.
+    """
+    cos = np.einsum("ij,ij->i", among_n[idx], cover_n)
+    back = np.flatnonzero(cos < 0)  # NaN (unknown) compares False
+    known = np.flatnonzero(np.isfinite(among_n).all(axis=1))
+    if len(back) == 0 or len(known) == 0:
+        return idx
+    # 32-point leaves, unbalanced: the quickest to build and query at these sizes (~900 points)
+    tree = cKDTree(np.hstack([among[known], weight * among_n[known]]), leafsize=32, balanced_tree=False,
+                   compact_nodes=False)
+    out = idx.copy()
+    out[back] = known[tree.query(np.hstack([cover[back], weight * cover_n[back]]), k=1, workers=1)[1]]
+    return out
 
 
 def _reduce(d2: torch.Tensor, form: str) -> torch.Tensor:
@@ -72,7 +108,23 @@ def _reduce(d2: torch.Tensor, form: str) -> torch.Tensor:
     raise ValueError(f"unknown Chamfer form {form!r}; expected 'squared' or 'l1'")
 
 
-def chamfer_distance_bruteforce(pred: torch.Tensor, target: torch.Tensor, form: str = "squared") -> torch.Tensor:
-    """Reference implementation through the full distance matrix (tests only; O(NM))."""
+def chamfer_distance_bruteforce(pred: torch.Tensor, target: torch.Tensor, form: str = "squared", *,
+                                facing_weight: float = 0.0, target_normals=None, pred_normals=None) -> torch.Tensor:
+    """Reference implementation through the full distance matrix (tests only; O(NM)), with
+    the facing rule of :func:`chamfer_distance` (every target point covering, ``pred`` the
+    candidates) applied one target point at a time."""
     d = (pred[:, None, :] - target[None, :, :]).pow(2).sum(-1)
-    return _reduce(d.min(dim=1).values, form) + _reduce(d.min(dim=0).values, form)
+    cover = d.min(dim=0).values
+    if facing_weight > 0:
+        tn = torch.as_tensor(np.asarray(target_normals), dtype=pred.dtype)
+        pn = torch.as_tensor(np.asarray(pred_normals), dtype=pred.dtype)
+        picked = []
+        for j in range(len(target)):
+            i = int(d[:, j].argmin())
+            if float(pn[i] @ tn[j]) < 0:  # NaN (unknown) compares False
+                cost = [float(d[m, j].detach()) + facing_weight ** 2 * float((pn[m] - tn[j]).pow(2).sum())
+                        if bool(torch.isfinite(pn[m]).all()) else float("inf") for m in range(len(pred))]
+                i = int(np.argmin(cost))
+            picked.append(d[i, j])
+        cover = torch.stack(picked)
+    return _reduce(d.min(dim=1).values, form) + _reduce(cover, form)

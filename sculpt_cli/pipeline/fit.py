@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 
 from ..config import FitConfig
 from ..geometry.metrics import unique_edges
-from ..geometry.sampling import SurfaceSampler, draw_by_cdf, face_areas, uniform_in_triangle
+from ..geometry.sampling import SurfaceSampler, draw_by_cdf, face_areas, uniform_in_triangle, unit_normals
 from ..losses import chamfer_distance, fold_area_loss, neighbourhood_loss, pace_loss
 from ..model import InterpolationFlow
 from ..model.optim import Adam
@@ -130,7 +130,11 @@ class ShapeData:
         self.sampler = SurfaceSampler(vertices, faces)
         self.edges = unique_edges(faces)
         self.faces = np.asarray(faces, dtype=np.int64)
-        pool = self.sampler.sample(config.target_pool, rng)
+        pool_faces, weights = self.sampler.barycentric(config.target_pool, rng)
+        pool = self.sampler.points(pool_faces, weights)  # the same draws as sampler.sample
+        #: ``(F, 3)`` unit face normals and ``(P, 3)`` the pool points' (their faces')
+        self.face_normals = unit_normals(self.sampler.vertices, self.faces)
+        self.pool_normals = self.face_normals[pool_faces]
         # queried 512 times an iteration: 32-point leaves, unbalanced, measured 3 % faster a
         # fit iteration than scipy's defaults (the same exact nearest neighbours)
         self.pool_tree = cKDTree(pool, leafsize=32, balanced_tree=False, compact_nodes=False)
@@ -171,6 +175,22 @@ class _FramePanel:
             self.prior = np.maximum(face_areas(sampler.vertices, faces[self.faces]), 1e-300)
         self.corners, inverse = np.unique(faces[self.faces], return_inverse=True)
         self.local = inverse.reshape(-1, 3)
+        self._stand_in: np.ndarray | None = None
+        self._sampler = sampler
+
+    def stand_in(self) -> np.ndarray | None:
+        """``(F,)`` for every source face the panel face nearest it on the source that faces
+        the same way (nearest in (centroid, normal) space, the normal counting as much as a
+        unit of length: never the face across a thin wall), whose last-step normal it is
+        given; ``None`` when every face is followed."""
+        if len(self.faces) == len(self._sampler.faces):
+            return None
+        if self._stand_in is None:
+            v, f = self._sampler.vertices, self._sampler.faces
+            scale = float(np.linalg.norm(np.ptp(v, axis=0))) or 1.0
+            key = np.hstack([v[f].mean(axis=1), scale * unit_normals(v, f)])
+            self._stand_in = self.faces[cKDTree(key[self.faces]).query(key, workers=1)[1]]
+        return self._stand_in
 
 
 class PairData:
@@ -197,6 +217,9 @@ class PairData:
         self._panel: _FramePanel | None = None
         self._frame_faces: np.ndarray | None = None  # what frame-area draws pick from, and
         self._frame_cdf: np.ndarray | None = None  # their cumulative probabilities
+        #: ``(F, 3)`` the source faces' unit normals on the last step's surface (stretched
+        #: source's until the first :meth:`update_frame_areas`), for ``coverage_facing``
+        self.frame_normals = unit_normals(source.sampler.vertices * self.stretch_np, source.faces)
 
     @classmethod
     def from_meshes(cls, sv, sf, tv, tf, config: FitConfig, rng, device, prestretch=None) -> "PairData":
@@ -215,23 +238,42 @@ class PairData:
         """``(n, 3)`` source samples (stretched), area-uniform on the source; after
         :meth:`update_frame_areas`, the last ``frame_share`` of them area-uniform on the
         last step's surface instead."""
+        return self.sample_source_faces(n, rng, frame_share)[0]
+
+    def sample_source_faces(self, n: int, rng: np.random.Generator,
+                            frame_share: float = 0.0) -> tuple[torch.Tensor, np.ndarray]:
+        """:meth:`sample_source` and the ``(n,)`` source faces the samples lie on."""
         sampler = self.source.sampler
-        pts = sampler.sample(n, rng)
+        faces, weights = sampler.barycentric(n, rng)
+        pts = sampler.points(faces, weights)  # the same draws as sampler.sample
         m = int(round(frame_share * n)) if self._frame_cdf is not None else 0
         if m:
             face = self._frame_faces[draw_by_cdf(self._frame_cdf, m, rng)]
             pts[n - m:] = sampler.points(face, uniform_in_triangle(m, rng))
-        return torch.as_tensor(pts * self.stretch_np, dtype=torch.float32, device=self.device)
+            faces[n - m:] = face
+        return torch.as_tensor(pts * self.stretch_np, dtype=torch.float32, device=self.device), faces
 
     @torch.no_grad()
-    def update_frame_areas(self, model: InterpolationFlow, rng: np.random.Generator) -> None:
-        """Measure the source faces' areas on the last step's surface (the flow applied
-        without gradients to the followed faces' corners), for :meth:`sample_source`."""
+    def update_frame_areas(self, model: InterpolationFlow, rng: np.random.Generator, areas: bool = True) -> None:
+        """Measure the source faces' areas (for :meth:`sample_source`; not with ``areas``
+        off) and normals (:attr:`frame_normals`) on the last step's surface: the flow applied
+        without gradients to the followed faces' corners. A face the panel does not follow
+        takes the normal of the panel face nearest it on the source."""
         if self._panel is None:
             self._panel = _FramePanel(self.source.sampler, rng)
         panel = self._panel
         corners = self.source.v[torch.as_tensor(panel.corners, device=self.device)] * self.stretch
         last = model.apply_chunked(corners, self.code(model))[-1].cpu().double().numpy()
+        normals = unit_normals(last, panel.local)
+        stand_in = panel.stand_in()
+        if stand_in is None:
+            self.frame_normals = normals
+        else:
+            full = np.zeros((len(self.faces), 3))
+            full[panel.faces] = normals
+            self.frame_normals = full[stand_in]
+        if not areas:
+            return
         weight = face_areas(last, panel.local) / panel.prior
         total = float(weight.sum())
         if not (total > 0 and np.isfinite(total)):  # a collapsed or broken state: source draws only
@@ -268,6 +310,7 @@ class Batch:
             samples, then the ends of ``ne`` edges (first ends, then second ends), then the
             ``3 nf`` corners of the followed faces.
         sel: ``(target_points,)`` indices into the target pool for the coverage half.
+        sample_faces: ``(k,)`` the source faces the samples lie on.
     """
 
     points: torch.Tensor
@@ -276,6 +319,7 @@ class Batch:
     ne: int
     nf: int
     face_edges: bool
+    sample_faces: np.ndarray | None = None
 
 
 def draw_batch(data: PairData, config: FitConfig, rng: np.random.Generator) -> Batch:
@@ -286,7 +330,7 @@ def draw_batch(data: PairData, config: FitConfig, rng: np.random.Generator) -> B
     face_edges = bool(nf) and config.edges_from_faces and config.neighbourhood_weight > 0
     k = config.batch_points
     ne = 0 if face_edges or config.neighbourhood_weight == 0 else min(config.batch_edges, len(data.edges))
-    pts = data.sample_source(k, rng, config.frame_area_share)
+    pts, sample_faces = data.sample_source_faces(k, rng, config.frame_area_share)
     sel = torch.as_tensor(rng.choice(config.target_pool, config.target_points, replace=False), device=device)
     parts = [pts]
     if ne:
@@ -295,7 +339,7 @@ def draw_batch(data: PairData, config: FitConfig, rng: np.random.Generator) -> B
     if nf:
         f = torch.as_tensor(data.faces[rng.integers(0, len(data.faces), nf)], device=device)
         parts.append(data.source_vertices(f.reshape(-1)))
-    return Batch(torch.cat(parts) if len(parts) > 1 else pts, sel, k, ne, nf, face_edges)
+    return Batch(torch.cat(parts) if len(parts) > 1 else pts, sel, k, ne, nf, face_edges, sample_faces)
 
 
 def pair_loss(model: InterpolationFlow, data: PairData, config: FitConfig, rng: np.random.Generator):
@@ -314,14 +358,20 @@ def batch_loss(b: Batch, traj: list[torch.Tensor], data: PairData, config: FitCo
     device = data.device
     batch, k, ne, nf = b.points, b.k, b.ne, b.nf
     out = traj[-1]
+    facing = {}
+    if config.coverage_facing > 0:
+        facing = {"facing_weight": config.coverage_facing,
+                  "cover_normals": data.target.pool_normals[b.sel.cpu().numpy()],
+                  "among_normals": _mapped_normals(b, out, data) if config.coverage_from_all
+                  else data.frame_normals[b.sample_faces]}
     if config.chamfer_target == "pool":
         cd = chamfer_distance(out[:k], data.pool, target_tree=data.pool_tree, form=config.chamfer_form,
                               coverage_weight=config.coverage_weight, coverage_subset=b.sel,
-                              coverage_pred=out if config.coverage_from_all else None)
+                              coverage_pred=out if config.coverage_from_all else None, **facing)
     else:
         target = data.pool[b.sel]
         cd = chamfer_distance(out[:k], target, target_tree=cKDTree(target.detach().cpu().numpy()),
-                              form=config.chamfer_form, coverage_weight=config.coverage_weight)
+                              form=config.chamfer_form, coverage_weight=config.coverage_weight, **facing)
     e1 = k + 2 * ne
     scales = data.frame_scales(len(traj)) if config.terms_in_written_frames else None
     def states(sl: slice) -> torch.Tensor:
@@ -351,6 +401,20 @@ def batch_loss(b: Batch, traj: list[torch.Tensor], data: PairData, config: FitCo
     if config.pace_weight > 0:
         loss = loss + config.pace_weight * pace_loss(states(slice(0, k)))
     return loss, cd, nb, fa
+
+
+def _mapped_normals(b: Batch, out: torch.Tensor, data: PairData) -> np.ndarray:
+    """``(N, 3)`` unit normals on the last step's surface of every point of batch ``b``,
+    whose positions there are ``out (N, 3)``: a sample its face's (as of the last
+    :meth:`PairData.update_frame_areas`), a followed face's corner that face's, computed from
+    ``out`` itself; an edge end NaN (unknown)."""
+    normals = np.full((len(out), 3), np.nan)
+    normals[:b.k] = data.frame_normals[b.sample_faces]
+    if b.nf:
+        e1 = b.k + 2 * b.ne
+        corners = out[e1:e1 + 3 * b.nf].detach().cpu().double().numpy()
+        normals[e1:e1 + 3 * b.nf] = np.repeat(unit_normals(corners, np.arange(3 * b.nf).reshape(-1, 3)), 3, axis=0)
+    return normals
 
 
 def _edge_term(config: FitConfig, ends_i: torch.Tensor, ends_j: torch.Tensor) -> torch.Tensor:
@@ -395,11 +459,13 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None, source_
     for it in range(1, config.iterations + 1):
         if config.lr_schedule == "cosine":
             opt.lr = cosine_lr(config, it, config.iterations)
-        if (config.frame_area_share > 0 and it > max(1, config.frame_area_start)
-                and (it - 1) % config.frame_area_every == 0):
-            data.update_frame_areas(model, rng)
-            # the loss is measured on other samples from here on: its plateau is judged afresh
-            smoothed, best, since_best = None, float("inf"), 0
+        if it > 1 and (it - 1) % config.frame_area_every == 0:
+            areas = config.frame_area_share > 0 and it > config.frame_area_start
+            if areas or config.coverage_facing > 0:
+                data.update_frame_areas(model, rng, areas=areas)
+            if areas:
+                # the loss is measured on other samples from here on: its plateau is judged afresh
+                smoothed, best, since_best = None, float("inf"), 0
         loss, cd, nb, fa = pair_loss(model, data, config, rng)
         opt.zero_grad()
         loss.backward()

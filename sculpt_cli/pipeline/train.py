@@ -81,6 +81,7 @@ class TrainConfig:
         fit_d.setdefault("frame_area_share", 0.0)  # source-area draws only before the eleventh
         fit_d.setdefault("pace_weight", 0.0)  # no pacing term before the thirteenth
         fit_d.setdefault("coverage_from_all", False)  # coverage from the samples before the fourteenth
+        fit_d.setdefault("coverage_facing", 0.0)  # plain nearest coverage before the fifteenth
         fit = FitConfig(**fit_d)
         return TrainConfig(fit=fit, **d)
 
