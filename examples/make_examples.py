@@ -77,6 +77,18 @@ def mug() -> Manifold:
     return (body - hollow) + handle
 
 
+def ball() -> Manifold:
+    """A plain solid ball: the simplest source, with nothing a target's features can grow from."""
+    return Manifold.sphere(1.0, 96)
+
+
+def bowl() -> Manifold:
+    """A deep bowl on a flat foot: a thin shell open at the top, a hollow a solid source must
+    hollow out into (see ``FitConfig.coverage_facing``)."""
+    shell = Manifold.sphere(1.0, 96) - Manifold.sphere(0.9, 96).translate([0, 0, 0.05])
+    return shell ^ _box([2.2, 2.2, 1.13], [0, 0, -0.365])  # z from -0.93 (the foot) to 0.2 (the rim)
+
+
 def torus_knot(p: int = 2, q: int = 3, samples: int = 240, ring: int = 20, tube: float = 0.16) -> Manifold:
     """A (p, q) torus knot tube, built as a mesh directly (genus 1)."""
     t = np.linspace(0, 2 * np.pi, samples, endpoint=False)
@@ -118,6 +130,8 @@ SHAPES = {
     "vase": vase,
     "mug": mug,
     "torus_knot": torus_knot,
+    "ball": ball,
+    "bowl": bowl,
 }
 
 

@@ -143,14 +143,24 @@ class FitConfig:
     """The Chamfer term's coverage half pairs a target point with its nearest mapped point,
     unless that point faces away from it (their unit normals' dot product below 0): then with
     the mapped point nearest in ``(position, coverage_facing * normal)`` space. Without it the
-    inside of a cup, a bowl or a planter is "covered" by the outside of a solid lump just
-    behind its wall, so a ball fitted to a cup stayed a ball; with it the inner wall pulls
-    in surface that faces it. A sample's normal is its face's on the last step's surface
-    (refreshed every ``frame_area_every`` iterations), a followed face's corner the face's in
-    this iteration. Not in the paper; 0 turns it off. Measured (benchmarks/RESULTS.md,
-    fifteenth session): sphere -> cup 0.0168 -> 0.0052, sphere -> bowl 0.0189 -> 0.0023,
-    sphere -> mug 0.0148 -> 0.0071, box -> mug 0.0155 -> 0.0064; on the 12 benchmark pairs
-    mean Chamfer as before (0.0076), fewer frames crossing themselves."""
+    inside of a cup, a bowl or a vase is "covered" by the outside of a solid lump just behind
+    its wall, so a ball fitted to a bowl stayed a ball; with it the inside pulls in surface
+    that faces it. A sample's normal is its face's on the last step's surface (refreshed every
+    ``frame_area_every`` iterations), a followed face's corner the face's in this iteration.
+    Not in the paper; 0 turns it off. Measured (benchmarks/RESULTS.md, fifteenth session,
+    seeds 0 / 1): ball -> bowl 0.0211 / 0.0210 -> 0.0025 / 0.0027, ball -> mug 0.0150 / 0.0153
+    -> 0.0071 / 0.0061, a 642-vertex sphere -> cup 0.0168 / 0.0157 -> 0.0041 / 0.0047; the 12
+    benchmark pairs 0.0076 / 0.0078 -> 0.0074 / 0.0072 in mean Chamfer, about as many frames
+    keeping the source's triangles (85 / 82 of 96 against 86 / 83). It costs about 0.2 s a fit."""
+
+    coverage_facing_start: int = 100
+    """The first iteration of ``coverage_facing`` (the first refresh of the last step's
+    normals falls on the next ``frame_area_every`` boundary). From the first iteration, a ball
+    was pulled every way at once by the target's inner walls and wandered in some fits
+    (ball -> vase 0.0122 / 0.0169 and ball -> mug 0.0204 at three of eight seeds, against 0.0085
+    without the term); from iteration 100, once plain Chamfer has laid out the outside, the
+    inside is carved from there (15 of 16 fits of four such pairs good, ball -> vase at one seed
+    0.0130)."""
 
     pace_weight: float = 0.03
     """Weight of the pacing term (see ``losses.pace``): every intermediate frame's points

@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 
 from sculpt_cli.cli import app
 from sculpt_cli.config import FitConfig
-from sculpt_cli.errors import InputError
+from sculpt_cli.errors import InputError, UsageError
 from sculpt_cli.model.checkpoint import FORMAT_VERSION, load_checkpoint, save_checkpoint
 from sculpt_cli.pipeline.train import TrainConfig, train
 
@@ -35,8 +35,8 @@ def collection(tmp_path_factory):
 @pytest.fixture(scope="module")
 def trained(collection, tmp_path_factory):
     out = tmp_path_factory.mktemp("model") / "tiny.pt"
-    cfg = TrainConfig(fit=FitConfig(steps=4, iterations=20, hidden=32, code_dim=32), pairs_per_iteration=2,
-                      val_every=10, checkpoint_every=10, val_pairs=2, val_fraction=0.25)
+    cfg = TrainConfig(fit=FitConfig(steps=4, iterations=20, hidden=32, code_dim=32, coverage_facing=0.0),
+                      pairs_per_iteration=2, val_every=10, checkpoint_every=10, val_pairs=2, val_fraction=0.25)
     summary = train(collection, out, cfg)
     return out, summary
 
@@ -145,7 +145,8 @@ def test_resume_with_more_iterations_extends_the_run(trained, tmp_path):
 
 def test_a_source_conditioned_model_trains_saves_and_blends_zero_shot(collection, tmp_path, sphere_obj, box_obj):
     out = tmp_path / "src.pt"
-    cfg = TrainConfig(fit=FitConfig(steps=3, iterations=6, hidden=16, code_dim=8, encode_source=True),
+    cfg = TrainConfig(fit=FitConfig(steps=3, iterations=6, hidden=16, code_dim=8, encode_source=True,
+                                    coverage_facing=0.0),
                       pairs_per_iteration=2, val_every=6, checkpoint_every=6, val_pairs=1, val_fraction=0.25)
     summary = train(collection, out, cfg)
     assert 0 < summary["zero_shot_chamfer"] < 0.5
@@ -185,8 +186,18 @@ def test_per_pair_fits_encode_a_small_subset_and_trained_models_the_full_one():
     assert len(tiny.encode_idx) == 64  # at most the whole pool
 
 
+def test_training_refuses_facing_aware_coverage_it_cannot_feed():
+    """Facing-aware coverage reads normals only a per-pair fit refreshes: a training config
+    asking for it is refused with a message saying what to set, not trained on stale normals."""
+    with pytest.raises(UsageError, match="coverage_facing"):
+        TrainConfig(fit=FitConfig(steps=2, iterations=5)).validate()
+    assert TrainConfig().fit.coverage_facing == 0.0
+    TrainConfig().validate()
+
+
 def test_training_is_reproducible_from_its_seed(collection, tmp_path):
-    cfg = lambda seed: TrainConfig(fit=FitConfig(steps=2, iterations=5, hidden=16, code_dim=8, seed=seed),  # noqa: E731
+    cfg = lambda seed: TrainConfig(fit=FitConfig(steps=2, iterations=5, hidden=16, code_dim=8, seed=seed,  # noqa: E731
+                                                 coverage_facing=0.0),
                                    pairs_per_iteration=2, val_every=5, checkpoint_every=5, val_pairs=1,
                                    val_fraction=0.25)
     models = []

@@ -342,36 +342,41 @@ def draw_batch(data: PairData, config: FitConfig, rng: np.random.Generator) -> B
     return Batch(torch.cat(parts) if len(parts) > 1 else pts, sel, k, ne, nf, face_edges, sample_faces)
 
 
-def pair_loss(model: InterpolationFlow, data: PairData, config: FitConfig, rng: np.random.Generator):
-    """One stochastic evaluation of the training loss on a pair.
+def pair_loss(model: InterpolationFlow, data: PairData, config: FitConfig, rng: np.random.Generator,
+              facing: bool = False):
+    """One stochastic evaluation of the training loss on a pair; with ``facing``, the
+    coverage half pairs by ``config.coverage_facing`` (see :func:`batch_loss`).
 
     Returns ``(loss, chamfer, neighbourhood, fold)`` scalar tensors; ``loss`` has gradients;
     ``fold`` is the weighted sum of the folding and area terms (0 when both are off).
     """
     b = draw_batch(data, config, rng)
-    return batch_loss(b, model.trajectory(b.points, data.code(model)), data, config)
+    return batch_loss(b, model.trajectory(b.points, data.code(model)), data, config, facing)
 
 
-def batch_loss(b: Batch, traj: list[torch.Tensor], data: PairData, config: FitConfig):
+def batch_loss(b: Batch, traj: list[torch.Tensor], data: PairData, config: FitConfig, facing: bool = False):
     """The loss of a drawn batch given its positions after every step, ``traj``: ``T``
-    tensors ``(N, 3)`` (see :func:`pair_loss` for what it returns)."""
+    tensors ``(N, 3)`` (see :func:`pair_loss` for what it returns). With ``facing`` (and
+    ``config.coverage_facing`` above 0) a target point whose nearest mapped point faces away
+    is paired by position and normal, the mapped points' normals those of
+    :attr:`PairData.frame_normals` (samples) and of the followed faces in ``traj``."""
     device = data.device
     batch, k, ne, nf = b.points, b.k, b.ne, b.nf
     out = traj[-1]
-    facing = {}
-    if config.coverage_facing > 0:
-        facing = {"facing_weight": config.coverage_facing,
-                  "cover_normals": data.target.pool_normals[b.sel.cpu().numpy()],
-                  "among_normals": _mapped_normals(b, out, data) if config.coverage_from_all
-                  else data.frame_normals[b.sample_faces]}
+    facing_args = {}
+    if facing and config.coverage_facing > 0:
+        facing_args = {"facing_weight": config.coverage_facing,
+                       "cover_normals": data.target.pool_normals[b.sel.cpu().numpy()],
+                       "among_normals": _mapped_normals(b, out, data) if config.coverage_from_all
+                       else data.frame_normals[b.sample_faces]}
     if config.chamfer_target == "pool":
         cd = chamfer_distance(out[:k], data.pool, target_tree=data.pool_tree, form=config.chamfer_form,
                               coverage_weight=config.coverage_weight, coverage_subset=b.sel,
-                              coverage_pred=out if config.coverage_from_all else None, **facing)
+                              coverage_pred=out if config.coverage_from_all else None, **facing_args)
     else:
         target = data.pool[b.sel]
         cd = chamfer_distance(out[:k], target, target_tree=cKDTree(target.detach().cpu().numpy()),
-                              form=config.chamfer_form, coverage_weight=config.coverage_weight, **facing)
+                              form=config.chamfer_form, coverage_weight=config.coverage_weight, **facing_args)
     e1 = k + 2 * ne
     scales = data.frame_scales(len(traj)) if config.terms_in_written_frames else None
     def states(sl: slice) -> torch.Tensor:
@@ -459,14 +464,15 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None, source_
     for it in range(1, config.iterations + 1):
         if config.lr_schedule == "cosine":
             opt.lr = cosine_lr(config, it, config.iterations)
+        facing = config.coverage_facing > 0 and it > config.coverage_facing_start
         if it > 1 and (it - 1) % config.frame_area_every == 0:
             areas = config.frame_area_share > 0 and it > config.frame_area_start
-            if areas or config.coverage_facing > 0:
+            if areas or facing:
                 data.update_frame_areas(model, rng, areas=areas)
             if areas:
                 # the loss is measured on other samples from here on: its plateau is judged afresh
                 smoothed, best, since_best = None, float("inf"), 0
-        loss, cd, nb, fa = pair_loss(model, data, config, rng)
+        loss, cd, nb, fa = pair_loss(model, data, config, rng, facing)
         opt.zero_grad()
         loss.backward()
         opt.step()

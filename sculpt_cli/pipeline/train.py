@@ -69,6 +69,10 @@ class TrainConfig:
             raise UsageError("pairs, validation and checkpoint intervals must be positive")
         if not 0.0 <= self.val_fraction < 1.0:
             raise UsageError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
+        if self.fit.coverage_facing > 0:
+            # the normals it reads are refreshed by a per-pair fit only; here they would stay the source's
+            raise UsageError(f"coverage_facing {self.fit.coverage_facing}: facing-aware coverage is for per-pair "
+                             "fits; training needs 0 (as train_fit_defaults() sets)")
         return self
 
     @staticmethod
