@@ -3,6 +3,8 @@
     python benchmarks/sweep.py base= h32=hidden=32 fast=iterations=300,batch_points=384
     python benchmarks/sweep.py --pairs 4 base= small=hidden=48
     python benchmarks/sweep.py --only mug:torus_knot,chair:airplane base= fine=iterations=600
+    python benchmarks/sweep.py --only ball:bowl,ball:mug,ball:vase,chair:bowl base= off=coverage_facing=0
+    python benchmarks/sweep.py --only /path/a.stl:mug base=                # any mesh file by its path
 
 Each argument is ``NAME=FIELD=VALUE,FIELD=VALUE`` (``NAME=`` for the defaults) of
 :class:`~sculpt_cli.config.FitConfig`, or ``model=PATH`` and ``refine=K`` for a trained

@@ -180,9 +180,9 @@ class _FramePanel:
 
     def stand_in(self) -> np.ndarray | None:
         """``(F,)`` for every source face the panel face nearest it on the source that faces
-        the same way (nearest in (centroid, normal) space, the normal counting as much as a
-        unit of length: never the face across a thin wall), whose last-step normal it is
-        given; ``None`` when every face is followed."""
+        the same way (nearest in (centroid, normal) space, a unit of normal difference
+        counting as much as the source's diagonal: never the face across a thin wall), whose
+        last-step normal it is given; ``None`` when every face is followed."""
         if len(self.faces) == len(self._sampler.faces):
             return None
         if self._stand_in is None:
@@ -258,7 +258,7 @@ class PairData:
         """Measure the source faces' areas (for :meth:`sample_source`; not with ``areas``
         off) and normals (:attr:`frame_normals`) on the last step's surface: the flow applied
         without gradients to the followed faces' corners. A face the panel does not follow
-        takes the normal of the panel face nearest it on the source."""
+        takes the normal of its :meth:`_FramePanel.stand_in`."""
         if self._panel is None:
             self._panel = _FramePanel(self.source.sampler, rng)
         panel = self._panel
