@@ -217,9 +217,17 @@ class PairData:
         self._panel: _FramePanel | None = None
         self._frame_faces: np.ndarray | None = None  # what frame-area draws pick from, and
         self._frame_cdf: np.ndarray | None = None  # their cumulative probabilities
-        #: ``(F, 3)`` the source faces' unit normals on the last step's surface (stretched
-        #: source's until the first :meth:`update_frame_areas`), for ``coverage_facing``
-        self.frame_normals = unit_normals(source.sampler.vertices * self.stretch_np, source.faces)
+        self._frame_normals: np.ndarray | None = None  # see frame_normals
+
+    @property
+    def frame_normals(self) -> np.ndarray:
+        """``(F, 3)`` the source faces' unit normals on the last step's surface, for
+        ``coverage_facing``: the stretched source's until the first
+        :meth:`update_frame_areas` (computed when first asked for, so that pairs built without
+        the term, a training batch's every iteration among them, never pay for it)."""
+        if self._frame_normals is None:
+            self._frame_normals = unit_normals(self.source.sampler.vertices * self.stretch_np, self.faces)
+        return self._frame_normals
 
     @classmethod
     def from_meshes(cls, sv, sf, tv, tf, config: FitConfig, rng, device, prestretch=None) -> "PairData":
@@ -267,11 +275,11 @@ class PairData:
         normals = unit_normals(last, panel.local)
         stand_in = panel.stand_in()
         if stand_in is None:
-            self.frame_normals = normals
+            self._frame_normals = normals
         else:
             full = np.zeros((len(self.faces), 3))
             full[panel.faces] = normals
-            self.frame_normals = full[stand_in]
+            self._frame_normals = full[stand_in]
         if not areas:
             return
         weight = face_areas(last, panel.local) / panel.prior
