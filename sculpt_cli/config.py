@@ -153,6 +153,14 @@ class FitConfig:
     benchmark pairs 0.0076 / 0.0078 -> 0.0074 / 0.0072 in mean Chamfer, about as many frames
     keeping the source's triangles (85 / 82 of 96 against 86 / 83). It costs about 0.2 s a fit."""
 
+    coverage_sheets: bool = True
+    """For ``coverage_facing``, tell a sheet from a solid's surface: where the target's
+    surface winds around a point by less than 0.4 (its generalized winding number there; 1/2
+    on a closed surface or a scan with small holes, near 0 on a relief or a face scan), either
+    side of it is outside, and every other target point there takes the reversed normal, so
+    the source covers both sides; a nearly closed surface wound inward is turned. Off: every
+    normal as the target's faces are wound."""
+
     coverage_facing_start: int = 100
     """The first iteration of ``coverage_facing`` (the first refresh of the last step's
     normals falls on the next ``frame_area_every`` boundary). From the first iteration, a ball

@@ -221,6 +221,14 @@ def test_topology_notes_say_what_the_sources_surface_cannot_become():
     assert not open_check.watertight and topology_notes(ball, open_check) == []
 
 
+def test_sheet_notes_say_how_an_open_target_is_covered():
+    from sculpt_cli.pipeline.blend import sheet_notes
+
+    assert sheet_notes(None) == [] and sheet_notes(0.0) == []
+    [note] = sheet_notes(0.25)
+    assert note.startswith("25 % of the target is an open sheet") and "both sides" in note
+
+
 def test_blend_json_carries_the_topology_notes(sphere_to_box, tmp_path):
     """The ball -> rounded box pair agrees (no note); a ball -> torus blend says why its last
     frame cannot follow the hole, in blend.json."""
@@ -286,3 +294,30 @@ def test_facing_coverage_lets_a_ball_become_a_cup():
     assert facing["chamfer"] < 0.6 * plain["chamfer"]
     assert facing["chamfer"] < 0.01
     assert facing["b_to_a"] < 0.7 * plain["b_to_a"]  # the cup's inside is what gets covered
+
+
+def test_sheet_targets_are_covered_from_both_sides():
+    """A ball fitted to a bowl with no thickness (60 % of a sphere, wound outward): as wound,
+    the ball's underside already faces the way the bowl does and its top is left spanning the
+    rim like a lid; told that the bowl is a sheet (``coverage_sheets``), every other bowl point
+    pulls in surface facing the other way, and the ball folds into the bowl as a double layer."""
+    from sculpt_cli.geometry.metrics import surface_chamfer
+    from sculpt_cli.geometry.normalize import normalize_frame
+    from sculpt_cli.pipeline.fit import fit_flow
+
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    bowl = trimesh.Trimesh(sphere.vertices, sphere.faces[sphere.triangles_center[:, 2] < 0.2])
+    bowl.remove_unreferenced_vertices()
+    sv = normalize_frame(sphere.vertices).to_normalized(np.asarray(sphere.vertices))
+    tv = normalize_frame(bowl.vertices).to_normalized(np.asarray(bowl.vertices))
+
+    def chamfer(sheets):
+        fit = fit_flow(sv, sphere.faces, tv, bowl.faces, FitConfig(iterations=250, coverage_sheets=sheets, threads=1))
+        assert fit.target_sheets == (1.0 if sheets else None)
+        return surface_chamfer(fit.frames(sv)[-1], sphere.faces, tv, bowl.faces, samples=4000,
+                               reference_samples=40_000)
+
+    as_wound, sheet = chamfer(False), chamfer(True)
+    assert sheet["chamfer"] < 0.4 * as_wound["chamfer"]
+    assert sheet["chamfer"] < 0.008
+    assert sheet["a_to_b"] < 0.3 * as_wound["a_to_b"]  # no lid across the rim

@@ -173,3 +173,47 @@ def test_bodies_are_turned_outward_as_trimesh_turns_them(sphere):
     out, bodies, watertight = _orient_bodies(np.asarray(inside_out.vertices), np.asarray(inside_out.faces))
     assert bodies == 1 and watertight
     assert trimesh.Trimesh(inside_out.vertices, out).volume > 0
+
+
+def _cap(mesh: trimesh.Trimesh, below: float) -> trimesh.Trimesh:
+    """The faces of ``mesh`` whose centres lie under ``z = below``: an open sheet."""
+    cap = trimesh.Trimesh(mesh.vertices, mesh.faces[mesh.triangles_center[:, 2] < below])
+    cap.remove_unreferenced_vertices()
+    return cap
+
+
+def test_surface_sides_tells_sheets_from_solids_with_holes():
+    """Winding-number sides: a closed sphere and spheres missing 5 % and 15 % of their surface
+    face out as wound (1) at every sample, hole rims included; the first holed one wound
+    inward is found turned (-1); 60 % and 49 % of a sphere with no thickness (bowls) and a
+    relief are sheets (0); a relief beside a closed sphere is a sheet and the sphere is not."""
+    from sculpt_cli.geometry.sampling import SurfaceSampler, surface_sides, unit_normals
+
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+
+    def sides(mesh):
+        v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+        faces, weights = SurfaceSampler(v, f).barycentric(2000, np.random.default_rng(0))
+        points = SurfaceSampler(v, f).points(faces, weights)
+        return surface_sides(v, f, points, faces, unit_normals(v, f)[faces])
+
+    holed = _cap(sphere, 0.9)  # a hole of about 5 % of the sphere
+    inverted = holed.copy()
+    inverted.invert()
+    x, y = np.meshgrid(np.linspace(-1, 1, 20), np.linspace(-1, 1, 20))
+    corner = (np.arange(19)[:, None] * 20 + np.arange(19)[None, :]).ravel()  # a relief on a 20 x 20 grid
+    grid = trimesh.Trimesh(np.stack([x.ravel(), y.ravel(), 0.2 * np.sin(3 * x).ravel()], axis=1),
+                           np.concatenate([np.stack([corner, corner + 1, corner + 21], axis=1),
+                                           np.stack([corner, corner + 21, corner + 20], axis=1)]))
+    assert (sides(sphere) == 1).all()
+    assert (sides(holed) == 1).all()
+    assert (sides(inverted) == -1).all()
+    assert (sides(_cap(sphere, 0.2)) == 0).all()  # 60 % of a sphere
+    assert (sides(grid) == 0).all()
+    assert (sides(_cap(sphere, 0.0)) == 0).all()  # a hemisphere
+    assert (sides(_cap(sphere, 0.7)) == 1).all()  # 85 % of a sphere: a solid whose base is missing
+    both = trimesh.util.concatenate([grid, sphere.copy().apply_translation([0, 0, 3])])
+    v, f = np.asarray(both.vertices), np.asarray(both.faces)
+    point_faces = np.arange(len(f))
+    got = surface_sides(v, f, both.triangles_center, point_faces, unit_normals(v, f))
+    assert (got[:len(grid.faces)] == 0).all() and (got[len(grid.faces):] == 1).all()

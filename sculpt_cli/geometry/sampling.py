@@ -70,3 +70,57 @@ def uniform_in_triangle(n: int, rng: np.random.Generator) -> np.ndarray:
 def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
     """``(N, 3) float64`` area-uniform samples of a mesh, reproducible from ``seed``."""
     return SurfaceSampler(vertices, faces).sample(n, np.random.default_rng(seed))
+
+
+
+#: :func:`surface_sides`: a body of the surface that the whole surface winds around its own
+#: points by less than this (the median principal-value winding number over its points; 1/2
+#: on a closed surface) is a sheet.
+SHEET_WINDING = 0.4
+
+
+def surface_sides(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, point_faces: np.ndarray,
+                  normals: np.ndarray, offset: float = 1e-4) -> np.ndarray:
+    """Which way the surface ``faces (F, 3)`` faces at each of ``points (N, 3)``, which lie on
+    faces ``point_faces (N,)`` with unit ``normals (N, 3)``: ``(N,) int8``, 1 outward as
+    wound, -1 outward against its winding, 0 on a sheet (either side is outside).
+
+    Decided per body (faces joined through their corners) from the generalized winding
+    number ``w`` (Jacobson et al. 2013) of the whole surface at the body's points, averaged
+    just in front of and just behind each (``offset`` along the normal): 1/2 on a closed
+    surface wound outward and -1/2 wound inward; on a surface with holes 1/2 less the share
+    of directions the holes take up as seen from the point: a sphere's median 0.48 with 5 %
+    of its surface missing, 0.45 with 15 %, 0.41 with 25 %, 0.36 with 40 %, 0.32 for a
+    hemisphere, near 0 on a relief. A body whose median ``|w|`` is under :data:`SHEET_WINDING` is a sheet; patches that
+    enclose a volume together (a teapot's body, lid and spout) are each one-sided. A closed
+    surface (every edge shared by two faces) is 1 everywhere without a query.
+    """
+    f = np.asarray(faces, dtype=np.int64)
+    if len(f) == 0 or _closed(f):
+        return np.ones(len(points), dtype=np.int8)
+    import point_cloud_utils as pcu
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    p, n = np.asarray(points, dtype=np.float64), np.asarray(normals, dtype=np.float64)
+    w = np.asarray(pcu.triangle_soup_fast_winding_number(
+        np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(f),
+        np.ascontiguousarray(np.vstack([p + offset * n, p - offset * n])))).reshape(-1)
+    mid = 0.5 * (w[:len(p)] + w[len(p):])
+    nv = len(vertices)
+    graph = coo_matrix((np.ones(2 * len(f)), (np.r_[f[:, 0], f[:, 1]], np.r_[f[:, 1], f[:, 2]])), shape=(nv, nv))
+    body = connected_components(graph, directed=False)[1][f[np.asarray(point_faces), 0]]
+    sides = np.zeros(len(p), dtype=np.int8)
+    for b in np.unique(body):
+        at = body == b
+        m = float(np.median(mid[at]))
+        sides[at] = 0 if abs(m) < SHEET_WINDING else (1 if m > 0 else -1)
+    return sides
+
+
+def _closed(faces: np.ndarray) -> bool:
+    """Every edge of ``faces (F, 3)`` shared by exactly two faces."""
+    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    n = int(faces.max()) + 1
+    _, count = np.unique(e[:, 0] * n + e[:, 1], return_counts=True)
+    return bool((count == 2).all())

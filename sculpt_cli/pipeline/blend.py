@@ -343,6 +343,16 @@ def topology_notes(source, target) -> list[str]:
     return notes
 
 
+def sheet_notes(share: float | None) -> list[str]:
+    """What a fit that found ``share`` of the target to be an open sheet
+    (:attr:`FitResult.target_sheets`) makes of it; empty when none was."""
+    if not share:
+        return []
+    return [f"{100 * share:.0f} % of the target is an open sheet (a surface with nothing behind it: a relief, a "
+            "scan of one side, a bowl with no thickness): every frame is a closed solid, so the last one covers it "
+            "from both sides as a thin double layer"]
+
+
 def _frame_sizes(frames: np.ndarray, size_mm: float, same_scale: bool) -> list[float]:
     """Each frame's longest extent in mm, frames ``(T, V, 3)``: ``size_mm`` for every one, or
     with ``same_scale`` the sizes one common factor gives (the largest frame ``size_mm``)."""
@@ -473,7 +483,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
         baseline = None
         if baseline_job is not None:
             baseline, timings["baseline"] = baseline_job.result()
-        notes = topology_notes(fitted_check, target_check_job.result())
+        notes = topology_notes(fitted_check, target_check_job.result()) + sheet_notes(fit.target_sheets)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)  # on an error or Ctrl-C: no new frames
     timings["export"] = time.perf_counter() - t4

@@ -18,7 +18,8 @@ from scipy.spatial import cKDTree
 
 from ..config import FitConfig
 from ..geometry.metrics import unique_edges
-from ..geometry.sampling import SurfaceSampler, draw_by_cdf, face_areas, uniform_in_triangle, unit_normals
+from ..geometry.sampling import (SurfaceSampler, draw_by_cdf, face_areas, surface_sides, uniform_in_triangle,
+                                 unit_normals)
 from ..losses import chamfer_distance, fold_area_loss, neighbourhood_loss, pace_loss
 from ..model import InterpolationFlow
 from ..model.optim import Adam
@@ -45,6 +46,9 @@ class FitResult:
         tries: with ``BlendConfig.tries`` above 1, each try's ``seed``, final ``chamfer`` and
             ``iterations`` (set by the caller); empty for a single fit.
         seed: the seed the frames came from (with tries, the chosen one's; set by the caller).
+        target_sheets: the share of the target's surface (by area) found to be an open sheet
+            and covered from both sides (``FitConfig.coverage_sheets``); ``None`` when the fit
+            never asked (facing-aware coverage off, or the fit ended before it began).
     """
 
     model: InterpolationFlow
@@ -58,6 +62,7 @@ class FitResult:
     threads: int = 0
     tries: list = field(default_factory=list)
     seed: int | None = None
+    target_sheets: float | None = None
 
     @torch.no_grad()
     def frames(self, vertices: np.ndarray) -> np.ndarray:
@@ -132,9 +137,13 @@ class ShapeData:
         self.faces = np.asarray(faces, dtype=np.int64)
         pool_faces, weights = self.sampler.barycentric(config.target_pool, rng)
         pool = self.sampler.points(pool_faces, weights)  # the same draws as sampler.sample
-        #: ``(F, 3)`` unit face normals and ``(P, 3)`` the pool points' (their faces')
+        #: ``(F, 3)`` unit face normals
         self.face_normals = unit_normals(self.sampler.vertices, self.faces)
-        self.pool_normals = self.face_normals[pool_faces]
+        self._pool_faces, self._pool_np = pool_faces, pool
+        self._sheets = config.coverage_sheets
+        self._pool_normals: np.ndarray | None = None
+        #: the share of the pool on sheets (see :attr:`pool_normals`); ``None`` until computed
+        self.sheet_share: float | None = None
         # queried 512 times an iteration: 32-point leaves, unbalanced, measured 3 % faster a
         # fit iteration than scipy's defaults (the same exact nearest neighbours)
         self.pool_tree = cKDTree(pool, leafsize=32, balanced_tree=False, compact_nodes=False)
@@ -145,6 +154,23 @@ class ShapeData:
                        replace=False),
             device=device)
         self.device = device
+
+    @property
+    def pool_normals(self) -> np.ndarray:
+        """``(P, 3)`` the pool points' unit normals (their faces'), each turned to face out of
+        the surface (:func:`~sculpt_cli.geometry.sampling.surface_sides`); on a sheet, where
+        either side is outside, every other point's reversed, so that both sides are
+        covered (with ``FitConfig.coverage_sheets``). Computed when first asked for."""
+        if self._pool_normals is None:
+            n = self.face_normals[self._pool_faces]
+            if self._sheets:
+                side = surface_sides(self.sampler.vertices, self.faces, self._pool_np, self._pool_faces, n).astype(np.float64)
+                sheet = side == 0
+                self.sheet_share = float(sheet.mean())
+                side[sheet] = np.where(np.arange(len(side))[sheet] % 2 == 0, 1.0, -1.0)
+                n = n * side[:, None]
+            self._pool_normals = n
+        return self._pool_normals
 
 
 #: Frame-area draws (``FitConfig.frame_area_share``) follow every face of a source with at
@@ -508,4 +534,5 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None, source_
     model.eval()
     with torch.no_grad():
         code = data.code(model)
-    return FitResult(model, code, device, it if config.iterations else 0, seconds, history, stopped_early)
+    return FitResult(model, code, device, it if config.iterations else 0, seconds, history, stopped_early,
+                     target_sheets=data.target.sheet_share)
