@@ -21,7 +21,7 @@ def sculpt(sv, sf, tv, tf, steps, seed=0, model=None, refine=0, **overrides):
     (``refine`` 0) or fine-tuned ``refine`` iterations."""
     cfg = BlendConfig(fit=FitConfig(steps=steps, seed=seed, **overrides), model=model, refine=refine)
     frames, fit, _ = learned_frames(sv, sf, tv, tf, cfg)
-    return frames, {"iterations": fit.iterations}
+    return frames, {"iterations": fit.iterations, "facing_fallback": fit.facing_fallback}
 
 
 def naive_nearest(sv, sf, tv, tf, steps, seed=0):

@@ -67,7 +67,8 @@ def main() -> int:
                     if args.repair else "")
             print(f"{name:>12} {row['pair']:<28} chamfer {row['chamfer']:.4f} flipped {row['max_flipped_mid']:.4f} "
                   f"area10x {row['max_area_10x_mid']:.4f} SI frames {row['frames_self_intersecting']} "
-                  f"{row['seconds']:.1f} s lag {row['max_progress_lag']:.2f}{kept}", flush=True)
+                  f"{row['seconds']:.1f} s lag {row['max_progress_lag']:.2f}{kept}"
+                  + (" (refitted without coverage_facing)" if row.get("facing_fallback") else ""), flush=True)
     print("\n| setting | overrides | mean Chamfer | worst Chamfer | worst flipped (mid) | worst area-10x (mid) "
           "| SI frames | mean fit s |")
     print("|---|---|---|---|---|---|---|---|")

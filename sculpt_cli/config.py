@@ -151,7 +151,10 @@ class FitConfig:
     seeds 0 / 1): ball -> bowl 0.0211 / 0.0210 -> 0.0025 / 0.0027, ball -> mug 0.0150 / 0.0153
     -> 0.0071 / 0.0061, a 642-vertex sphere -> cup 0.0168 / 0.0157 -> 0.0041 / 0.0047; the 12
     benchmark pairs 0.0076 / 0.0078 -> 0.0074 / 0.0072 in mean Chamfer, about as many frames
-    keeping the source's triangles (85 / 82 of 96 against 86 / 83). It costs about 0.2 s a fit."""
+    keeping the source's triangles (85 / 82 of 96 against 86 / 83). It costs about 0.2 s a fit.
+    A fit it pulls apart (its plain nearest-point Chamfer term ending over 1.05 times where it
+    stood at ``coverage_facing_start``: ball -> vase, whose inside is reached through a narrow
+    neck, at one seed of four) goes back there and on without it (``FitResult.facing_fallback``)."""
 
     coverage_sheets: bool = True
     """For ``coverage_facing``, tell a sheet from a solid's surface: where the target's

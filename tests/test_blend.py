@@ -1,6 +1,7 @@
 """End to end: a blend meets the quality bounds, beats naive interpolation, reproduces."""
 
 import hashlib
+from dataclasses import replace
 import json
 
 import numpy as np
@@ -288,12 +289,45 @@ def test_facing_coverage_lets_a_ball_become_a_cup():
 
     def chamfer(facing):
         fit = fit_flow(sv, ball.faces, tv, cf, FitConfig(iterations=250, coverage_facing=facing, threads=1))
+        assert not fit.facing_fallback  # hollowing out brings the plain Chamfer term down, not up
         return surface_chamfer(fit.frames(sv)[-1], ball.faces, tv, cf, samples=4000, reference_samples=40_000)
 
     plain, facing = chamfer(0.0), chamfer(0.2)
     assert facing["chamfer"] < 0.6 * plain["chamfer"]
     assert facing["chamfer"] < 0.01
     assert facing["b_to_a"] < 0.7 * plain["b_to_a"]  # the cup's inside is what gets covered
+
+
+def test_a_fit_pulled_apart_by_facing_goes_on_as_if_it_had_been_off(monkeypatch):
+    """Where facing-aware coverage leaves the plain Chamfer term higher than it found it, the
+    fit goes back to where the term began and on without it: the same network and frames,
+    bit for bit, as a fit with the term off, and a history as long as its iterations. Forced
+    here by a rise limit of 0 (every fit's plain term is above 0 times its start)."""
+    import sculpt_cli.pipeline.fit as fit_module
+
+    ball = trimesh.creation.icosphere(subdivisions=2)
+    box = trimesh.creation.box(extents=[1.0, 0.6, 0.4])
+    config = FitConfig(iterations=90, coverage_facing_start=40, frame_area_start=30, frame_area_every=10,
+                       threads=1, seed=5)
+    off = fit_module.fit_flow(ball.vertices, ball.faces, box.vertices, box.faces, replace(config, coverage_facing=0.0))
+    kept = fit_module.fit_flow(ball.vertices, ball.faces, box.vertices, box.faces, config)
+    assert not off.facing_fallback and not kept.facing_fallback
+    monkeypatch.setattr(fit_module, "FACING_FALLBACK_RISE", 0.0)
+    back = fit_module.fit_flow(ball.vertices, ball.faces, box.vertices, box.faces, config)
+    assert back.facing_fallback and back.iterations == off.iterations == 90
+    assert all(len(v) == 90 for v in back.history.values())
+    assert np.array_equal(back.frames(ball.vertices), off.frames(ball.vertices))
+    assert not np.array_equal(kept.frames(ball.vertices), off.frames(ball.vertices))  # the term did act
+
+
+def test_pulled_apart_compares_the_plain_term_before_and_after():
+    from sculpt_cli.pipeline.fit import _pulled_apart
+
+    before, after = [1.0] * 25, [1.0] * 50
+    assert not _pulled_apart(before + after, 25)
+    assert _pulled_apart(before + after[:25] + [1.1] * 25, 25)
+    assert not _pulled_apart(before + [0.5] * 50, 25)
+    assert not _pulled_apart(before + [2.0] * 10, 25)  # too few iterations since to judge
 
 
 def test_sheet_targets_are_covered_from_both_sides():

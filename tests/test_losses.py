@@ -194,7 +194,7 @@ def test_pair_loss_neighbourhood_term_sees_the_mesh_edges(edges_from_faces, wher
     data = PairData.from_meshes(ico.vertices, ico.faces, ico.vertices, ico.faces, cfg, rng, torch.device("cpu"))
     model = build_model(cfg)
     model.trajectory = lambda p, code: [p * 2.0 ** (t + 1) for t in range(cfg.steps)]
-    _, _, nb, _ = pair_loss(model, data, cfg, rng)
+    nb = pair_loss(model, data, cfg, rng).neighbourhood
     expected = 9.0 if where == "every_step" else (1 - 4.0 ** cfg.steps) ** 2
     assert float(nb) == pytest.approx(expected, rel=1e-5)
 
@@ -224,7 +224,8 @@ def test_shape_terms_see_the_frames_as_written_not_the_stretched_fit_frame(edges
             sv = ico.vertices * (stretch if pre is not None else 1.0)
             data = PairData.from_meshes(sv, ico.faces, ico.vertices, ico.faces, cfg, rng, torch.device("cpu"),
                                         prestretch=pre)
-            _, _, nb, fa = pair_loss(model, data, cfg, rng)
+            terms = pair_loss(model, data, cfg, rng)
+            nb, fa = terms.neighbourhood, terms.fold
             results[written, pre is not None] = (float(nb.detach()), float(fa.detach()))
     assert results[True, True][0] > 1.0 and results[True, True][1] > 1e-4  # written frames stretch
     for key in [(False, True), (True, False), (False, False)]:
@@ -384,8 +385,15 @@ def test_chamfer_facing_rule_matches_bruteforce(form):
     for a, b in zip(torch.autograd.grad(value, (pred, target)), torch.autograd.grad(ref, (pred, target))):
         assert torch.allclose(a, b, rtol=1e-6, atol=1e-12)
     # random normals: about half the plain pairs face away, so the rule changes the term
-    assert not torch.allclose(value, chamfer_distance(pred, target, form=form))
+    plain = chamfer_distance(pred, target, form=form)
+    assert not torch.allclose(value, plain)
     assert torch.autograd.gradcheck(fast, (pred, target))
+    # with_plain: the same value, and beside it the term with every point's plain nearest
+    both = chamfer_distance(pred, target, form=form, facing_weight=0.7, cover_normals=tn, among_normals=pn,
+                            with_plain=True)
+    assert torch.equal(both[0], value) and torch.equal(both[1], plain.detach()) and not both[1].requires_grad
+    without = chamfer_distance(pred, target, form=form, with_plain=True)
+    assert torch.equal(without[0], plain) and torch.equal(without[1], plain.detach())
 
 
 def test_facing_rule_pairs_the_inside_of_a_wall_with_surface_that_faces_it():

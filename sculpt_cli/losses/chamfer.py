@@ -30,7 +30,8 @@ def chamfer_distance(
     facing_weight: float = 0.0,
     cover_normals: np.ndarray | None = None,
     among_normals: np.ndarray | None = None,
-) -> torch.Tensor:
+    with_plain: bool = False,
+) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
     """Symmetric Chamfer distance between ``pred (N, 3)`` and ``target (M, 3)``.
 
     ``squared``: ``mean_i min_j |pred_i - target_j|^2 + mean_j min_i |target_j - pred_i|^2``;
@@ -57,9 +58,11 @@ def chamfer_distance(
             ``among_normals`` ``(N', 3)`` (the candidates'; a row of NaN: unknown, never facing
             away and never re-paired to). Only which points pair changes; distances, and so
             gradients, stay those between positions.
+        with_plain: also return the value with every covering point paired with its nearest
+            (without gradients; the value itself when ``facing_weight`` is 0).
 
     Returns:
-        A scalar tensor.
+        A scalar tensor; with ``with_plain``, ``(value, plain value)``.
     """
     p_np = pred.detach().cpu().numpy()
     t_np = target.detach().cpu().numpy()
@@ -68,13 +71,20 @@ def chamfer_distance(
     c_np = t_np if coverage_subset is None else cover.detach().cpu().numpy()
     among = pred if coverage_pred is None else coverage_pred
     a_np = p_np if coverage_pred is None else among.detach().cpu().numpy()
-    idx_tp = _nearest(a_np, c_np, None)
+    nearest = _nearest(a_np, c_np, None)
+    idx_tp = nearest
     if facing_weight > 0:
-        idx_tp = _facing(a_np, c_np, idx_tp, np.asarray(among_normals), np.asarray(cover_normals), facing_weight)
-    idx_tp = torch.as_tensor(idx_tp, device=pred.device)
+        idx_tp = _facing(a_np, c_np, nearest, np.asarray(among_normals), np.asarray(cover_normals), facing_weight)
     d_pt = (pred - target[idx_pt]).pow(2).sum(-1)
-    d_tp = (cover - among[idx_tp]).pow(2).sum(-1)
-    return _reduce(d_pt, form) + coverage_weight * _reduce(d_tp, form)
+    d_tp = (cover - among[torch.as_tensor(idx_tp, device=pred.device)]).pow(2).sum(-1)
+    value = _reduce(d_pt, form) + coverage_weight * _reduce(d_tp, form)
+    if not with_plain:
+        return value
+    if idx_tp is nearest:
+        return value, value.detach()
+    with torch.no_grad():
+        d_near = (cover - among[torch.as_tensor(nearest, device=pred.device)]).pow(2).sum(-1)
+        return value, _reduce(d_pt, form) + coverage_weight * _reduce(d_near, form)
 
 
 def _facing(among: np.ndarray, cover: np.ndarray, idx: np.ndarray, among_n: np.ndarray, cover_n: np.ndarray,

@@ -484,6 +484,11 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
         if baseline_job is not None:
             baseline, timings["baseline"] = baseline_job.result()
         notes = topology_notes(fitted_check, target_check_job.result()) + sheet_notes(fit.target_sheets)
+        if fit.facing_fallback:
+            notes.append(f"facing-aware coverage (--coverage-facing) pulled this fit apart, as it can where a "
+                         f"target's inside is reached only through a narrow opening, so the fit went back to "
+                         f"iteration {config.fit.coverage_facing_start} and on without it (--coverage-facing 0 "
+                         f"saves the first attempt's time)")
     finally:
         pool.shutdown(wait=True, cancel_futures=True)  # on an error or Ctrl-C: no new frames
     timings["export"] = time.perf_counter() - t4
@@ -502,6 +507,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
                 "seed": fit.seed,
                 "tries": fit.tries,
                 "stopped_early": fit.stopped_early, "threads": fit.threads,
+                "facing_fallback": fit.facing_fallback,
                 "final_loss": fit.history["loss"][-1] if fit.history["loss"] else None,
                 "box_stretch": [round(float(s), 6) for s in stretch]},
         "frames": frame_records,

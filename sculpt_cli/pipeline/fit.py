@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 import torch
@@ -49,6 +49,9 @@ class FitResult:
         target_sheets: the share of the target's surface (by area) found to be an open sheet
             and covered from both sides (``FitConfig.coverage_sheets``); ``None`` when the fit
             never asked (facing-aware coverage off, or the fit ended before it began).
+        facing_fallback: facing-aware coverage pulled the fit apart (its plain Chamfer term
+            ended higher than where it began), so the fit went on without it from there
+            (``iterations`` counts that path; ``seconds`` both).
     """
 
     model: InterpolationFlow
@@ -63,6 +66,7 @@ class FitResult:
     tries: list = field(default_factory=list)
     seed: int | None = None
     target_sheets: float | None = None
+    facing_fallback: bool = False
 
     @torch.no_grad()
     def frames(self, vertices: np.ndarray) -> np.ndarray:
@@ -335,6 +339,22 @@ class PairData:
         return model.encode(self.encode_points())
 
 
+class LossTerms(NamedTuple):
+    """One evaluation of the fitting loss (:func:`pair_loss`), scalar tensors."""
+
+    loss: torch.Tensor
+    """the weighted sum, with gradients"""
+    chamfer: torch.Tensor
+    """the Chamfer term as the loss has it"""
+    neighbourhood: torch.Tensor
+    """the neighbourhood term (0 when off)"""
+    fold: torch.Tensor
+    """the weighted sum of the folding and area terms (0 when both are off)"""
+    chamfer_plain: torch.Tensor
+    """the Chamfer term with every target point paired with its nearest (no gradients; the
+    term itself without ``facing``)"""
+
+
 @dataclass
 class Batch:
     """One iteration's draw (see :func:`draw_batch`).
@@ -378,11 +398,8 @@ def draw_batch(data: PairData, config: FitConfig, rng: np.random.Generator) -> B
 
 def pair_loss(model: InterpolationFlow, data: PairData, config: FitConfig, rng: np.random.Generator,
               facing: bool = False):
-    """One stochastic evaluation of the training loss on a pair; with ``facing``, the
-    coverage half pairs by ``config.coverage_facing`` (see :func:`batch_loss`).
-
-    Returns ``(loss, chamfer, neighbourhood, fold)`` scalar tensors; ``loss`` has gradients;
-    ``fold`` is the weighted sum of the folding and area terms (0 when both are off).
+    """One stochastic evaluation of the training loss on a pair, a :class:`LossTerms`; with
+    ``facing``, the coverage half pairs by ``config.coverage_facing`` (see :func:`batch_loss`).
     """
     b = draw_batch(data, config, rng)
     return batch_loss(b, model.trajectory(b.points, data.code(model)), data, config, facing)
@@ -390,7 +407,7 @@ def pair_loss(model: InterpolationFlow, data: PairData, config: FitConfig, rng: 
 
 def batch_loss(b: Batch, traj: list[torch.Tensor], data: PairData, config: FitConfig, facing: bool = False):
     """The loss of a drawn batch given its positions after every step, ``traj``: ``T``
-    tensors ``(N, 3)`` (see :func:`pair_loss` for what it returns). With ``facing`` (and
+    tensors ``(N, 3)``, a :class:`LossTerms`. With ``facing`` (and
     ``config.coverage_facing`` above 0) a target point whose nearest mapped point faces away
     is paired by position and normal, the mapped points' normals those of
     :attr:`PairData.frame_normals` (samples) and of the followed faces in ``traj``."""
@@ -404,13 +421,15 @@ def batch_loss(b: Batch, traj: list[torch.Tensor], data: PairData, config: FitCo
                        "among_normals": _mapped_normals(b, out, data) if config.coverage_from_all
                        else data.frame_normals[b.sample_faces]}
     if config.chamfer_target == "pool":
-        cd = chamfer_distance(out[:k], data.pool, target_tree=data.pool_tree, form=config.chamfer_form,
-                              coverage_weight=config.coverage_weight, coverage_subset=b.sel,
-                              coverage_pred=out if config.coverage_from_all else None, **facing_args)
+        cd, plain = chamfer_distance(out[:k], data.pool, target_tree=data.pool_tree, form=config.chamfer_form,
+                                     coverage_weight=config.coverage_weight, coverage_subset=b.sel,
+                                     coverage_pred=out if config.coverage_from_all else None, with_plain=True,
+                                     **facing_args)
     else:
         target = data.pool[b.sel]
-        cd = chamfer_distance(out[:k], target, target_tree=cKDTree(target.detach().cpu().numpy()),
-                              form=config.chamfer_form, coverage_weight=config.coverage_weight, **facing_args)
+        cd, plain = chamfer_distance(out[:k], target, target_tree=cKDTree(target.detach().cpu().numpy()),
+                                     form=config.chamfer_form, coverage_weight=config.coverage_weight,
+                                     with_plain=True, **facing_args)
     e1 = k + 2 * ne
     scales = data.frame_scales(len(traj)) if config.terms_in_written_frames else None
     def states(sl: slice) -> torch.Tensor:
@@ -439,7 +458,7 @@ def batch_loss(b: Batch, traj: list[torch.Tensor], data: PairData, config: FitCo
         fa = torch.zeros((), device=device)
     if config.pace_weight > 0:
         loss = loss + config.pace_weight * pace_loss(states(slice(0, k)))
-    return loss, cd, nb, fa
+    return LossTerms(loss, cd, nb, fa, plain)
 
 
 def _mapped_normals(b: Batch, out: torch.Tensor, data: PairData) -> np.ndarray:
@@ -465,7 +484,7 @@ def _edge_term(config: FitConfig, ends_i: torch.Tensor, ends_j: torch.Tensor) ->
 
 def empty_history() -> dict[str, list[float]]:
     """The per-iteration loss record of a fit, before its first iteration."""
-    return {"loss": [], "chamfer": [], "neighbourhood": [], "fold": []}
+    return {"loss": [], "chamfer": [], "chamfer_plain": [], "neighbourhood": [], "fold": []}
 
 
 def cosine_lr(config: FitConfig, it: int, total: int) -> float:
@@ -483,6 +502,46 @@ def build_model(config: FitConfig) -> InterpolationFlow:
                              input_scale_last=config.input_scale_last)
 
 
+#: A fit whose plain Chamfer term (every target point paired with its nearest) ends this many
+#: times above where it stood when facing-aware coverage began has been pulled apart by it,
+#: and is refitted from there without it (see :func:`_fit`).
+FACING_FALLBACK_RISE = 1.05
+
+
+class _Snapshot:
+    """Everything a fit carries from one iteration to the next, as it stood after iteration
+    ``it``: the network, the optimizer's moments and rate, the random generator, the last
+    step's measured areas and normals (and the panel they are measured on), and the plateau
+    tracking ``plateau``; restored, the fit goes on as if the iterations since had not run."""
+
+    def __init__(self, it: int, model: InterpolationFlow, opt: Adam, data: PairData,
+                 rng: np.random.Generator, plateau: tuple):
+        self.it, self.plateau = it, plateau
+        self.params = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        self.moments = [m.clone() for m in opt.exp_avg], [v.clone() for v in opt.exp_avg_sq]
+        self.step_count, self.lr = opt.step_count, opt.lr
+        self.rng = rng.bit_generator.state
+        self.frame = data._panel, data._frame_faces, data._frame_cdf, data._frame_normals
+
+    def restore(self, model: InterpolationFlow, opt: Adam, data: PairData, rng: np.random.Generator) -> tuple:
+        """Put ``model``, ``opt``, ``data`` and ``rng`` back as they were; the plateau tracking."""
+        model.load_state_dict(self.params)  # in place: the flat optimizer's views stay valid
+        for mine, saved in zip(opt.exp_avg + opt.exp_avg_sq, self.moments[0] + self.moments[1]):
+            mine.copy_(saved)
+        opt.step_count, opt.lr = self.step_count, self.lr
+        rng.bit_generator.state = self.rng
+        data._panel, data._frame_faces, data._frame_cdf, data._frame_normals = self.frame
+        return self.plateau
+
+
+def _pulled_apart(plain: list[float], since: int, window: int = 25) -> bool:
+    """Whether the plain Chamfer term's last ``window`` iterations average over
+    :data:`FACING_FALLBACK_RISE` times its ``window`` before iteration ``since``."""
+    if since < window or len(plain) < since + window:
+        return False
+    return float(np.mean(plain[-window:])) > FACING_FALLBACK_RISE * float(np.mean(plain[since - window:since]))
+
+
 def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None, source_stretch=None) -> FitResult:
     rng = seed_everything(config.seed)
     data = PairData.from_meshes(sv, sf, tv, tf, config, rng, device, prestretch=source_stretch)
@@ -490,15 +549,22 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None, source_
     opt = Adam(model.parameters(), lr=config.lr, flat=True)
     history = empty_history()
     smoothed, best, since_best, plateaus = None, float("inf"), 0, 0
+    use_facing = config.coverage_facing > 0
+    snapshot: _Snapshot | None = None
+    fell_back = False
+    total, done = config.iterations, 0  # the progress bar's length and position
 
     start = time.perf_counter()
     it = 0
     stopped_early = False
     model.train()
-    for it in range(1, config.iterations + 1):
+    while it < config.iterations:
+        it += 1
         if config.lr_schedule == "cosine":
             opt.lr = cosine_lr(config, it, config.iterations)
-        facing = config.coverage_facing > 0 and it > config.coverage_facing_start
+        facing = use_facing and not fell_back and it > config.coverage_facing_start
+        if facing and snapshot is None:
+            snapshot = _Snapshot(it - 1, model, opt, data, rng, (smoothed, best, since_best, plateaus))
         if it > 1 and (it - 1) % config.frame_area_every == 0:
             areas = config.frame_area_share > 0 and it > config.frame_area_start
             if areas or facing:
@@ -506,33 +572,49 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None, source_
             if areas:
                 # the loss is measured on other samples from here on: its plateau is judged afresh
                 smoothed, best, since_best = None, float("inf"), 0
-        loss, cd, nb, fa = pair_loss(model, data, config, rng, facing)
+        terms = pair_loss(model, data, config, rng, facing)
         opt.zero_grad()
-        loss.backward()
+        terms.loss.backward()
         opt.step()
 
-        value = float(loss.detach())
+        value = float(terms.loss.detach())
         history["loss"].append(value)
-        history["chamfer"].append(float(cd.detach()))
-        history["neighbourhood"].append(float(nb.detach()))
-        history["fold"].append(float(fa.detach()))
+        history["chamfer"].append(float(terms.chamfer.detach()))
+        history["chamfer_plain"].append(float(terms.chamfer_plain))
+        history["neighbourhood"].append(float(terms.neighbourhood.detach()))
+        history["fold"].append(float(terms.fold.detach()))
+        done += 1
         if progress is not None:
-            progress(it, config.iterations, value)
+            progress(done, total, value)
         smoothed = value if smoothed is None else 0.9 * smoothed + 0.1 * value
         if smoothed < 0.99 * best:
             best, since_best = smoothed, 0
         else:
             since_best += 1
+        end = it == config.iterations
         if since_best >= config.patience:
             plateaus += 1
             since_best = 0
             if config.lr_schedule == "cosine" or plateaus >= config.max_plateaus:
-                stopped_early = it < config.iterations
-                break
-            opt.lr *= 0.5
+                end = True
+            else:
+                opt.lr *= 0.5
+        if end and snapshot is not None and not fell_back \
+                and _pulled_apart(history["chamfer_plain"], snapshot.it):
+            # the facing rule pulled the fit apart (a target's inside reached only through a
+            # narrow opening): go on from where it began as if it had been off
+            smoothed, best, since_best, plateaus = snapshot.restore(model, opt, data, rng)
+            for values in history.values():
+                del values[snapshot.it:]
+            fell_back, it = True, snapshot.it
+            total = done + config.iterations - it
+            continue
+        if end:
+            stopped_early = it < config.iterations
+            break
     seconds = time.perf_counter() - start
     model.eval()
     with torch.no_grad():
         code = data.code(model)
     return FitResult(model, code, device, it if config.iterations else 0, seconds, history, stopped_early,
-                     target_sheets=data.target.sheet_share)
+                     target_sheets=data.target.sheet_share, facing_fallback=fell_back)
