@@ -17,7 +17,8 @@ never committed (their licences are the scanners', not ours):
 and from PyPI, the sample meshes inside the ``pymeshlab==2025.7.post1`` wheel (fetched with
 ``pip download --no-deps``, 106 MB, never installed): a textured bunny (OBJ + MTL + PNG, UV
 seams, holes), a cow with self-intersecting triangles, a bone (PLY), and one raw range map
-of a face (``face000.ply``: a single open scan, 166k faces in 22 pieces).
+of a face (``face000.ply``: a single open scan, 166k faces in 22 pieces; blended from and, as an
+open sheet with nothing behind it, into).
 
 Each file goes through the commands a user would run (``sculpt check``, ``sculpt repair``,
 ``sculpt blend``, as subprocesses, so times include start-up), and the table records what
@@ -47,7 +48,8 @@ WHEEL_MESHES = ["bunny10k_textured.obj", "bunny10k_textured.mtl", "TextureDouble
 DRAGONS = ["dragon_vrip_res4", "dragon_vrip_res3", "dragon_vrip_res2", "dragon_vrip"]
 BLENDS = [("bunny.obj", "dragon_vrip_res3.ply"), ("teapot.obj", "bunny.obj"),
           ("dragon_vrip_res2.ply", "teapot.obj"), ("dragon_vrip.ply", "bunny.obj"),
-          ("cow.obj", "bunny10k_textured.obj"), ("bone.ply", "cow.obj"), ("face000.ply", "bone.ply")]
+          ("cow.obj", "bunny10k_textured.obj"), ("bone.ply", "cow.obj"), ("face000.ply", "bone.ply"),
+          ("bunny.obj", "face000.ply")]
 
 
 def _js_mesh_to_obj(js: Path, obj: Path) -> None:

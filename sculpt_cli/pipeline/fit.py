@@ -321,6 +321,14 @@ class PairData:
         self._frame_cdf = np.cumsum(weight) / total
         self._frame_cdf[-1] = 1.0
 
+    def frame_state(self) -> tuple:
+        """What :meth:`update_frame_areas` has measured so far (and the panel it measures
+        on), for :meth:`set_frame_state` to put back."""
+        return self._panel, self._frame_faces, self._frame_cdf, self._frame_normals
+
+    def set_frame_state(self, state: tuple) -> None:
+        self._panel, self._frame_faces, self._frame_cdf, self._frame_normals = state
+
     def source_vertices(self, idx: torch.Tensor) -> torch.Tensor:
         return self.source.v[idx] * self.stretch
 
@@ -521,7 +529,7 @@ class _Snapshot:
         self.moments = [m.clone() for m in opt.exp_avg], [v.clone() for v in opt.exp_avg_sq]
         self.step_count, self.lr = opt.step_count, opt.lr
         self.rng = rng.bit_generator.state
-        self.frame = data._panel, data._frame_faces, data._frame_cdf, data._frame_normals
+        self.frame = data.frame_state()
 
     def restore(self, model: InterpolationFlow, opt: Adam, data: PairData, rng: np.random.Generator) -> tuple:
         """Put ``model``, ``opt``, ``data`` and ``rng`` back as they were; the plateau tracking."""
@@ -530,7 +538,7 @@ class _Snapshot:
             mine.copy_(saved)
         opt.step_count, opt.lr = self.step_count, self.lr
         rng.bit_generator.state = self.rng
-        data._panel, data._frame_faces, data._frame_cdf, data._frame_normals = self.frame
+        data.set_frame_state(self.frame)
         return self.plateau
 
 
