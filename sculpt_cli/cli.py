@@ -121,7 +121,8 @@ def blend(
     coverage_facing: float = typer.Option(
         FitConfig.coverage_facing, "--coverage-facing",
         help="How much a target point's match must face its way where its nearest point faces away "
-             "(lets a solid hollow out into a cup or bowl; 0 = plain nearest points)."),
+             "(lets a solid hollow out into a cup or bowl, or cover both sides of an open sheet; a fit it "
+             "pulls apart goes on without it; 0 = plain nearest points)."),
     seed: int = typer.Option(0, help="Random seed; the same seed gives the same files."),
     tries: int = typer.Option(
         BlendConfig.tries, "--tries",
