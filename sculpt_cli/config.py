@@ -154,15 +154,19 @@ class FitConfig:
     keeping the source's triangles (85 / 82 of 96 against 86 / 83). It costs about 0.2 s a fit.
     A fit it pulls apart (its plain nearest-point Chamfer term ending over 1.05 times where it
     stood at ``coverage_facing_start``: ball -> vase, whose inside is reached through a narrow
-    neck, at one seed of four) goes back there and on without it (``FitResult.facing_fallback``)."""
+    neck, at 6 of 12 seeds) goes back there and on as if it had been off
+    (``FitResult.facing_fallback``; ball -> vase 0.0102 -> 0.0075 on average over those seeds)."""
 
     coverage_sheets: bool = True
-    """For ``coverage_facing``, tell a sheet from a solid's surface: where the target's
-    surface winds around a point by less than 0.4 (its generalized winding number there; 1/2
-    on a closed surface or a scan with small holes, near 0 on a relief or a face scan), either
-    side of it is outside, and every other target point there takes the reversed normal, so
-    the source covers both sides; a nearly closed surface wound inward is turned. Off: every
-    normal as the target's faces are wound."""
+    """For ``coverage_facing``, tell a sheet from a solid's surface: on a body of the target
+    that the whole surface winds around by less than 0.4 (the median generalized winding
+    number at its points; 1/2 on a closed surface or a scan with small holes, near 0 on a
+    relief or a face scan, 0.36 on a bowl of 60 % of a sphere with no thickness), either side
+    is outside, and every other target point there takes the reversed normal, so the source
+    covers both sides; a nearly closed body wound inward is turned. Measured: a ball fitted
+    to a bowl sheet wound outward 0.0171 / 0.0172 -> 0.0024 / 0.0026 (seeds 0 / 1), others
+    as before (benchmarks/RESULTS.md, sixteenth session). Off: every normal as the target's
+    faces are wound."""
 
     coverage_facing_start: int = 100
     """The first iteration of ``coverage_facing`` (the first refresh of the last step's

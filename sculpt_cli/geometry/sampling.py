@@ -72,7 +72,6 @@ def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 
     return SurfaceSampler(vertices, faces).sample(n, np.random.default_rng(seed))
 
 
-
 #: :func:`surface_sides`: a body of the surface that the whole surface winds around its own
 #: points by less than this (the median principal-value winding number over its points; 1/2
 #: on a closed surface) is a sheet.
@@ -91,9 +90,10 @@ def surface_sides(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, p
     surface wound outward and -1/2 wound inward; on a surface with holes 1/2 less the share
     of directions the holes take up as seen from the point: a sphere's median 0.48 with 5 %
     of its surface missing, 0.45 with 15 %, 0.41 with 25 %, 0.36 with 40 %, 0.32 for a
-    hemisphere, near 0 on a relief. A body whose median ``|w|`` is under :data:`SHEET_WINDING` is a sheet; patches that
-    enclose a volume together (a teapot's body, lid and spout) are each one-sided. A closed
-    surface (every edge shared by two faces) is 1 everywhere without a query.
+    hemisphere, near 0 on a relief. A body whose median ``|w|`` is under
+    :data:`SHEET_WINDING` is a sheet; patches that enclose a volume together (a teapot's
+    body, lid and spout) are each one-sided. A closed surface (every edge shared by two
+    faces) is 1 everywhere without a query.
     """
     f = np.asarray(faces, dtype=np.int64)
     if len(f) == 0 or _closed(f):

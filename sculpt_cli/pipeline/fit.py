@@ -168,7 +168,8 @@ class ShapeData:
         if self._pool_normals is None:
             n = self.face_normals[self._pool_faces]
             if self._sheets:
-                side = surface_sides(self.sampler.vertices, self.faces, self._pool_np, self._pool_faces, n).astype(np.float64)
+                side = surface_sides(self.sampler.vertices, self.faces, self._pool_np, self._pool_faces,
+                                     n).astype(np.float64)
                 sheet = side == 0
                 self.sheet_share = float(sheet.mean())
                 side[sheet] = np.where(np.arange(len(side))[sheet] % 2 == 0, 1.0, -1.0)
