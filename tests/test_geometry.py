@@ -217,3 +217,15 @@ def test_surface_sides_tells_sheets_from_solids_with_holes():
     point_faces = np.arange(len(f))
     got = surface_sides(v, f, both.triangles_center, point_faces, unit_normals(v, f))
     assert (got[:len(grid.faces)] == 0).all() and (got[len(grid.faces):] == 1).all()
+
+
+def test_group_medians_match_numpy_per_group():
+    from sculpt_cli.geometry.sampling import _group_medians
+
+    rng = np.random.default_rng(3)
+    group, values = rng.integers(0, 40, 3000), rng.normal(size=3000)
+    group[:5] = 99  # a group of odd size, and one of a single value
+    group[5] = 100
+    want = np.array([np.median(values[group == g]) for g in group])
+    assert np.array_equal(_group_medians(group, values), want)
+    assert len(_group_medians(np.zeros(0, int), np.zeros(0))) == 0

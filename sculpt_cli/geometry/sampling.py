@@ -110,12 +110,22 @@ def surface_sides(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, p
     nv = len(vertices)
     graph = coo_matrix((np.ones(2 * len(f)), (np.r_[f[:, 0], f[:, 1]], np.r_[f[:, 1], f[:, 2]])), shape=(nv, nv))
     body = connected_components(graph, directed=False)[1][f[np.asarray(point_faces), 0]]
-    sides = np.zeros(len(p), dtype=np.int8)
-    for b in np.unique(body):
-        at = body == b
-        m = float(np.median(mid[at]))
-        sides[at] = 0 if abs(m) < SHEET_WINDING else (1 if m > 0 else -1)
-    return sides
+    median = _group_medians(body, mid)  # one sort, however many bodies (a fragmented model)
+    return np.where(np.abs(median) < SHEET_WINDING, 0, np.sign(median)).astype(np.int8)
+
+
+def _group_medians(group: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``(N,)`` for each of ``values (N,)`` the median of the values sharing its ``group (N,)``."""
+    if len(values) == 0:
+        return np.zeros(0)
+    order = np.lexsort((values, group))
+    g, v = group[order], values[order]
+    start = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+    count = np.diff(np.r_[start, len(g)])
+    median = 0.5 * (v[start + (count - 1) // 2] + v[start + count // 2])
+    out = np.empty(len(values))
+    out[order] = np.repeat(median, count)
+    return out
 
 
 def _closed(faces: np.ndarray) -> bool:
