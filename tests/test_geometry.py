@@ -229,3 +229,19 @@ def test_group_medians_match_numpy_per_group():
     want = np.array([np.median(values[group == g]) for g in group])
     assert np.array_equal(_group_medians(group, values), want)
     assert len(_group_medians(np.zeros(0, int), np.zeros(0))) == 0
+
+
+def test_encloses_nothing_only_for_sheets_that_wind_around_nothing():
+    """A relief encloses nothing; a bowl with no thickness, a sphere with a hole and a closed
+    sphere do (their winding-number interiors are the bowl, the ball)."""
+    from sculpt_cli.geometry.sampling import encloses_nothing
+
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    x, y = np.meshgrid(np.linspace(-1, 1, 20), np.linspace(-1, 1, 20))
+    corner = (np.arange(19)[:, None] * 20 + np.arange(19)[None, :]).ravel()
+    relief = trimesh.Trimesh(np.stack([x.ravel(), y.ravel(), 0.2 * np.sin(3 * x).ravel()], axis=1),
+                             np.concatenate([np.stack([corner, corner + 1, corner + 21], axis=1),
+                                             np.stack([corner, corner + 21, corner + 20], axis=1)]))
+    assert encloses_nothing(relief.vertices, relief.faces)
+    for mesh in (sphere, _cap(sphere, 0.2), _cap(sphere, 0.9)):
+        assert not encloses_nothing(mesh.vertices, mesh.faces)

@@ -877,3 +877,32 @@ def test_a_hollow_part_keeps_its_cavity():
     after = check_solid(out_v, out_f)
     assert rec.after.printable and after.printable
     assert after.volume == pytest.approx(expect, rel=0.1)  # a solid ball would be 4.3x that
+
+
+def _relief(n: int = 40) -> trimesh.Trimesh:
+    """A height field: a hill and a ripple on an ``n`` x ``n`` grid, an open sheet."""
+    x, y = np.meshgrid(np.linspace(-1, 1, n), np.linspace(-1, 1, n))
+    z = 0.25 * np.exp(-((x - 0.3) ** 2 + (y + 0.2) ** 2) * 6) + 0.15 * np.sin(3 * x) * np.cos(2 * y)
+    c = (np.arange(n - 1)[:, None] * n + np.arange(n - 1)[None, :]).ravel()
+    faces = np.concatenate([np.stack([c, c + 1, c + n + 1], axis=1), np.stack([c, c + n + 1, c + n], axis=1)])
+    return trimesh.Trimesh(np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1), faces)
+
+
+def test_a_relief_is_refused_not_rebuilt_as_a_perforated_skin(tmp_path):
+    """A relief (a height field, an open sheet that encloses nothing): its winding number is
+    about 1/2 all along its back, so a level set made a "printable" skin riddled with holes
+    (genus 136 at 60 x 60). Now it is refused with the way to print it, as a flat sheet is,
+    and with --min-wall it prints as a solid wall of no genus; check says the same."""
+    from sculpt_cli.errors import InputError
+
+    src = tmp_path / "relief.stl"
+    _relief().export(src)
+    with pytest.raises(InputError, match="relief.stl: encloses no volume.*--min-wall"):
+        repair_file(src, tmp_path / "out.stl")
+    assert not (tmp_path / "out.stl").exists()
+    result = repair_file(src, tmp_path / "wall.stl", min_wall_mm=2.0)
+    wall = trimesh.load(tmp_path / "wall.stl")
+    after = check_solid(wall.vertices, wall.faces)
+    assert after.printable and after.genus == 0 and result["repair"]["after"]["bodies"] == 1
+    [note] = check_file(src)["notes"]
+    assert "open sheet with nothing to enclose" in note and "--min-wall" in note

@@ -84,20 +84,28 @@ def surface_sides(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, p
     faces ``point_faces (N,)`` with unit ``normals (N, 3)``: ``(N,) int8``, 1 outward as
     wound, -1 outward against its winding, 0 on a sheet (either side is outside).
 
-    Decided per body (faces joined through their corners) from the generalized winding
-    number ``w`` (Jacobson et al. 2013) of the whole surface at the body's points, averaged
-    just in front of and just behind each (``offset`` along the normal): 1/2 on a closed
-    surface wound outward and -1/2 wound inward; on a surface with holes 1/2 less the share
-    of directions the holes take up as seen from the point: a sphere's median 0.48 with 5 %
-    of its surface missing, 0.45 with 15 %, 0.41 with 25 %, 0.36 with 40 %, 0.32 for a
-    hemisphere, near 0 on a relief. A body whose median ``|w|`` is under
-    :data:`SHEET_WINDING` is a sheet; patches that enclose a volume together (a teapot's
-    body, lid and spout) are each one-sided. A closed surface (every edge shared by two
-    faces) is 1 everywhere without a query.
+    Decided per body from :func:`body_windings`: 1/2 on a closed surface wound outward and
+    -1/2 wound inward; on a surface with holes 1/2 less the share of directions the holes
+    take up as seen from the point: a sphere's median 0.48 with 5 % of its surface missing,
+    0.45 with 15 %, 0.41 with 25 %, 0.36 with 40 %, 0.32 for a hemisphere, near 0 on a
+    relief. A body whose median ``|w|`` is under :data:`SHEET_WINDING` is a sheet; patches
+    that enclose a volume together (a teapot's body, lid and spout) are each one-sided.
     """
+    median = body_windings(vertices, faces, points, point_faces, normals, offset)
+    return np.where(np.abs(median) < SHEET_WINDING, 0, np.sign(median)).astype(np.int8)
+
+
+def body_windings(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, point_faces: np.ndarray,
+                  normals: np.ndarray, offset: float = 1e-4) -> np.ndarray:
+    """``(N,)`` for each of ``points (N, 3)`` on faces ``point_faces (N,)`` (unit ``normals
+    (N, 3)``) the median over its body's points (faces joined through their corners) of the
+    generalized winding number (Jacobson et al. 2013) of the whole surface ``faces (F, 3)``,
+    averaged just in front of and just behind each point (``offset`` along the normal): how
+    much the surface winds around its own points. A closed surface (every edge shared by two
+    faces) is 1/2 everywhere without a query."""
     f = np.asarray(faces, dtype=np.int64)
     if len(f) == 0 or _closed(f):
-        return np.ones(len(points), dtype=np.int8)
+        return np.full(len(points), 0.5)
     import point_cloud_utils as pcu
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
@@ -110,8 +118,28 @@ def surface_sides(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, p
     nv = len(vertices)
     graph = coo_matrix((np.ones(2 * len(f)), (np.r_[f[:, 0], f[:, 1]], np.r_[f[:, 1], f[:, 2]])), shape=(nv, nv))
     body = connected_components(graph, directed=False)[1][f[np.asarray(point_faces), 0]]
-    median = _group_medians(body, mid)  # one sort, however many bodies (a fragmented model)
-    return np.where(np.abs(median) < SHEET_WINDING, 0, np.sign(median)).astype(np.int8)
+    return _group_medians(body, mid)  # one sort, however many bodies (a fragmented model)
+
+
+#: :func:`encloses_nothing`: a body that the surface winds around by less than this (median
+#: ``|w|`` at its points) is a sheet with nothing on either side to fill: a relief, a terrain.
+FLAT_SHEET_WINDING = 0.1
+
+
+def encloses_nothing(vertices: np.ndarray, faces: np.ndarray, samples: int = 4000, seed: int = 0) -> bool:
+    """Whether most of the surface ``faces (F, 3)`` (by area) lies on sheets that wind around
+    nothing (:data:`FLAT_SHEET_WINDING`): a relief or a height field (median 0.02), where a
+    winding-number interior is noise along the sheet's back, not a solid; a bowl with no
+    thickness (0.36), a one-sided face scan (0.17) or a scan with holes (0.48) enclose
+    something. ``False`` for a closed surface, without a query."""
+    f = np.asarray(faces, dtype=np.int64)
+    if len(f) == 0 or _closed(f):
+        return False
+    sampler = SurfaceSampler(vertices, f)
+    point_faces, weights = sampler.barycentric(samples, np.random.default_rng(seed))
+    median = body_windings(sampler.vertices, f, sampler.points(point_faces, weights), point_faces,
+                           unit_normals(sampler.vertices, f)[point_faces])
+    return bool(np.mean(np.abs(median) < FLAT_SHEET_WINDING) > 0.5)
 
 
 def _group_medians(group: np.ndarray, values: np.ndarray) -> np.ndarray:

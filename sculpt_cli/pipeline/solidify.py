@@ -12,6 +12,7 @@ from ..config import check_size_mm
 from ..errors import InputError, OutputError, UsageError
 from ..geometry import load_mesh
 from ..geometry.io import check_format, check_input_path, mesh_stem
+from ..geometry.sampling import encloses_nothing
 from ..printable import check_solid, make_printable, place_on_bed, write_mesh
 from ..printable.repair import place_repaired
 from ..printable.solid import shared_edges, surface_ray_distances, to_manifold
@@ -65,7 +66,7 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
         notes.append("more overlapping triangles than sculpt can count crossings for (a triangle soup?); "
                      "`sculpt repair` rebuilds it as one solid")
     elif not c.printable:
-        notes.append(_what_repair_does(c, lo, hi))
+        notes.append(_what_repair_does(c, v, f))
     joints = shared_edges(v, f)
     if joints:
         notes.append(f"{joints} edge(s) shared by more than two faces: parts touch along an edge "
@@ -95,12 +96,16 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
     }
 
 
-def _what_repair_does(c, lo: np.ndarray, hi: np.ndarray) -> str:
-    """The note on a mesh that is not printable: what is wrong, and the command that mends it."""
-    ext = hi - lo
+def _what_repair_does(c, v: np.ndarray, f: np.ndarray) -> str:
+    """The note on a mesh ``v (V, 3)``, ``f (F, 3)`` that is not printable: what is wrong, and
+    the command that mends it."""
+    ext = np.ptp(v, axis=0) if len(v) else np.zeros(0)
     if len(ext) and float(ext.min()) <= 1e-6 * float(ext.max()):
         return ("a flat sheet with nothing inside: `sculpt repair --min-wall MM` prints it as a plate "
                 "that thick")
+    if not c.watertight and encloses_nothing(v, f):
+        return ("an open sheet with nothing to enclose (a relief, a height field): `sculpt repair --min-wall MM` "
+                "prints it as a wall that thick")
     if not c.watertight:
         return "not a closed solid (holes, or loose triangles): `sculpt repair` rebuilds it as one"
     if c.self_intersections:

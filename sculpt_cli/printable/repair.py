@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 import manifold3d
 import numpy as np
 
-from ..geometry.sampling import face_areas
+from ..geometry.sampling import encloses_nothing, face_areas
 from .solid import SolidCheck, check_solid, simplify_checked, with_crossings
 
 #: Triangles per (area / edge^2) that manifold3d's level set produces (measured on spheres).
@@ -795,6 +795,13 @@ def make_printable(
                 rec.actions.append(f"simplified to {len(f)} faces")
             rec.after = checked or after
             return v, f, rec
+    if thicken <= 0 and thicken_cells <= 0 and not rec.before.watertight and encloses_nothing(v0, f0):
+        # a relief or a height field: just behind a sheet the winding number is 1/2 plus what
+        # the rest of the sheet subtends, near 0 here, so its level set is a perforated skin
+        # along the back (a 60 x 60 relief came out "printable" with genus 136), not a solid
+        rec.actions.append("not rebuilt: an open sheet with nothing to enclose (thicken it into a wall)")
+        rec.after = SolidCheck("NoVolume", False, 0.0, 0, 0.0, 0, len(f0), 0)
+        return v0, f0, rec
     feature = _wall_to_resolve(v0, f0, target_faces, thicken, thicken_cells)
     fine = math.isfinite(feature)  # walls or gaps under a cell: a finer grid, kept whatever its faces
     why = ""
