@@ -133,7 +133,7 @@ def encloses_nothing(vertices: np.ndarray, faces: np.ndarray, samples: int = 400
     thickness (0.36), a one-sided face scan (0.17) or a scan with holes (0.48) enclose
     something. ``False`` for a closed surface, without a query."""
     f = np.asarray(faces, dtype=np.int64)
-    if len(f) == 0 or _closed(f):
+    if len(f) == 0 or _closed(f) or not face_areas(vertices, f).sum() > 0:
         return False
     sampler = SurfaceSampler(vertices, f)
     point_faces, weights = sampler.barycentric(samples, np.random.default_rng(seed))
