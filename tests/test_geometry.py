@@ -139,11 +139,12 @@ def test_check_solid_sees_coincident_vertices_as_a_reader_would(sphere):
 
 
 def _trimesh_orientation(v, f):
-    """The reference: trimesh's multibody inversion fix, component count and watertightness."""
+    """The reference: trimesh's multibody inversion fix, component count, watertightness and
+    winding consistency."""
     m = trimesh.Trimesh(v, f, process=False, validate=False)
     trimesh.repair.fix_inversion(m, multibody=True)
     bodies = len(trimesh.graph.connected_components(m.face_adjacency, nodes=np.arange(len(m.faces)), min_len=1))
-    return np.asarray(m.faces), bodies, bool(m.is_watertight)
+    return np.asarray(m.faces), bodies, bool(m.is_watertight), bool(m.is_winding_consistent)
 
 
 def test_bodies_are_turned_outward_as_trimesh_turns_them(sphere):
@@ -170,9 +171,14 @@ def test_bodies_are_turned_outward_as_trimesh_turns_them(sphere):
         want = _trimesh_orientation(v, f)
         np.testing.assert_array_equal(got[0], want[0])
         assert got[1:] == want[1:]
-    out, bodies, watertight = _orient_bodies(np.asarray(inside_out.vertices), np.asarray(inside_out.faces))
-    assert bodies == 1 and watertight
+    out, bodies, watertight, consistent = _orient_bodies(np.asarray(inside_out.vertices),
+                                                         np.asarray(inside_out.faces))
+    assert bodies == 1 and watertight and consistent
     assert trimesh.Trimesh(inside_out.vertices, out).volume > 0
+    one_flipped = np.asarray(sphere.faces).copy()
+    one_flipped[7] = one_flipped[7, ::-1]  # one face against its neighbours
+    *_, consistent = _orient_bodies(np.asarray(sphere.vertices, dtype=np.float64), one_flipped)
+    assert not consistent and not trimesh.Trimesh(sphere.vertices, one_flipped, process=False).is_winding_consistent
 
 
 def _cap(mesh: trimesh.Trimesh, below: float) -> trimesh.Trimesh:

@@ -36,6 +36,8 @@ class CleanReport:
             and point outward.
         bodies: connected components after cleaning.
         watertight: every edge is shared by exactly two faces after cleaning.
+        winding_consistent: every edge shared by exactly two faces runs opposite ways in them
+            (trimesh's ``is_winding_consistent``, from the same edge table).
     """
 
     merged_vertices: int = 0
@@ -45,6 +47,7 @@ class CleanReport:
     flipped_faces: int = 0
     bodies: int = 0
     watertight: bool = False
+    winding_consistent: bool = False
 
     def as_dict(self) -> dict:
         """Plain-dict form for JSON reports."""
@@ -103,10 +106,10 @@ def _cyclic_parity(f: np.ndarray) -> np.ndarray:
     return np.where(even, 1.0, -1.0)
 
 
-def _orient_bodies(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, int, bool]:
+def _orient_bodies(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, int, bool, bool]:
     """Turn every closed, consistently wound body outward, but those inside another body (a
     hollow part's cavity), which keep their winding relative to it: ``(faces, bodies,
-    watertight)``.
+    watertight, winding_consistent)``.
 
     The same rule as trimesh's ``fix_inversion(multibody=True)``, vectorised, with the body
     count and watertightness (which took trimesh two more passes) from the same edge table:
@@ -114,7 +117,8 @@ def _orient_bodies(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, int, bool]
     edges that exactly two faces share; a body of at least 4 faces whose every edge (counted
     within the body) has exactly two faces, wound oppositely, is reversed if its signed
     volume is negative. Anything else is left as it is (flipping it could only make it worse).
-    ``watertight``: every edge of the whole mesh has exactly two faces.
+    ``watertight``: every edge of the whole mesh has exactly two faces; ``winding_consistent``:
+    every edge with two faces runs opposite ways in them (turning whole bodies keeps that).
     """
     n_faces, n = len(f), int(f.max()) + 1
     u, w = f.ravel(), f[:, [1, 2, 0]].ravel()  # directed edges, 3 per face
@@ -127,6 +131,8 @@ def _orient_bodies(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, int, bool]
     watertight = bool((count == 2).all())
     pair = start[count == 2]  # edges joining exactly two faces: the adjacency
     a, b = face[order[pair]], face[order[pair + 1]]
+    forward_all = u < w
+    consistent = bool((forward_all[order[pair]] != forward_all[order[pair + 1]]).all())
     graph = coo_matrix((np.ones(len(a), dtype=np.int8), (a, b)), shape=(n_faces, n_faces))
     bodies, label = connected_components(graph, directed=False)
     # per body: every edge (keyed by body too) must have two faces, in opposite directions
@@ -155,7 +161,7 @@ def _orient_bodies(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, int, bool]
     flip = turn[label]
     out = f.copy()
     out[flip] = out[flip][:, ::-1]
-    return out, int(bodies), watertight
+    return out, int(bodies), watertight, consistent
 
 
 #: Above this many bodies the nesting test is skipped and every closed one is turned outward.
@@ -279,7 +285,8 @@ def clean_mesh(mesh: trimesh.Trimesh, *, name: str = "mesh", tolerance: float = 
 
     out = trimesh.Trimesh(vertices=v_new, faces=f, process=False, validate=False)
     trimesh.repair.fix_winding(out)  # neighbours agree (a traversal of the face adjacency)
-    oriented, report.bodies, report.watertight = _orient_bodies(v_new, np.asarray(out.faces, dtype=np.int64))
+    oriented, report.bodies, report.watertight, report.winding_consistent = _orient_bodies(
+        v_new, np.asarray(out.faces, dtype=np.int64))
     report.flipped_faces = int((oriented != f).any(axis=1).sum())
     out = trimesh.Trimesh(vertices=v_new, faces=oriented, process=False, validate=False)
     return out, report

@@ -79,7 +79,7 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
         "file": str(loaded.path),
         "printable": c.printable,
         "watertight": c.watertight,
-        "winding_consistent": bool(loaded.mesh.is_winding_consistent),
+        "winding_consistent": loaded.report.winding_consistent,
         "manifold_status": c.status,
         "volume_mm3": _sig(c.volume),
         "body_volumes_mm3": body_volumes,
