@@ -218,7 +218,8 @@ def test_check_says_what_mends_a_mesh_that_would_not_print(tmp_path, sphere_obj)
     sheet = write_obj(tmp_path / "sheet.obj", [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], [[0, 1, 2], [0, 2, 3]])
     reports = json.loads(runner.invoke(app, ["check", str(holed), str(sheet), str(sphere_obj), "--json"]).stdout)
     notes = {Path(r["file"]).name: r["notes"] for r in reports}
-    assert any("not a closed solid" in n and "`sculpt repair`" in n for n in notes["holed.obj"])
+    # three faces of a tetrahedron: an open corner, a sheet its repair fills and closes
+    assert any("open sheet" in n and "`sculpt repair` fills" in n and "--min-wall" in n for n in notes["holed.obj"])
     assert any("flat sheet" in n and "--min-wall" in n for n in notes["sheet.obj"])
     assert notes[sphere_obj.name] == []  # a printable mesh gets no such note
 

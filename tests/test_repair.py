@@ -906,3 +906,19 @@ def test_a_relief_is_refused_not_rebuilt_as_a_perforated_skin(tmp_path):
     assert after.printable and after.genus == 0 and result["repair"]["after"]["bodies"] == 1
     [note] = check_file(src)["notes"]
     assert "open sheet with nothing to enclose" in note and "--min-wall" in note
+
+
+def test_check_says_a_curved_sheet_is_filled_by_repair_and_how_to_keep_it_a_shell(tmp_path):
+    """A bowl with no thickness (60 % of a sphere) is an open sheet whose repair fills what it
+    curves around; check says so, and that --min-wall keeps the sheet itself."""
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    bowl = trimesh.Trimesh(sphere.vertices, sphere.faces[sphere.triangles_center[:, 2] < 0.2])
+    bowl.remove_unreferenced_vertices()
+    src = tmp_path / "bowl.stl"
+    bowl.export(src)
+    [note] = check_file(src)["notes"]
+    assert "open sheet" in note and "fills what it curves around" in note and "--min-wall" in note
+    holed = trimesh.Trimesh(sphere.vertices, sphere.faces[sphere.triangles_center[:, 2] < 0.9])
+    holed.export(tmp_path / "holed.stl")  # a solid with a hole, not a sheet
+    [note] = check_file(tmp_path / "holed.stl")["notes"]
+    assert note.startswith("not a closed solid")

@@ -126,20 +126,34 @@ def body_windings(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, p
 FLAT_SHEET_WINDING = 0.1
 
 
-def encloses_nothing(vertices: np.ndarray, faces: np.ndarray, samples: int = 4000, seed: int = 0) -> bool:
+def sheet_windings(vertices: np.ndarray, faces: np.ndarray, samples: int = 4000, seed: int = 0) -> np.ndarray | None:
+    """:func:`body_windings` at ``samples`` area-uniform points of the surface ``faces (F, 3)``,
+    drawn with ``seed``: ``(samples,)``, or ``None`` for a closed surface (every edge shared by
+    two faces: nothing to ask) or one without area."""
+    f = np.asarray(faces, dtype=np.int64)
+    if len(f) == 0 or _closed(f) or not face_areas(vertices, f).sum() > 0:
+        return None
+    sampler = SurfaceSampler(vertices, f)
+    point_faces, weights = sampler.barycentric(samples, np.random.default_rng(seed))
+    return body_windings(sampler.vertices, f, sampler.points(point_faces, weights), point_faces,
+                         unit_normals(sampler.vertices, f)[point_faces])
+
+
+def encloses_nothing(vertices: np.ndarray, faces: np.ndarray, windings: np.ndarray | None = None) -> bool:
     """Whether most of the surface ``faces (F, 3)`` (by area) lies on sheets that wind around
     nothing (:data:`FLAT_SHEET_WINDING`): a relief or a height field (median 0.02), where a
     winding-number interior is noise along the sheet's back, not a solid; a bowl with no
     thickness (0.36), a one-sided face scan (0.17) or a scan with holes (0.48) enclose
-    something. ``False`` for a closed surface, without a query."""
-    f = np.asarray(faces, dtype=np.int64)
-    if len(f) == 0 or _closed(f) or not face_areas(vertices, f).sum() > 0:
-        return False
-    sampler = SurfaceSampler(vertices, f)
-    point_faces, weights = sampler.barycentric(samples, np.random.default_rng(seed))
-    median = body_windings(sampler.vertices, f, sampler.points(point_faces, weights), point_faces,
-                           unit_normals(sampler.vertices, f)[point_faces])
-    return bool(np.mean(np.abs(median) < FLAT_SHEET_WINDING) > 0.5)
+    something. ``windings``: :func:`sheet_windings` of the surface, if already measured.
+    ``False`` for a closed surface, without a query."""
+    w = sheet_windings(vertices, faces) if windings is None else windings
+    return w is not None and bool(np.mean(np.abs(w) < FLAT_SHEET_WINDING) > 0.5)
+
+
+def mostly_sheet(windings: np.ndarray | None) -> bool:
+    """Whether most of a surface (by area) whose :func:`sheet_windings` are ``windings`` lies
+    on sheets (:data:`SHEET_WINDING`): either side of them is outside."""
+    return windings is not None and bool(np.mean(np.abs(windings) < SHEET_WINDING) > 0.5)
 
 
 def _group_medians(group: np.ndarray, values: np.ndarray) -> np.ndarray:
