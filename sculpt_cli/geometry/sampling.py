@@ -139,15 +139,19 @@ def sheet_windings(vertices: np.ndarray, faces: np.ndarray, samples: int = 4000,
                          unit_normals(sampler.vertices, f)[point_faces])
 
 
-def encloses_nothing(vertices: np.ndarray, faces: np.ndarray, windings: np.ndarray | None = None) -> bool:
+def encloses_nothing(vertices: np.ndarray, faces: np.ndarray) -> bool:
     """Whether most of the surface ``faces (F, 3)`` (by area) lies on sheets that wind around
-    nothing (:data:`FLAT_SHEET_WINDING`): a relief or a height field (median 0.02), where a
-    winding-number interior is noise along the sheet's back, not a solid; a bowl with no
-    thickness (0.36), a one-sided face scan (0.17) or a scan with holes (0.48) enclose
-    something. ``windings``: :func:`sheet_windings` of the surface, if already measured.
-    ``False`` for a closed surface, without a query."""
-    w = sheet_windings(vertices, faces) if windings is None else windings
-    return w is not None and bool(np.mean(np.abs(w) < FLAT_SHEET_WINDING) > 0.5)
+    nothing (:func:`mostly_flat_sheet` of its :func:`sheet_windings`): a relief or a height
+    field (median 0.02), where a winding-number interior is noise along the sheet's back, not
+    a solid; a bowl with no thickness (0.36), a one-sided face scan (0.17) or a scan with
+    holes (0.48) enclose something. ``False`` for a closed surface, without a query."""
+    return mostly_flat_sheet(sheet_windings(vertices, faces))
+
+
+def mostly_flat_sheet(windings: np.ndarray | None) -> bool:
+    """Whether most of a surface (by area) whose :func:`sheet_windings` are ``windings`` lies
+    on sheets that wind around nothing (:data:`FLAT_SHEET_WINDING`)."""
+    return windings is not None and bool(np.mean(np.abs(windings) < FLAT_SHEET_WINDING) > 0.5)
 
 
 def mostly_sheet(windings: np.ndarray | None) -> bool:

@@ -12,7 +12,7 @@ from ..config import check_size_mm
 from ..errors import InputError, OutputError, UsageError
 from ..geometry import load_mesh
 from ..geometry.io import check_format, check_input_path, mesh_stem
-from ..geometry.sampling import encloses_nothing, mostly_sheet, sheet_windings
+from ..geometry.sampling import mostly_flat_sheet, mostly_sheet, sheet_windings
 from ..printable import check_solid, make_printable, place_on_bed, write_mesh
 from ..printable.repair import place_repaired
 from ..printable.solid import shared_edges, surface_ray_distances, to_manifold
@@ -104,7 +104,7 @@ def _what_repair_does(c, v: np.ndarray, f: np.ndarray) -> str:
         return ("a flat sheet with nothing inside: `sculpt repair --min-wall MM` prints it as a plate "
                 "that thick")
     windings = None if c.watertight else sheet_windings(v, f)
-    if encloses_nothing(v, f, windings):
+    if mostly_flat_sheet(windings):
         return ("an open sheet with nothing to enclose (a relief, a height field): `sculpt repair --min-wall MM` "
                 "prints it as a wall that thick")
     if mostly_sheet(windings):
