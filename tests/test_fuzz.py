@@ -1,5 +1,8 @@
 """Fuzzing: mutated mesh files give a SculptError or a result, never another exception."""
 
+import gzip
+import io
+import zipfile
 
 import numpy as np
 import trimesh
@@ -18,6 +21,13 @@ def _seeds() -> dict[str, bytes]:
         data = s.export(file_type=ext)
         out[ext] = data if isinstance(data, bytes) else data.encode()
     out["stl_ascii"] = trimesh.exchange.stl.export_stl_ascii(s).encode()
+    out["glb"] = s.export(file_type="glb")
+    out["3mf"] = s.export(file_type="3mf")
+    archive = io.BytesIO()
+    with zipfile.ZipFile(archive, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("part.stl", out["stl"])
+    out["zip"] = archive.getvalue()
+    out["stl.gz"] = gzip.compress(out["stl"])
     return out
 
 

@@ -482,6 +482,11 @@ def test_damaged_or_oversized_archives_get_a_one_line_error(tmp_path, sphere):
     _expect(tmp_path / "cut.zip", "not a readable zip archive")
     (tmp_path / "cut.stl.gz").write_bytes(b"\x1f\x8b\x08\x00" + bytes(12))
     _expect(tmp_path / "cut.stl.gz", "not a readable gzip file")
+    # bytes lost before the directory: the member's recorded offset points before the start
+    _zip(tmp_path / "whole.zip", {"part.stl": sphere.export(file_type="stl")})
+    data = (tmp_path / "whole.zip").read_bytes()
+    (tmp_path / "short.zip").write_bytes(data[:10] + data[70:])
+    _expect(tmp_path / "short.zip", r"short.zip \(part.stl\): cannot be unpacked")
     # a member that unpacks past the face limit's size is refused before it is inflated
     _zip(tmp_path / "bomb.zip", {"big.obj": b"v 0 0 0\n" * 200_000})
     _expect(tmp_path / "bomb.zip", r"bomb.zip \(big.obj\): 2 MB unpacked is too large", max_faces=1000)

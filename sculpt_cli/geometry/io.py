@@ -368,8 +368,9 @@ def _unpack(path: Path, data: bytes, max_bytes: int) -> tuple[str, str, bytes, o
             files = {i.filename: archive.read(i) for i in infos
                      if i.file_size <= max_bytes and i.filename.startswith(folder)}
             resolver = trimesh.resolvers.ZipResolver(files, namespace=folder or None)
-    except (zipfile.BadZipFile, OSError, RuntimeError, NotImplementedError) as exc:
-        # RuntimeError: encrypted; NotImplementedError: a compression method zipfile lacks
+    except (zipfile.BadZipFile, OSError, RuntimeError, NotImplementedError, ValueError, EOFError, zlib.error) as exc:
+        # RuntimeError: encrypted; NotImplementedError: a compression method zipfile lacks;
+        # ValueError: a member's recorded offset lies before the archive's start (bytes lost)
         raise InputError(f"{name}: cannot be unpacked ({exc})") from exc
     return name, inner, out, resolver, info.filename
 
