@@ -186,6 +186,27 @@ def test_too_large_and_unwritable_output(tmp_path, sphere_obj):
     assert r.exit_code == 3 and "cannot write" in r.output
 
 
+def test_a_disk_that_fills_while_writing_is_one_line_exit_3_nothing_left(tmp_path, sphere_obj, monkeypatch):
+    import errno
+    import pathlib
+
+    real = pathlib.Path.write_bytes
+
+    def full(self, data):
+        if self.name.endswith(".part"):
+            real(self, data[:10])  # what a full disk takes before it refuses
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(self, data)
+
+    monkeypatch.setattr(pathlib.Path, "write_bytes", full)
+    out = tmp_path / "prints"
+    r = runner.invoke(app, ["repair", str(sphere_obj), "--out", str(out / "ball.stl")])
+    assert r.exit_code == 3, r.output
+    assert "ball.stl: could not be written (No space left on device)" in r.output
+    assert "Traceback" not in r.output and len(r.output.strip().splitlines()) == 1
+    assert not out.exists() or os.listdir(out) == []
+
+
 def test_cli_and_check_do_not_import_torch(tmp_path, sphere_obj):
     """Shell pipelines call ``sculpt check`` per file: it must not pay for importing torch."""
     code = ("import sys; from typer.testing import CliRunner; from sculpt_cli.cli import app; "

@@ -155,6 +155,19 @@ def test_write_atomic_leaves_nothing_on_failure(tmp_path):
     assert os.listdir(tmp_path) == ["out.stl"]
 
 
+def test_write_atomic_turns_a_full_disk_into_an_output_error(tmp_path):
+    import errno
+
+    target = tmp_path / "out.stl"
+    target.write_bytes(b"good")
+    with pytest.raises(OutputError, match=r"out.stl: could not be written \(No space left on device\)"):
+        with write_atomic(target) as tmp:
+            tmp.write_bytes(b"half")
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    assert target.read_bytes() == b"good"
+    assert os.listdir(tmp_path) == ["out.stl"]
+
+
 def test_write_atomic_refuses_existing_without_force(tmp_path):
     target = tmp_path / "out.stl"
     target.write_bytes(b"good")

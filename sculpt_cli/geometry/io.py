@@ -628,8 +628,8 @@ def write_atomic(path: str | os.PathLike, *, force: bool = True) -> Iterator[Pat
     ``path`` untouched, so no half-written output is ever visible under the final name.
 
     Raises:
-        OutputError: the folder cannot be created or written, or ``path`` exists and
-            ``force`` is false.
+        OutputError: the folder cannot be created or written, writing fails (a full disk,
+            a quota), or ``path`` exists and ``force`` is false.
     """
     path = Path(path)
     if path.exists() and not force:
@@ -645,6 +645,9 @@ def write_atomic(path: str | os.PathLike, *, force: bool = True) -> Iterator[Pat
         yield tmp_path
         os.chmod(tmp_path, 0o644)
         os.replace(tmp_path, path)
+    except OSError as exc:
+        tmp_path.unlink(missing_ok=True)
+        raise OutputError(f"{path}: could not be written ({exc.strerror or exc})") from exc
     except BaseException:
         tmp_path.unlink(missing_ok=True)
         raise
