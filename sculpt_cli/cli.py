@@ -99,8 +99,8 @@ def _fail(exc: BaseException, debug: bool) -> None:
     )
 )
 def blend(
-    source: Path = typer.Argument(..., help="Mesh whose faces every frame reuses."),
-    target: Path = typer.Argument(..., help="Mesh the last frame should match."),
+    source: Path = typer.Argument(..., help="Mesh whose faces every frame reuses (- reads it from stdin)."),
+    target: Path = typer.Argument(..., help="Mesh the last frame should match (- reads it from stdin)."),
     out: Path = typer.Option(Path("blends"), "--out", "-o", help="Output folder."),
     steps: Optional[int] = typer.Option(None, "--steps", "-n", help="Learned steps = frames written \\[default: 8, or the model's T]."),
     iterations: int = typer.Option(FitConfig.iterations, help="Most fitting iterations."),
@@ -218,7 +218,7 @@ def blend(
     )
 )
 def check(
-    files: list[Path] = typer.Argument(..., help="Mesh files to check (units taken as mm)."),
+    files: list[Path] = typer.Argument(..., help="Mesh files to check (units taken as mm; - reads one from stdin)."),
     as_json: bool = typer.Option(False, "--json", help="Print the reports as one JSON list."),
     max_faces: int = typer.Option(BlendConfig.max_faces, help="Refuse inputs with more triangles."),
     debug: bool = typer.Option(False, "--debug", help="Show tracebacks."),
@@ -274,8 +274,10 @@ def _mm(x: float) -> str:
     )
 )
 def repair(
-    source: Path = typer.Argument(..., help="Any mesh file."),
-    out: Path = typer.Option(..., "--out", "-o", help="Output file (.stl, .obj, .ply, .3mf)."),
+    source: Path = typer.Argument(..., help="Any mesh file (- reads it from stdin)."),
+    out: str = typer.Option(..., "--out", "-o",
+                            help="Output file (.stl, .obj, .ply, .3mf), or a folder (existing, or ending in /) "
+                                 "to write <input name>.stl into."),
     faces: int = typer.Option(ExportConfig.faces, "--faces", help="Triangle budget."),
     size: float = typer.Option(ExportConfig.size_mm, "--size", help="Longest extent in mm; 0 keeps the units."),
     min_wall: float = typer.Option(

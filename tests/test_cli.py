@@ -344,6 +344,27 @@ def test_repair_never_overwrites_its_input_and_writes_into_a_folder(tmp_path, sp
     r = runner.invoke(app, ["repair", str(packed), "--out", str(folder)])
     assert r.exit_code == 0, r.output
     assert (folder / "ball.stl").is_file() and not (folder / "ball.obj.stl").exists()
+    # a folder that does not exist yet, said by its trailing slash, was written as a file
+    r = runner.invoke(app, ["repair", str(sphere_obj), "--out", str(tmp_path / "new") + "/"])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "new" / f"{sphere_obj.stem}.stl").is_file()
+
+
+def test_standard_input_in_a_shell_pipeline(tmp_path, sphere_obj):
+    # cat ball.obj | sculpt check - ; ... | sculpt repair - --out prints/
+    data = sphere_obj.read_bytes()
+    check = subprocess.run([sys.executable, "-m", "sculpt_cli.cli", "check", "-"], input=data,
+                           capture_output=True, timeout=120)
+    assert check.returncode == 0, check.stderr
+    assert check.stdout.decode().splitlines()[1].split("\t")[:2] == ["-", "yes"]
+    r = runner.invoke(app, ["repair", "-", "--out", str(tmp_path / "prints") + "/"], input=data)
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "prints" / "stdin.stl").is_file()
+    r = runner.invoke(app, ["check", "-"], input=b"no mesh here\n")
+    assert r.exit_code == 3 and "<stdin>: cannot tell its mesh format" in r.output
+    r = runner.invoke(app, ["blend", "-", "-", "--out", str(tmp_path / "b")], input=data)
+    assert r.exit_code == 2 and "only one of the two meshes" in r.output
+    assert not (tmp_path / "b").exists()
 
 
 def test_library_warnings_stay_out_of_the_one_line_error(tmp_path):

@@ -1,6 +1,8 @@
 """Bad input gets one clear error naming the file; nothing half-written is left."""
 
+import io
 import os
+import sys
 
 import numpy as np
 import pytest
@@ -99,7 +101,57 @@ def test_all_vertices_at_one_point(tmp_path):
 def test_unknown_extension(tmp_path):
     p = tmp_path / "model.xyz"
     p.write_text("1 2 3\n")
-    _expect(p, "unknown mesh extension")
+    _expect(p, "unknown mesh extension '.xyz', and its bytes are no mesh format sculpt knows")
+
+
+@pytest.mark.parametrize("fmt", ["stl", "obj", "ply", "off", "glb", "3mf", "stl.gz"])
+def test_a_file_named_without_its_extension_reads_by_its_bytes(tmp_path, sphere, fmt):
+    # a browser's or wget's second copy (part.stl.1), a download saved without its extension
+    import gzip
+
+    data = sphere.export(file_type=fmt.removesuffix(".gz"))
+    data = data.encode() if isinstance(data, str) else data
+    p = tmp_path / "download.1"
+    p.write_bytes(gzip.compress(data) if fmt.endswith(".gz") else data)
+    loaded = load_mesh(p)
+    assert len(loaded.mesh.faces) == len(sphere.faces) and loaded.mesh.is_watertight
+
+
+class _Stdin:
+    def __init__(self, data: bytes):
+        self.buffer = io.BytesIO(data)
+
+
+def test_standard_input_reads_by_its_bytes_and_is_named_stdin(monkeypatch, sphere):
+    monkeypatch.setattr(sys, "stdin", _Stdin(sphere.export(file_type="stl")))
+    loaded = load_mesh("-")
+    assert len(loaded.mesh.faces) == len(sphere.faces) and loaded.label == "<stdin>"
+    for data, pattern in [(b"", "<stdin>: empty file"), (b"hello\n", "<stdin>: cannot tell its mesh format"),
+                          (b"solid x\n  facet normal 0 0 1\n", "<stdin>: ")]:
+        monkeypatch.setattr(sys, "stdin", _Stdin(data))
+        with pytest.raises(InputError, match=pattern) as info:
+            load_mesh("-")
+        assert "\n" not in str(info.value)
+    monkeypatch.setattr(sys, "stdin", _Stdin(b"v 0 0 0\n" * 200_000))
+    with pytest.raises(InputError, match="<stdin>: over 1 MB, too large"):
+        load_mesh("-", max_faces=1000)
+
+
+def test_a_pipe_is_read_once(tmp_path, sphere):
+    # process substitution, <(gunzip -c part.stl.gz): a pipe gives its bytes only once
+    import threading
+
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    data = sphere.export(file_type="stl")
+    writer = threading.Thread(target=fifo.write_bytes, args=(data,), daemon=True)
+    writer.start()
+    try:
+        assert len(load_mesh(fifo).mesh.faces) == len(sphere.faces)
+    finally:
+        if writer.is_alive():  # the load refused the pipe unread: drain it, so the writer ends
+            fifo.read_bytes()
+        writer.join(timeout=10)
 
 
 def test_too_many_faces(tmp_path, sphere_obj):

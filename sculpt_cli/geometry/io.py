@@ -35,6 +35,15 @@ ARCHIVES = (".zip", ".gz")
 #: Default limit on input triangles; ``max_faces`` overrides it.
 DEFAULT_MAX_FACES = 2_000_000
 
+#: The input name that means standard input (``curl ... | sculpt check -``); its format is
+#: told from its bytes, and messages call it :data:`STDIN_LABEL`.
+STDIN = "-"
+STDIN_LABEL = "<stdin>"
+
+
+def _is_stdin(path: str | os.PathLike) -> bool:
+    return str(path) == STDIN
+
 
 @dataclass
 class LoadedMesh:
@@ -61,6 +70,11 @@ class LoadedMesh:
     report: CleanReport
     member: str | None = None
     units: str | None = None
+
+    @property
+    def label(self) -> str:
+        """How messages name the input: its path, or ``<stdin>``."""
+        return STDIN_LABEL if _is_stdin(self.path) else str(self.path)
 
     def summary(self) -> dict:
         """A JSON-ready description for reports."""
@@ -195,9 +209,11 @@ def _text_safe(ext: str, data: bytes) -> bytes:
     return data
 
 
-def _stl_is_binary(data: bytes) -> bool:
-    """Whether an STL file's declared triangle count matches its size (the binary form)."""
-    return len(data) >= 84 and 84 + 50 * int.from_bytes(data[80:84], "little") == len(data)
+def _stl_is_binary(data: bytes, size: int | None = None) -> bool:
+    """Whether an STL file's declared triangle count matches its size (the binary form);
+    ``data`` may be the file's head when ``size`` gives its length."""
+    size = len(data) if size is None else size
+    return len(data) >= 84 and 84 + 50 * int.from_bytes(data[80:84], "little") == size
 
 
 def _stl_is_ascii(data: bytes) -> bool:
@@ -236,9 +252,10 @@ def _gltf_required(head: bytes) -> list[str]:
     return [str(x) for x in required] if isinstance(required, list) else []
 
 
-def _content_format(data: bytes) -> str | None:
+def _content_format(data: bytes, size: int | None = None) -> str | None:
     """What a file's bytes say it is, where they say it unambiguously (a magic number, or a
-    binary STL's size matching its declared triangle count), as a description; else ``None``."""
+    binary STL's size matching its declared triangle count), as a description; else ``None``.
+    ``data`` may be the file's head when ``size`` gives its length."""
     if data[:4] == b"glTF":
         return "a GLB (binary glTF) file"
     if data[:3] == b"ply" and data[3:4] in (b"\n", b"\r"):
@@ -247,7 +264,7 @@ def _content_format(data: bytes) -> str | None:
         return "a 3MF file" if b"3D/3dmodel.model" in data else "a zip archive"
     if data[:2] == b"\x1f\x8b":
         return "a gzip-compressed file"
-    if _stl_is_binary(data):
+    if _stl_is_binary(data, size):
         return "a binary STL file"
     if data.lstrip()[:5].lower() == b"solid" and b"facet" in data[:4096].lower():
         return "an ASCII STL file"
@@ -270,6 +287,34 @@ def _fits(found: str, ext: str) -> bool:
     """Whether bytes described as ``found`` may carry the extension ``ext`` (a 3MF is a zip
     whose model part need not be named as :func:`_content_format` looks for)."""
     return _EXTENSION_OF[found] == ext or (ext == ".3mf" and found == "a zip archive")
+
+
+def _format_from_bytes(data: bytes) -> str | None:
+    """The extension whose format ``data`` plainly is (a zip holding a 3MF model part:
+    ``.3mf``), for an input whose name does not say: standard input, ``part.stl.1``."""
+    found = _content_format(data)
+    if found is None:
+        return None
+    if found == "a zip archive":
+        try:
+            names = zipfile.ZipFile(io.BytesIO(data)).namelist()
+        except (zipfile.BadZipFile, OSError, ValueError):
+            return ".zip"  # reported as an unreadable archive by the unpacking
+        return ".3mf" if any(n.lower() == "3d/3dmodel.model" for n in names) else ".zip"
+    return _EXTENSION_OF[found]
+
+
+def _input_format(path: Path, label: str, data: bytes) -> str:
+    """The extension to read an input as: its name's, or, where its name has none sculpt
+    reads, what its bytes are."""
+    ext = path.suffix.lower()
+    if not _is_stdin(path) and ext in SUPPORTED_INPUT + ARCHIVES:
+        return ext
+    found = _format_from_bytes(data)
+    if found is None:
+        raise InputError(f"{label}: cannot tell its mesh format from its bytes; give it one of the "
+                         f"extensions {', '.join(SUPPORTED_INPUT)}")
+    return found
 
 
 def _refuse_other_format(path: str, ext: str, data: bytes) -> None:
@@ -300,6 +345,8 @@ def is_mesh_input(path: str | os.PathLike) -> bool:
 def mesh_stem(path: str | os.PathLike) -> str:
     """An input's name without its mesh and archive extensions (``part.stl.gz`` -> ``part``),
     for naming what is made from it."""
+    if _is_stdin(path):
+        return "stdin"
     path = Path(path)
     return Path(path.stem).stem if path.suffix.lower() == ".gz" else path.stem
 
@@ -323,40 +370,47 @@ def _beside(path: Path, ext: str):
     return _RecordingResolver(str(path.resolve().parent)) if ext == ".gltf" else None
 
 
-def _unpack(path: Path, data: bytes, max_bytes: int) -> tuple[str, str, bytes, object, str | None]:
-    """The mesh inside an archive input, or the file itself.
+def _unpack(path: Path, label: str, ext: str, data: bytes,
+            max_bytes: int) -> tuple[str, str, bytes, object, str | None]:
+    """The mesh inside an archive input, or the input itself: ``data``, read as ``ext``
+    (see :func:`_input_format`), from ``path`` (called ``label`` in messages).
 
     Returns ``(name for messages, mesh extension, mesh bytes, gltf resolver, zip member)``. A zip must
     hold exactly one mesh file (macOS's ``__MACOSX`` copies are not counted); no member is
     decompressed beyond ``max_bytes``, so a zip bomb is refused, not unpacked.
     """
-    ext = path.suffix.lower()
+    stdin = _is_stdin(path)
     if ext == ".gz":
-        inner = _inner_extension(path)
         try:
             with gzip.GzipFile(fileobj=io.BytesIO(data)) as fh:
                 out = fh.read(max_bytes + 1)
         except (OSError, EOFError, zlib.error) as exc:
-            raise InputError(f"{path}: not a readable gzip file ({exc})") from exc
+            raise InputError(f"{label}: not a readable gzip file ({exc})") from exc
         if len(out) > max_bytes:
-            raise InputError(f"{path}: unpacks to over {max_bytes / 1e6:,.0f} MB, too large for the face limit; "
+            raise InputError(f"{label}: unpacks to over {max_bytes / 1e6:,.0f} MB, too large for the face limit; "
                              "simplify it first or raise --max-faces")
-        return str(path), inner, out, _beside(path, inner), None
+        inner = _inner_extension(path) if path.suffix.lower() == ".gz" and not stdin else ""
+        if inner not in SUPPORTED_INPUT:
+            inner = _format_from_bytes(out) or ""
+            if inner not in SUPPORTED_INPUT:
+                raise InputError(f"{label}: a gzip file, but not of a mesh: its contents are none of "
+                                 f"{', '.join(SUPPORTED_INPUT)}")
+        return label, inner, out, None if stdin else _beside(path, inner), None
     if ext != ".zip":
-        return str(path), ext, data, _beside(path, ext), None
+        return label, ext, data, None if stdin else _beside(path, ext), None
     try:
         archive = zipfile.ZipFile(io.BytesIO(data))
         infos = [i for i in archive.infolist() if not i.is_dir()]
     except (zipfile.BadZipFile, OSError, ValueError) as exc:
-        raise InputError(f"{path}: not a readable zip archive ({exc})") from exc
+        raise InputError(f"{label}: not a readable zip archive ({exc})") from exc
     meshes = [i for i in infos if Path(i.filename).suffix.lower() in SUPPORTED_INPUT
               and not i.filename.startswith("__MACOSX/") and not Path(i.filename).name.startswith("._")]
     if len(meshes) != 1:
         names = ", ".join(i.filename for i in meshes[:4]) + (", ..." if len(meshes) > 4 else "")
-        raise InputError(f"{path}: holds {len(meshes)} mesh files ({names}); extract the one to use"
-                         if meshes else f"{path}: holds no mesh file ({', '.join(SUPPORTED_INPUT)})")
+        raise InputError(f"{label}: holds {len(meshes)} mesh files ({names}); extract the one to use"
+                         if meshes else f"{label}: holds no mesh file ({', '.join(SUPPORTED_INPUT)})")
     info = meshes[0]
-    name, inner = f"{path} ({info.filename})", Path(info.filename).suffix.lower()
+    name, inner = f"{label} ({info.filename})", Path(info.filename).suffix.lower()
     if info.file_size > max_bytes:
         raise InputError(f"{name}: {info.file_size / 1e6:,.0f} MB unpacked is too large for the face limit; "
                          "simplify it first or raise --max-faces")
@@ -434,14 +488,9 @@ MAX_BYTES_PER_FACE = 512
 _GEOMETRY_ONLY = (".obj", ".stl", ".ply", ".off")
 
 
-def _declared_faces(path: Path, size: int) -> int | None:
-    """The face count a binary STL, PLY or OFF header declares, without reading the rest."""
-    ext = path.suffix.lower()
-    try:
-        with path.open("rb") as fh:
-            head = fh.read(4096)
-    except OSError:
-        return None  # reported by the read itself
+def _declared_faces(ext: str, head: bytes, size: int) -> int | None:
+    """The face count a binary STL, PLY or OFF header (``head``, the first bytes of a file of
+    ``size`` bytes read as ``ext``) declares, without reading the rest."""
     if ext == ".stl" and len(head) >= 84:
         count = int.from_bytes(head[80:84], "little")
         return count if 84 + 50 * count == size else None  # binary (even if it starts "solid")
@@ -458,16 +507,18 @@ def _declared_faces(path: Path, size: int) -> int | None:
 def _refuse_oversized(path: Path, limit: int) -> None:
     """Refuse a file over the face limit from its header or size, before reading it all
     (a multi-gigabyte scan would otherwise be parsed whole, and may exhaust memory, first)."""
-    try:
-        size = path.stat().st_size
-    except OSError:
-        return
-    declared = _declared_faces(path, size)
+    head, size = _head(path)
+    if size is None:
+        return  # reported by the read itself
+    ext = path.suffix.lower()
+    if ext not in SUPPORTED_INPUT + ARCHIVES:  # named otherwise: what its bytes are
+        ext = _EXTENSION_OF.get(_content_format(head, size), ext)
+    declared = _declared_faces(ext, head[:4096], size)
     if declared is not None and declared > limit:
         raise InputError(f"{path}: {declared:,} faces is over the limit of {limit:,}; "
                          "simplify it first or raise --max-faces")
     # (GLB and 3MF may carry textures of any size, so only the geometry-only formats)
-    if path.suffix.lower() in _GEOMETRY_ONLY and size > MAX_BYTES_PER_FACE * max(limit, 1000):
+    if ext in _GEOMETRY_ONLY and size > MAX_BYTES_PER_FACE * max(limit, 1000):
         raise InputError(f"{path}: {size / 1e6:,.0f} MB is too large for the limit of {limit:,} faces; "
                          "simplify it first or raise --max-faces")
 
@@ -481,20 +532,49 @@ def check_input_path(path: str | os.PathLike) -> Path:
         InputError: naming the file and the problem.
     """
     path = Path(path)
+    if _is_stdin(path):
+        return path  # what it holds is known only once it is read
     if not path.exists():
         raise InputError(f"{path}: no such file")
     if path.is_dir():
         raise InputError(f"{path}: is a folder, not a mesh file")
     ext = path.suffix.lower()
-    if ext == ".gz" and _inner_extension(path) not in SUPPORTED_INPUT:
-        raise InputError(f"{path}: a gzip file, but not of a mesh: expected a name such as part.stl.gz "
-                         f"(with one of {', '.join(SUPPORTED_INPUT)} before the .gz)")
-    if ext not in SUPPORTED_INPUT + ARCHIVES:
+    if ext not in SUPPORTED_INPUT + ARCHIVES and _regular(path) and _content_format(*_head(path)) is None:
         raise InputError(
-            f"{path}: unknown mesh extension {ext or '(none)'!r}; "
-            f"expected one of {', '.join(SUPPORTED_INPUT)} (or a .zip, or one of them gzip-compressed)"
+            f"{path}: unknown mesh extension {ext or '(none)'!r}, and its bytes are no mesh format sculpt "
+            f"knows; expected one of {', '.join(SUPPORTED_INPUT)} (or a .zip, or one of them gzip-compressed)"
         )
     return path
+
+
+def _regular(path: Path) -> bool:
+    """Whether ``path`` is a regular file, which can be read more than once (a pipe, such as
+    ``<(gunzip -c part.stl.gz)`` or ``/dev/stdin`` fed by one, gives its bytes only once)."""
+    return path.is_file()
+
+
+def _head(path: Path) -> tuple[bytes, int | None]:
+    """A file's first 64 KiB and its size (``b"", None`` where it cannot be read: the read
+    itself then says why), to tell its format by."""
+    try:
+        with path.open("rb") as fh:
+            return fh.read(65_536), path.stat().st_size
+    except OSError:
+        return b"", None
+
+
+def _read_stdin(limit: int) -> bytes:
+    """Standard input's bytes, at most ``limit`` (more is refused as too large)."""
+    import sys
+
+    stream = getattr(sys.stdin, "buffer", None)
+    if stream is None:
+        raise InputError(f"{STDIN_LABEL}: no standard input to read a mesh from")
+    data = stream.read(limit + 1)
+    if len(data) > limit:
+        raise InputError(f"{STDIN_LABEL}: over {limit / 1e6:,.0f} MB, too large for the face limit; "
+                         "simplify it first or raise --max-faces")
+    return data
 
 
 def _declared_units(mesh: trimesh.Trimesh, ext: str) -> str | None:
@@ -542,14 +622,24 @@ def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> Loade
     limit = DEFAULT_MAX_FACES if max_faces is None else int(max_faces)
     if limit < 1:
         raise UsageError(f"--max-faces must be at least 1, got {limit}")
-    _refuse_oversized(path, limit)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InputError(f"{path}: cannot be read ({exc.strerror or exc})") from exc
+    max_bytes = MAX_BYTES_PER_FACE * max(limit, 1000)
+    label = STDIN_LABEL if _is_stdin(path) else str(path)
+    if _is_stdin(path):
+        data = _read_stdin(max_bytes)
+    else:
+        if _regular(path):
+            _refuse_oversized(path, limit)
+        try:
+            with path.open("rb") as fh:  # at most a byte over the limit from a pipe
+                data = fh.read() if _regular(path) else fh.read(max_bytes + 1)
+        except OSError as exc:
+            raise InputError(f"{path}: cannot be read ({exc.strerror or exc})") from exc
+        if len(data) > max_bytes:
+            raise InputError(f"{path}: over {max_bytes / 1e6:,.0f} MB, too large for the face limit; "
+                             "simplify it first or raise --max-faces")
     if not data.strip():
-        raise InputError(f"{path}: empty file")
-    name, ext, body, resolver, member = _unpack(path, data, MAX_BYTES_PER_FACE * max(limit, 1000))
+        raise InputError(f"{label}: empty file")
+    name, ext, body, resolver, member = _unpack(path, label, _input_format(path, label, data), data, max_bytes)
     if not body.strip():
         raise InputError(f"{name}: empty file")
     raw = _read_trimesh(name, ext, body, resolver)

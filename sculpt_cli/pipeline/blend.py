@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from ..config import BlendConfig
-from ..errors import InputError
+from ..errors import InputError, UsageError
 from ..geometry import (
     area_change_fraction,
     edge_distortion,
@@ -32,7 +32,7 @@ from ..geometry import (
     normalize_frame,
     surface_chamfer,
 )
-from ..geometry.io import check_input_path, check_writable_dir, write_atomic
+from ..geometry.io import STDIN, check_input_path, check_writable_dir, write_atomic
 from ..geometry.metrics import SurfaceReference, unique_edges
 from ..printable import check_solid, make_printable, place_on_bed, write_mesh
 from ..printable.repair import place_repaired
@@ -217,7 +217,6 @@ def _undo(stretch: np.ndarray, steps: int) -> np.ndarray:
 
 def load_model(path, steps: int):
     """``(flow, fit_config)`` from a checkpoint; ``steps`` must equal its T."""
-    from ..errors import UsageError
     from ..model.checkpoint import load_checkpoint
     from .fit import build_model
     from .train import TrainConfig
@@ -393,6 +392,8 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
     t0 = time.perf_counter()
     check_input_path(source)
     check_input_path(target)
+    if str(source) == str(target) == STDIN:
+        raise UsageError("standard input (-) can feed only one of the two meshes")
     out_dir = check_writable_dir(out_dir)
     steps = config.fit.steps
     ext = config.export.format
@@ -425,7 +426,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
         source_rebuilt = rec.as_dict()
         fitted_check = rec.after
         if not rec.after.printable:
-            raise InputError(f"{src.path}: not a closed solid and could not be rebuilt as one "
+            raise InputError(f"{src.label}: not a closed solid and could not be rebuilt as one "
                              f"({rec.after.status}); a flat sheet or open surface encloses no volume"
                              + ("" if config.export.min_wall_mm > 0 else " (a --min-wall above 0 gives it one)"))
     source_refined = None

@@ -148,8 +148,9 @@ def repair_file(
 
     Args:
         source: input mesh.
-        out: output path; its extension picks the format unless ``fmt`` is given. An existing
-            folder gets the file ``<source stem>.stl`` (or ``fmt``) inside it. Never ``source``.
+        out: output path; its extension picks the format unless ``fmt`` is given. A folder
+            (one that exists, or a path ending in ``/``, created) gets the file ``<source
+            stem>.stl`` (or ``fmt``) inside it. Never ``source``.
         faces: triangle budget.
         size_mm: scale the longest extent to this and rest on z = 0 (``None``: keep units).
         fmt: ``stl``, ``obj``, ``ply`` or ``3mf``.
@@ -164,8 +165,9 @@ def repair_file(
             made printable (nothing is written then).
     """
     source = check_input_path(source)
+    folder = str(out).endswith(("/", os.sep))  # Path() drops the slash that says "a folder"
     out = Path(out)
-    if out.is_dir():  # a folder: the repaired file goes inside it, named after the input
+    if folder or out.is_dir():  # a folder: the repaired file goes inside it, named after the input
         out = out / f"{mesh_stem(source)}.{check_format(fmt or 'stl')}"
     fmt = check_format(fmt or out.suffix.lstrip(".") or "stl")
     if out.exists() and out.resolve() == source.resolve():
@@ -185,9 +187,9 @@ def repair_file(
     v2, f2, rec = make_printable(v, f, faces, thicken=min_wall_mm / 2)
     if not rec.after.printable:
         if rec.after.status == "NoVolume":
-            raise InputError(f"{loaded.path}: encloses no volume (a flat sheet or open surface "
+            raise InputError(f"{loaded.label}: encloses no volume (a flat sheet or open surface "
                              "with nothing inside); pass --min-wall MM to print it as a wall that thick")
-        raise InputError(f"{loaded.path}: could not be made a printable solid "
+        raise InputError(f"{loaded.label}: could not be made a printable solid "
                          f"(status {rec.after.status}, volume {rec.after.volume:.3g})")
     if size_mm is not None:
         v2 = place_repaired(v2, rec, size_mm)
