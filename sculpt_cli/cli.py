@@ -276,8 +276,10 @@ def _mm(x: float) -> str:
 def repair(
     source: Path = typer.Argument(..., help="Any mesh file (- reads it from stdin)."),
     out: str = typer.Option(..., "--out", "-o",
-                            help="Output file (.stl, .obj, .ply, .3mf), or a folder (existing, or ending in /) "
-                                 "to write <input name>.stl into."),
+                            help="Output file (.stl, .obj, .ply, .3mf), a folder (existing, or ending in /) "
+                                 "to write <input name>.stl into, or - for stdout."),
+    fmt: str = typer.Option("", "--format", help="stl, obj, ply or 3mf (default: OUT's extension; stl for a "
+                                                 "folder or -)."),
     faces: int = typer.Option(ExportConfig.faces, "--faces", help="Triangle budget."),
     size: float = typer.Option(ExportConfig.size_mm, "--size", help="Longest extent in mm; 0 keeps the units."),
     min_wall: float = typer.Option(
@@ -296,10 +298,17 @@ def repair(
     from .pipeline.solidify import repair_file
 
     show = not quiet and err.is_terminal  # a rebuild of a large scan takes tens of seconds
+    to_stdout = out == "-"
+    with _reported(debug):
+        if to_stdout and as_json:
+            raise UsageError("--out - writes the mesh to stdout, so --json cannot go there too")
+        if to_stdout and sys.stdout.isatty():
+            raise UsageError("--out - writes binary mesh data to stdout: redirect it to a file or a pipe")
     with _reported(debug), (err.status(f"repairing {source.name}") if show else nullcontext()):
-        result = repair_file(source, out, faces=faces, size_mm=size or None, force=force,
-                             max_faces=max_faces, min_wall_mm=min_wall)
-    typer.echo(json.dumps(result, indent=2) if as_json else result["output"])
+        result = repair_file(source, sys.stdout.buffer if to_stdout else out, faces=faces, size_mm=size or None,
+                             fmt=fmt or None, force=force, max_faces=max_faces, min_wall_mm=min_wall)
+    if not to_stdout:
+        typer.echo(json.dumps(result, indent=2) if as_json else result["output"])
 
 
 @app.command(

@@ -360,6 +360,16 @@ def test_standard_input_in_a_shell_pipeline(tmp_path, sphere_obj):
     r = runner.invoke(app, ["repair", "-", "--out", str(tmp_path / "prints") + "/"], input=data)
     assert r.exit_code == 0, r.output
     assert (tmp_path / "prints" / "stdin.stl").is_file()
+    # ... | sculpt repair - --out - | next-tool: the mesh's bytes, nothing else, on stdout
+    r = runner.invoke(app, ["repair", "-", "--out", "-", "--format", "3mf"], input=data)
+    assert r.exit_code == 0, r.output
+    piped = tmp_path / "piped.3mf"
+    piped.write_bytes(r.stdout_bytes)
+    from sculpt_cli.pipeline.solidify import check_file
+
+    assert check_file(piped)["printable"]
+    r = runner.invoke(app, ["repair", str(sphere_obj), "--out", "-", "--json"])
+    assert r.exit_code == 2 and "--json cannot go there too" in r.output
     r = runner.invoke(app, ["check", "-"], input=b"no mesh here\n")
     assert r.exit_code == 3 and "<stdin>: cannot tell its mesh format" in r.output
     r = runner.invoke(app, ["blend", "-", "-", "--out", str(tmp_path / "b")], input=data)

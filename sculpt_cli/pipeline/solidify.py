@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -14,6 +15,7 @@ from ..geometry import load_mesh
 from ..geometry.io import check_format, check_input_path, mesh_stem
 from ..geometry.sampling import mostly_flat_sheet, mostly_sheet, sheet_windings
 from ..printable import check_solid, make_printable, place_on_bed, write_mesh
+from ..printable.export import mesh_bytes
 from ..printable.repair import place_repaired
 from ..printable.solid import shared_edges, surface_ray_distances, to_manifold
 
@@ -135,7 +137,7 @@ def _sig(x: float, digits: int = 6) -> float:
 
 def repair_file(
     source: str | os.PathLike,
-    out: str | os.PathLike,
+    out: str | os.PathLike | BinaryIO,
     *,
     faces: int = 50_000,
     size_mm: float | None = 100.0,
@@ -150,7 +152,8 @@ def repair_file(
         source: input mesh.
         out: output path; its extension picks the format unless ``fmt`` is given. A folder
             (one that exists, or a path ending in ``/``, created) gets the file ``<source
-            stem>.stl`` (or ``fmt``) inside it. Never ``source``.
+            stem>.stl`` (or ``fmt``) inside it. Never ``source``. Or a binary stream (the
+            CLI's ``--out -``: standard output), which gets the file's bytes once all is done.
         faces: triangle budget.
         size_mm: scale the longest extent to this and rest on z = 0 (``None``: keep units).
         fmt: ``stl``, ``obj``, ``ply`` or ``3mf``.
@@ -165,15 +168,19 @@ def repair_file(
             made printable (nothing is written then).
     """
     source = check_input_path(source)
-    folder = str(out).endswith(("/", os.sep))  # Path() drops the slash that says "a folder"
-    out = Path(out)
-    if folder or out.is_dir():  # a folder: the repaired file goes inside it, named after the input
-        out = out / f"{mesh_stem(source)}.{check_format(fmt or 'stl')}"
-    fmt = check_format(fmt or out.suffix.lstrip(".") or "stl")
-    if out.exists() and out.resolve() == source.resolve():
-        raise OutputError(f"{out}: is the input file; write the repaired mesh elsewhere")
-    if out.exists() and not force:
-        raise OutputError(f"{out}: already exists; pass --force to overwrite")
+    stream = out if hasattr(out, "write") else None
+    if stream is None:
+        folder = str(out).endswith(("/", os.sep))  # Path() drops the slash that says "a folder"
+        out = Path(out)
+        if folder or out.is_dir():  # a folder: the repaired file goes inside it, named after the input
+            out = out / f"{mesh_stem(source)}.{check_format(fmt or 'stl')}"
+        fmt = check_format(fmt or out.suffix.lstrip(".") or "stl")
+        if out.exists() and out.resolve() == source.resolve():
+            raise OutputError(f"{out}: is the input file; write the repaired mesh elsewhere")
+        if out.exists() and not force:
+            raise OutputError(f"{out}: already exists; pass --force to overwrite")
+    else:
+        fmt = check_format(fmt or "stl")
     if size_mm is not None:
         check_size_mm(size_mm)
     if faces < 4:
@@ -193,6 +200,13 @@ def repair_file(
                          f"(status {rec.after.status}, volume {rec.after.volume:.3g})")
     if size_mm is not None:
         v2 = place_repaired(v2, rec, size_mm)
-    write_mesh(out, v2, f2, fmt, force=True)
-    return {"input": loaded.summary(), "output": str(out), "format": fmt,
+    if stream is None:
+        write_mesh(out, v2, f2, fmt, force=True)
+    else:
+        try:
+            stream.write(mesh_bytes(v2, f2, fmt))
+            stream.flush()
+        except OSError as exc:  # a closed pipe (| head), a full disk behind a redirection
+            raise OutputError(f"standard output: could not be written ({exc.strerror or exc})") from exc
+    return {"input": loaded.summary(), "output": str(out) if stream is None else "<stdout>", "format": fmt,
             "faces": int(len(f2)), "repair": rec.as_dict()}

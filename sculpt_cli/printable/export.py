@@ -78,18 +78,22 @@ def _3mf_bytes(vertices: np.ndarray, faces: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
+def mesh_bytes(vertices: np.ndarray, faces: np.ndarray, fmt: str) -> bytes:
+    """A mesh in millimetres as the bytes of a ``fmt`` file (``stl``, ``obj``, ``ply``, ``3mf``)."""
+    if fmt == "stl":
+        return _stl_bytes(vertices, faces)
+    if fmt == "3mf":
+        return _3mf_bytes(vertices, faces)
+    mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
+    mesh.units = "millimeters"
+    data = mesh.export(file_type=fmt)
+    return data if isinstance(data, bytes) else data.encode()
+
+
 def write_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray, fmt: str,
                *, force: bool = True) -> Path:
     """Write a mesh in millimetres as ``fmt`` (``stl``, ``obj``, ``ply``, ``3mf``) atomically."""
     path = Path(path)
     with write_atomic(path, force=force) as tmp:
-        if fmt == "stl":
-            tmp.write_bytes(_stl_bytes(vertices, faces))
-        elif fmt == "3mf":
-            tmp.write_bytes(_3mf_bytes(vertices, faces))
-        else:
-            mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
-            mesh.units = "millimeters"
-            data = mesh.export(file_type=fmt)
-            tmp.write_bytes(data if isinstance(data, bytes) else data.encode())
+        tmp.write_bytes(mesh_bytes(vertices, faces, fmt))
     return path
