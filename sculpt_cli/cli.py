@@ -20,7 +20,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from . import __version__
 from .config import BlendConfig, ExportConfig, FitConfig, train_fit_defaults
-from .errors import InputError, SculptError, UsageError
+from .errors import InputError, UsageError, user_error
 
 #: ``sculpt train``'s defaults for the fit settings it exposes (the same as ``TrainConfig``'s).
 _TRAIN = train_fit_defaults()
@@ -83,9 +83,10 @@ def _fail(exc: BaseException, debug: bool) -> None:
     if isinstance(exc, KeyboardInterrupt):
         err.print("[red]interrupted[/red]")
         raise typer.Exit(130)
-    if isinstance(exc, SculptError):
-        err.print(f"[red]error:[/red] {exc}", highlight=False, markup=True, soft_wrap=True)
-        raise typer.Exit(exc.exit_code)
+    known = user_error(exc)
+    if known is not None:
+        err.print(f"[red]error:[/red] {known}", highlight=False, markup=True, soft_wrap=True)
+        raise typer.Exit(known.exit_code)
     err.print(f"[red]internal error:[/red] {type(exc).__name__}: {exc} (rerun with --debug and report it)",
               highlight=False, soft_wrap=True)
     raise typer.Exit(1)

@@ -32,3 +32,21 @@ class OutputError(SculptError):
     """An output cannot be written: unwritable folder, existing file, ... (exit code 3)."""
 
     exit_code = 3
+
+
+class PathError(SculptError):
+    """The operating system refused a named path: a name too long for the file system, no
+    permission, a loop of links (exit code 3)."""
+
+    exit_code = 3
+
+
+def user_error(exc: BaseException) -> SculptError | None:
+    """``exc`` as the one-line error a user reads, where it is one: a :class:`SculptError`
+    as it is, an ``OSError`` about a named path (``PATH: File name too long``) as a
+    :class:`PathError`; ``None`` for anything else (a bug)."""
+    if isinstance(exc, SculptError):
+        return exc
+    if isinstance(exc, OSError) and exc.filename is not None:
+        return PathError(f"{exc.filename}: {exc.strerror or exc}")
+    return None

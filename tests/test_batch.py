@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 from sculpt_cli.cli import app
 from sculpt_cli.config import BlendConfig, FitConfig
 from sculpt_cli.errors import InputError
-from sculpt_cli.pipeline.batch import read_pairs, run_batch
+from sculpt_cli.pipeline.batch import MAX_NAME_BYTES, pair_name, read_pairs, run_batch
 
 runner = CliRunner()
 FAST = ["--iterations", "20", "--steps", "2", "--faces", "5000"]
@@ -29,6 +29,28 @@ def test_read_pairs_csv_and_jsonl(tmp_path):
     assert rows[0].seed == 4
     rows = read_pairs("source,target\nparts/a.stl.gz,thing.zip\n", "p.csv", tmp_path)
     assert rows[0].name == "a__thing"  # named without the archive extensions
+
+
+def test_long_file_names_make_row_folders_the_file_system_takes(meshes):
+    # two 150-character names joined went past the 255 bytes a name may have: the row failed
+    # with an internal error, and an explicit name as long still fails, but in one line
+    d, a, b = meshes
+    long_a, long_b = d / ("a" * 150 + ".obj"), d / ("Stühle und Bänke " + "b" * 140 + ".obj")
+    long_a.write_bytes(a.read_bytes())
+    long_b.write_bytes(b.read_bytes())
+    table = d / "pairs.csv"
+    table.write_text(f"source,target,name\n{long_a},{long_b},\n{long_b},{long_a},\n{a},{b},{'n' * 300}\n",
+                     encoding="utf-8")
+    out = d / "out"
+    r = runner.invoke(app, ["batch", str(table), "--out", str(out), "-j", "1", *FAST])
+    report = json.loads((out / "batch.json").read_text())["rows"]
+    assert [row["status"] for row in report] == ["ok", "ok", "failed"], report
+    names = [row["name"] for row in report[:2]]
+    assert names[0] != names[1] and all(len(n.encode()) <= MAX_NAME_BYTES for n in names)
+    assert names[1].startswith("Stühle und Bänke") and (out / names[1] / "frame_02.stl").is_file()
+    assert report[2]["error"].endswith(": File name too long") and "internal error" not in report[2]["error"]
+    assert r.exit_code == 1
+    assert pair_name("a", "b") == "a__b"
 
 
 @pytest.mark.parametrize("text,msg", [

@@ -184,6 +184,13 @@ def test_too_large_and_unwritable_output(tmp_path, sphere_obj):
     blocker.write_text("x")
     r = runner.invoke(app, ["blend", str(sphere_obj), str(sphere_obj), "--out", str(blocker / "sub")])
     assert r.exit_code == 3 and "cannot write" in r.output
+    # a name longer than the file system allows (255 bytes) was an internal error
+    for args in (["blend", str(sphere_obj), str(sphere_obj), "--out", str(tmp_path / ("n" * 300))],
+                 ["repair", str(sphere_obj), "--out", str(tmp_path / ("n" * 300 + ".stl"))],
+                 ["check", str(tmp_path / ("n" * 300 + ".obj"))]):
+        r = runner.invoke(app, args)
+        assert r.exit_code == 3 and r.output.strip().endswith(f"{args[-1][-14:]}: File name too long"), r.output
+        assert "internal error" not in r.output and len(r.output.strip().splitlines()) == 1
 
 
 def test_a_disk_that_fills_while_writing_is_one_line_exit_3_nothing_left(tmp_path, sphere_obj, monkeypatch):

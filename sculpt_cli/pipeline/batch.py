@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Callable
 
 from ..config import BlendConfig, ExportConfig, FitConfig
-from ..errors import InputError, SculptError, UsageError
+from ..errors import InputError, UsageError, user_error
 from ..geometry.io import check_writable_dir, is_mesh_input, mesh_stem, write_atomic
 from .device import usable_cores
 
@@ -45,6 +45,25 @@ class BatchRow:
     format: str | None = None
 
 
+#: The longest row name sculpt makes up, in UTF-8 bytes: a row's folder, well inside the 255
+#: bytes most file systems allow a name (two long file names joined went over it).
+MAX_NAME_BYTES = 200
+
+
+def pair_name(source: str, target: str) -> str:
+    """A row's default name, ``<source>__<target>`` (each the file's name or stem): each
+    side cut to fit :data:`MAX_NAME_BYTES` if need be, then a digest of the whole, so
+    names cut alike stay apart."""
+    name = f"{source}__{target}"
+    if len(name.encode()) <= MAX_NAME_BYTES:
+        return name
+    import hashlib
+
+    keep = (MAX_NAME_BYTES - len("__") - len("-12345678")) // 2
+    cut = [side.encode()[:keep].decode("utf-8", "ignore") for side in (source, target)]
+    return f"{cut[0]}__{cut[1]}-{hashlib.sha1(name.encode()).hexdigest()[:8]}"
+
+
 def _row(raw: dict, where: str, base: Path) -> BatchRow:
     raw = {str(k).strip().lower(): (v.strip() if isinstance(v, str) else v) for k, v in raw.items() if k}
     for key in ("source", "target"):
@@ -60,7 +79,7 @@ def _row(raw: dict, where: str, base: Path) -> BatchRow:
         except (TypeError, ValueError):
             raise InputError(f"{where}: {key}={v!r} is not a valid {kind.__name__}") from None
     src, tgt = (_beside_table(raw[k], where, base) for k in ("source", "target"))
-    name = values.pop("name", None) or f"{mesh_stem(src)}__{mesh_stem(tgt)}"
+    name = values.pop("name", None) or pair_name(mesh_stem(src), mesh_stem(tgt))
     return BatchRow(source=src, target=tgt, name=name, **values)
 
 
@@ -123,7 +142,7 @@ def all_pairs(folder: Path) -> list[BatchRow]:
     stems = [mesh_stem(p) for p in files]
     # cube.stl beside cube.obj: both would write DIR/cube__.../, so such files go by their whole name
     label = {p: s if stems.count(s) == 1 else p.name for p, s in zip(files, stems)}
-    return [BatchRow(str(a), str(b), f"{label[a]}__{label[b]}") for a in files for b in files if a != b]
+    return [BatchRow(str(a), str(b), pair_name(label[a], label[b])) for a in files for b in files if a != b]
 
 
 def _config(row: BatchRow, defaults: BlendConfig, threads: int) -> BlendConfig:
@@ -166,10 +185,10 @@ def run_row(row: BatchRow, out_dir: str, defaults: BlendConfig, threads: int = 1
         result.update(status="ok", files=[str(p) for p in r.files], report=str(r.report_path),
                       chamfer=r.report["metrics"]["learned"]["final_chamfer"]["chamfer"],
                       timings_s=r.report["timings_s"])
-    except SculptError as exc:
-        result.update(status="failed", error=str(exc))
     except Exception as exc:  # noqa: BLE001 - one bad row must not stop the batch
-        result.update(status="failed", error=f"internal error: {type(exc).__name__}: {exc}")
+        known = user_error(exc)
+        result.update(status="failed", error=str(known) if known is not None
+                      else f"internal error: {type(exc).__name__}: {exc}")
     result["seconds"] = round(time.perf_counter() - t0, 3)
     return result
 
