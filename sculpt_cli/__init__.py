@@ -9,7 +9,7 @@ The public API (the CLI is a thin layer over it)::
 __version__ = "0.1.0"
 
 from .config import BlendConfig, ExportConfig, FitConfig
-from .errors import InputError, OutputError, SculptError, UsageError
+from .errors import InputError, OutputError, PathError, SculptError, UsageError
 
 #: Public names imported on first use, so ``import sculpt_cli`` (and every ``sculpt``
 #: command, ``--help`` included) does not pay for torch, trimesh and manifold3d until a
@@ -47,6 +47,7 @@ __all__ = [
     "SculptError",
     "InputError",
     "OutputError",
+    "PathError",
     "UsageError",
     "load_mesh",
     "surface_chamfer",
