@@ -485,8 +485,21 @@ def train(
         typer.echo(json.dumps(summary, indent=2) if as_json else summary["checkpoint"])
 
 
+def stop_on_sigterm() -> None:
+    """Make SIGTERM (``kill``, a scheduler, ``docker stop``) stop sculpt as Ctrl-C does: the
+    run unwinds, removing its temporary files, and exits 130, instead of dying where it
+    stands with ``.part`` files left in its output folder."""
+    import signal
+
+    def _stop(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _stop)
+
+
 def run() -> None:
     """Console-script entry point."""
+    stop_on_sigterm()
     app()
 
 

@@ -155,6 +155,35 @@ def test_batch_all_pairs_in_two_processes(tmp_path, sphere, box_obj):
     assert all(t == max(1, min(4, usable_cores() // 2)) for t in threads)
 
 
+def test_sigterm_stops_a_batch_and_its_workers(meshes):
+    # rows already handed to a worker are not begun, running ones unwind and remove their
+    # temporary files, and the batch exits 130 within seconds (it used to wait for them)
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    d, a, b = meshes
+    table = d / "pairs.csv"
+    table.write_text("source,target,name\n" + "".join(f"{a},{b},row{i}\n" for i in range(4)))
+    out = d / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "sculpt_cli", "batch", str(table), "--out", str(out),
+                             "-j", "2", "--iterations", "5000", "--steps", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None and \
+            sum((out / f"row{i}").exists() for i in range(4)) < 2:
+        time.sleep(0.1)
+    time.sleep(1.0)
+    sent = time.time()
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert time.time() - sent < 20
+    left = [p.name for p in out.rglob("*")] if out.exists() else []
+    assert not [n for n in left if n.endswith(".part")] and not [n for n in left if n.startswith("frame_")], left
+
+
 def test_batch_on_a_dask_local_cluster(meshes):
     distributed = pytest.importorskip("distributed")
     d, a, b = meshes

@@ -80,6 +80,38 @@ def test_refuses_to_overwrite_without_force(sphere_to_box):
     assert before == {p: p.stat().st_mtime_ns for p in (d / "out").iterdir()}
 
 
+def test_a_blend_that_fails_while_writing_leaves_the_earlier_run_whole(tmp_path, sphere_obj, box_obj,
+                                                                        monkeypatch):
+    # the frames written before a full disk stopped the export stayed beside the earlier
+    # run's blend.json; now the frames and the report appear together or not at all
+    import errno
+    import os
+    import pathlib
+
+    out = tmp_path / "out"
+    fast = BlendConfig(fit=FitConfig(steps=4, iterations=20), baseline=False)
+    blend(sphere_obj, box_obj, out, fast)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    real, written = pathlib.Path.write_bytes, []
+
+    def fills_up(self, data):
+        if self.name.endswith(".part"):
+            written.append(self.name)
+            if len(written) == 3:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(self, data)
+
+    monkeypatch.setattr(pathlib.Path, "write_bytes", fills_up)
+    again = replace(fast, fit=replace(fast.fit, seed=5), export=replace(fast.export, force=True))
+    with pytest.raises(OutputError, match="could not be written"):
+        blend(sphere_obj, box_obj, out, again)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # no .part left, nothing replaced
+    with pytest.raises(OutputError, match="could not be written"):
+        written.clear()
+        blend(sphere_obj, box_obj, tmp_path / "fresh", again)
+    assert not (tmp_path / "fresh").exists()
+
+
 def test_bad_input_writes_nothing(tmp_path, sphere_obj):
     bad = tmp_path / "bad.obj"
     bad.write_text("v 0 0 0\n")

@@ -108,6 +108,26 @@ def test_real_subprocess(tmp_path, sphere_obj, box_obj):
     assert "x.obj: no such file" in bad.stderr and "Traceback" not in bad.stderr
 
 
+def test_sigterm_stops_a_blend_as_ctrl_c_does(tmp_path, sphere_obj, box_obj):
+    # kill, a scheduler, docker stop: the run unwinds (its temporary files removed), exit 130
+    import signal
+    import time
+
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "sculpt_cli", "blend", str(sphere_obj), str(box_obj),
+                             "--iterations", "5000", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not out.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+    time.sleep(1.0)  # into the fit
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "interrupted" in stderr and "Traceback" not in stderr
+    assert not out.exists() or list(out.iterdir()) == []
+
+
 def _bad_inputs(tmp_path, sphere):
     """(name, path) of every kind of unusable input the CLI must refuse with exit 3."""
     from .conftest import write_obj

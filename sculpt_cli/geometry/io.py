@@ -743,6 +743,78 @@ def write_atomic(path: str | os.PathLike, *, force: bool = True) -> Iterator[Pat
         raise
 
 
+class StagedFiles:
+    """Files that appear together or not at all (a blend's frames and its report).
+
+    :meth:`stage` names a temporary file beside each one to write into; :meth:`commit`
+    renames them all into place, in the order staged; leaving the ``with`` block on an
+    error (a full disk at frame 5, Ctrl-C) removes them instead. So a failed run adds none
+    of its files and replaces none of an earlier run's, where files written one by one left
+    the frames finished before the failure beside an older ``blend.json``.
+    """
+
+    def __init__(self) -> None:
+        import threading
+
+        self._staged: list[tuple[Path, Path]] = []
+        self._lock = threading.Lock()  # frames are staged from the export's threads
+
+    def stage(self, path: str | os.PathLike) -> Path:
+        """A new temporary file beside ``path`` that :meth:`commit` renames onto it.
+
+        Raises:
+            OutputError: the folder cannot be written.
+        """
+        path = Path(path)
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+            os.close(fd)
+        except OSError as exc:
+            raise OutputError(f"{path.parent}: cannot write here ({exc.strerror or exc})") from exc
+        with self._lock:
+            self._staged.append((Path(tmp), path))
+        return Path(tmp)
+
+    def write_bytes(self, path: str | os.PathLike, data: bytes) -> Path:
+        """Stage ``data`` as the contents of ``path``; returns ``path``.
+
+        Raises:
+            OutputError: it cannot be written (a full disk, a quota).
+        """
+        tmp = self.stage(path)
+        try:
+            tmp.write_bytes(data)
+        except OSError as exc:
+            raise OutputError(f"{path}: could not be written ({exc.strerror or exc})") from exc
+        return Path(path)
+
+    def commit(self) -> None:
+        """Rename every staged file onto its path."""
+        with self._lock:
+            staged, self._staged = self._staged, []
+        try:
+            for tmp, path in staged:
+                os.chmod(tmp, 0o644)
+                os.replace(tmp, path)
+        except OSError as exc:
+            for tmp, _ in staged:
+                tmp.unlink(missing_ok=True)
+            raise OutputError(f"{path}: could not be written ({exc.strerror or exc})") from exc
+
+    def discard(self) -> None:
+        """Remove every staged file."""
+        with self._lock:
+            staged, self._staged = self._staged, []
+        for tmp, _ in staged:
+            tmp.unlink(missing_ok=True)
+
+    def __enter__(self) -> "StagedFiles":
+        return self
+
+    def __exit__(self, kind, value, tb) -> None:
+        self.discard()  # after a commit nothing is left to remove
+
+
 def check_writable_dir(folder: str | os.PathLike) -> Path:
     """Create ``folder`` if needed and check that files can be written into it.
 

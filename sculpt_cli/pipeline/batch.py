@@ -174,9 +174,16 @@ def is_complete(row_dir: Path) -> bool:
     return bool(frames) and all((row_dir / f["file"]).is_file() for f in frames)
 
 
+#: Set in a worker process told to stop (SIGTERM): the rows already handed to it are not begun.
+_STOPPING = False
+
+
 def run_row(row: BatchRow, out_dir: str, defaults: BlendConfig, threads: int = 1) -> dict:
     """Blend one row; never raises for a bad row (the error goes in the result)."""
     from .blend import blend
+
+    if _STOPPING:
+        raise KeyboardInterrupt
 
     t0 = time.perf_counter()
     result = {"name": row.name, "source": row.source, "target": row.target}
@@ -283,6 +290,8 @@ def run_batch(
             except BaseException:
                 for f in futures:
                     f.cancel()
+                for child in mp.active_children():  # rows still running stop as this process does
+                    child.terminate()
                 raise
     return _write_report(out, rows, results, defaults, time.perf_counter() - t0)
 
@@ -290,6 +299,14 @@ def run_batch(
 def _worker_init(trimesh_log_level: int) -> None:
     """A batch worker process logs trimesh's messages as the process that started it does, and
     like the CLI shows no library warnings unless it shows trimesh's (``--debug``)."""
+    import signal
+
+    def _stop(signum, frame):  # a terminated worker removes its row's temporary files
+        global _STOPPING
+        _STOPPING = True
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _stop)
     logging.getLogger("trimesh").setLevel(trimesh_log_level)
     if trimesh_log_level >= logging.ERROR:
         import warnings

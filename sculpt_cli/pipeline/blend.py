@@ -32,9 +32,10 @@ from ..geometry import (
     normalize_frame,
     surface_chamfer,
 )
-from ..geometry.io import STDIN, check_input_path, check_writable_dir, write_atomic
+from ..geometry.io import STDIN, StagedFiles, check_input_path, check_writable_dir
 from ..geometry.metrics import SurfaceReference, unique_edges
-from ..printable import check_solid, make_printable, place_on_bed, write_mesh
+from ..printable import check_solid, make_printable, place_on_bed
+from ..printable.export import mesh_bytes
 from ..printable.repair import place_repaired
 from .device import resolve_device, usable_cores
 from .fit import FitResult, empty_history, fit_flow, unstretch_factors
@@ -284,7 +285,8 @@ def blend(
     out_dir = Path(out_dir)
     created = not out_dir.exists()
     try:
-        return _blend(source, target, out_dir, config, progress)
+        with StagedFiles() as staging:  # the frames and blend.json appear together, or none
+            return _blend(source, target, out_dir, config, progress, staging)
     except BaseException:
         # a failed run leaves no empty folder behind (files are only ever renamed into place)
         if created and out_dir.is_dir() and not any(out_dir.iterdir()):
@@ -362,16 +364,16 @@ def _frame_sizes(frames: np.ndarray, size_mm: float, same_scale: bool) -> list[f
 
 
 def _export_frame(frame: np.ndarray, faces: np.ndarray, path: Path, step: int, config: BlendConfig,
-                  size_mm: float):
-    """Repair, simplify and write one frame ``(V, 3)`` with its longest extent ``size_mm``;
-    ``(path, report record)``."""
+                  size_mm: float, staging: StagedFiles):
+    """Repair, simplify and stage one frame ``(V, 3)`` with its longest extent ``size_mm`` as
+    ``path``; ``(path, report record)``."""
     t = time.perf_counter()
     v_mm = place_on_bed(frame, size_mm)
     budget = min(config.export.faces, max(2 * len(faces), 10_000))
     v_out, f_out, rec = make_printable(v_mm, faces, budget, thicken=config.export.min_wall_mm / 2,
                                        thicken_cells=0.5)
     v_out = place_repaired(v_out, rec, size_mm)  # a thickened rebuild grew by its wall
-    path = write_mesh(path, v_out, f_out, config.export.format, force=True)
+    path = staging.write_bytes(path, mesh_bytes(v_out, f_out, config.export.format))
     return path, {
         "file": path.name,
         "step": step,
@@ -386,7 +388,7 @@ def _export_frame(frame: np.ndarray, faces: np.ndarray, path: Path, step: int, c
     }
 
 
-def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> BlendResult:
+def _blend(source, target, out_dir: Path, config: BlendConfig, progress, staging: StagedFiles) -> BlendResult:
     notify = progress or (lambda *a: None)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -463,7 +465,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
         last = steps - 1
         sizes = _frame_sizes(frames, config.export.size_mm, config.export.same_scale)
         jobs = {last: pool.submit(_export_frame, frames[last], faces, out_dir / names[last], steps, config,
-                                  sizes[last])}
+                                  sizes[last], staging)}
         target_job = pool.submit(SurfaceReference, tv, tgt.mesh.faces, seed=config.fit.seed + 1)
         target_check_job = pool.submit(check_solid, tv, tgt.mesh.faces, intersections=False)
         baseline_job = pool.submit(_timed, _naive_metrics, sv, faces, tv, tgt.mesh.faces, config, target_job) \
@@ -471,7 +473,8 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
         learned_job = pool.submit(_timed, _learned_metrics, sv, frames, faces, tv, tgt.mesh.faces, config,
                                   target_job)
         for t in reversed(range(last)):
-            jobs[t] = pool.submit(_export_frame, frames[t], faces, out_dir / names[t], t + 1, config, sizes[t])
+            jobs[t] = pool.submit(_export_frame, frames[t], faces, out_dir / names[t], t + 1, config, sizes[t],
+                                  staging)
         files, frame_records = [], []
         notify("export", 0, steps, {})
         for t in range(steps):
@@ -516,7 +519,6 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress) -> Blen
         "notes": notes,
         "timings_s": {k: round(v, 3) for k, v in timings.items()},
     }
-    report_path = out_dir / "blend.json"
-    with write_atomic(report_path) as tmp:
-        tmp.write_text(json.dumps(report, indent=2) + "\n")
+    report_path = staging.write_bytes(out_dir / "blend.json", (json.dumps(report, indent=2) + "\n").encode())
+    staging.commit()
     return BlendResult(out_dir, files, report_path, report)
