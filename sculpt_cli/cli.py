@@ -224,21 +224,33 @@ def check(
     max_faces: int = typer.Option(BlendConfig.max_faces, help="Refuse inputs with more triangles."),
     debug: bool = typer.Option(False, "--debug", help="Show tracebacks."),
 ) -> None:
-    """Printability report per file. Exit 0 only if every file is printable, 1 otherwise."""
+    """Printability report per file. Exit 0 only if every file is printable, 1 if one is not,
+    3 if one cannot be read (the others are still checked and reported)."""
     from rich.table import Table
 
     from .pipeline.solidify import check_file
 
-    reports = []
+    reports, unreadable = [], []
     with _reported(debug):
+        if sum(str(f) == "-" for f in files) > 1:
+            raise UsageError("standard input (-) can be checked only once")
         for f in files:
-            reports.append(check_file(f, max_faces=max_faces))
+            try:
+                reports.append(check_file(f, max_faces=max_faces))
+            except Exception as exc:  # noqa: BLE001 - one unreadable file must not hide the others' reports
+                known = user_error(exc)
+                if known is None or len(files) == 1:
+                    raise
+                err.print(f"[red]error:[/red] {known}", highlight=False, markup=True, soft_wrap=True)
+                unreadable.append(known)
+                reports.append({"file": str(f), "printable": False, "error": str(known)})
     if as_json:
         typer.echo(json.dumps(reports, indent=2))
     else:
         columns = ("file", "printable", "watertight", "status", "self-int.", "bodies", "genus",
                    "volume mm3", "bbox mm", "thinnest wall mm", "notes")
-        rows = [(r["file"], "yes" if r["printable"] else "no", str(r["watertight"]), r["manifold_status"],
+        rows = [(r["file"], "no", *["-"] * (len(columns) - 3), r["error"]) if "error" in r else
+                (r["file"], "yes" if r["printable"] else "no", str(r["watertight"]), r["manifold_status"],
                  str(r["self_intersections"]), str(r["bodies"]), str(r["genus"]), _mm(r["volume_mm3"]),
                  " x ".join(_mm(x) for x in r["bbox_mm"]), str(r["thinnest_wall_mm"]), "; ".join(r["notes"]) or "-")
                 for r in reports]
@@ -257,6 +269,8 @@ def check(
                 ok = "[green]yes[/green]" if row[1] == "yes" else "[red]no[/red]"
                 table.add_row(row[0], ok, *row[2:])
             out.print(table)
+    if unreadable:
+        raise typer.Exit(max(e.exit_code for e in unreadable))
     if not all(r["printable"] for r in reports):
         raise typer.Exit(1)
 

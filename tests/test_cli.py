@@ -258,6 +258,22 @@ def test_check_piped_prints_one_tab_separated_line_per_file(tmp_path, sphere_obj
     assert all(len(row) == len(lines[0].split("\t")) for row in rows)
 
 
+def test_check_reports_every_file_when_one_cannot_be_read(tmp_path, sphere_obj):
+    # sculpt check prints/*.stl with one damaged file printed nothing for the others
+    broken = tmp_path / "broken.stl"
+    broken.write_bytes(b"\x00" * 10)
+    r = runner.invoke(app, ["check", str(sphere_obj), str(broken), str(sphere_obj)])
+    assert r.exit_code == 3, r.output
+    rows = [line.split("\t") for line in r.stdout.strip().splitlines()[1:]]
+    assert [(Path(f).name, ok) for f, ok, *_ in rows] == [(sphere_obj.name, "yes"), ("broken.stl", "no"),
+                                                          (sphere_obj.name, "yes")]
+    assert rows[1][-1].startswith(f"{broken}: ") and len(rows[1]) == len(rows[0])
+    assert [line for line in r.stderr.splitlines() if line.strip()] == [f"error: {rows[1][-1]}"]
+    reports = json.loads(runner.invoke(app, ["check", str(broken), str(sphere_obj), "--json"]).stdout)
+    assert reports[0] == {"file": str(broken), "printable": False, "error": rows[1][-1]}
+    assert reports[1]["printable"]
+
+
 def test_check_says_what_mends_a_mesh_that_would_not_print(tmp_path, sphere_obj):
     from .conftest import write_obj
 
