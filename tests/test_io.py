@@ -117,6 +117,20 @@ def test_a_file_named_without_its_extension_reads_by_its_bytes(tmp_path, sphere,
     assert len(loaded.mesh.faces) == len(sphere.faces) and loaded.mesh.is_watertight
 
 
+@pytest.mark.parametrize("fmt", ["obj", "off", "ply", "stl"])
+def test_classic_mac_line_ends_read_as_lines(tmp_path, sphere, fmt):
+    # CR alone ended the lines of old Mac OS exports: the whole file read as one line, "no faces"
+    import trimesh
+
+    data = trimesh.exchange.stl.export_stl_ascii(sphere) if fmt == "stl" else \
+        sphere.export(file_type=fmt, **({"encoding": "ascii"} if fmt == "ply" else {}))
+    data = data.encode() if isinstance(data, str) else data
+    p = tmp_path / f"old_mac.{fmt}"
+    p.write_bytes(data.replace(b"\n", b"\r"))
+    loaded = load_mesh(p)
+    assert len(loaded.mesh.faces) == len(sphere.faces) and loaded.mesh.is_watertight
+
+
 class _Stdin:
     def __init__(self, data: bytes):
         self.buffer = io.BytesIO(data)

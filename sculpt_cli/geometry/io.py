@@ -179,7 +179,8 @@ def _is_utf8(data: bytes) -> bool:
 
 def _text_safe(ext: str, data: bytes) -> bytes:
     """``data`` as trimesh's parsers read it: UTF-16 text re-encoded as UTF-8, a leading
-    byte-order mark dropped, tabs in OBJ lines made spaces, and non-UTF-8 text made readable.
+    byte-order mark dropped, lines ended by CR alone (classic Mac OS) ended by LF, tabs in
+    OBJ lines made spaces, and non-UTF-8 text made readable.
 
     Exporters write comments, object, group and material names in the user's own encoding
     (``# modèle`` in Latin-1 from a European CAD tool); trimesh then guesses the encoding with
@@ -198,6 +199,8 @@ def _text_safe(ext: str, data: bytes) -> bytes:
             pass
     if data.startswith(_UTF8_BOM) and text_format:
         data = data[len(_UTF8_BOM):]  # Windows editors' byte-order mark: OBJ lost its first vertex
+    if text_format and b"\r" in data and b"\n" not in data and (ext != ".ply" or b"format ascii" in data[:4096]):
+        data = data.replace(b"\r", b"\n")  # classic Mac OS line ends: read as one line, "no faces"
     if ext == ".obj" and b"\t" in data:
         data = data.replace(b"\t", b" ")  # tabs separate fields too; trimesh's parser wants spaces
     if ext in (".obj", ".off") or (ext == ".stl" and not binary_stl and _stl_is_ascii(data)):
