@@ -386,13 +386,18 @@ def test_a_utf8_byte_order_mark_does_not_lose_geometry(tmp_path, sphere, fmt):
     assert abs(m.mesh.volume - sphere.volume) < 1e-3 * sphere.volume
 
 
-@pytest.mark.parametrize("variant", ["tabs", "utf16"])
+@pytest.mark.parametrize("variant", ["tabs", "utf16", "comments"])
 def test_obj_with_tabs_or_in_utf16_loads(tmp_path, sphere, variant):
-    # tab-separated fields (valid OBJ) and Notepad's "Unicode" (UTF-16) both read "no faces"
+    # tab-separated fields (valid OBJ) and Notepad's "Unicode" (UTF-16) both read "no faces";
+    # a comment after a line's data ("v 1 2 3 # corner") made trimesh refuse the whole file
     import trimesh
 
     text = trimesh.Trimesh(sphere.vertices, sphere.faces, process=False).export(file_type="obj")
-    data = text.replace(" ", "\t").encode() if variant == "tabs" else text.encode("utf-16")
+    if variant == "comments":
+        text = "\n".join(f"{line}  # {line[:1]}{i}" if line[:1] in "vf" else line
+                         for i, line in enumerate(text.splitlines()))
+    data = text.replace(" ", "\t").encode() if variant == "tabs" else text.encode(
+        "utf-16" if variant == "utf16" else "utf-8")
     p = tmp_path / f"{variant}.obj"
     p.write_bytes(data)
     m = load_mesh(p)

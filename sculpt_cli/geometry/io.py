@@ -180,7 +180,8 @@ def _is_utf8(data: bytes) -> bool:
 def _text_safe(ext: str, data: bytes) -> bytes:
     """``data`` as trimesh's parsers read it: UTF-16 text re-encoded as UTF-8, a leading
     byte-order mark dropped, lines ended by CR alone (classic Mac OS) ended by LF, tabs in
-    OBJ lines made spaces, and non-UTF-8 text made readable.
+    OBJ lines made spaces and comments after an OBJ line's data dropped, and non-UTF-8 text
+    made readable.
 
     Exporters write comments, object, group and material names in the user's own encoding
     (``# modèle`` in Latin-1 from a European CAD tool); trimesh then guesses the encoding with
@@ -203,6 +204,8 @@ def _text_safe(ext: str, data: bytes) -> bytes:
         data = data.replace(b"\r", b"\n")  # classic Mac OS line ends: read as one line, "no faces"
     if ext == ".obj" and b"\t" in data:
         data = data.replace(b"\t", b" ")  # tabs separate fields too; trimesh's parser wants spaces
+    if ext == ".obj" and data.count(b"#") > data.count(b"\n#") + data.startswith(b"#"):  # a "#" inside a line
+        data = re.sub(rb"#[^\r\n]*", b"", data)  # "v 1 2 3 # corner": trimesh read no such file at all
     if ext in (".obj", ".off") or (ext == ".stl" and not binary_stl and _stl_is_ascii(data)):
         return data if _is_utf8(data) else data.translate(_NON_ASCII_TO_QUESTION)
     if ext == ".ply":
