@@ -405,6 +405,30 @@ def test_obj_with_tabs_or_in_utf16_loads(tmp_path, sphere, variant):
     assert abs(m.mesh.volume - sphere.volume) < 1e-3 * sphere.volume
 
 
+@pytest.mark.parametrize("fault", ["count 0", "trailing bytes", "solid header, count 0"])
+def test_binary_stl_whose_count_disagrees_with_its_size_reads(tmp_path, sphere, fault):
+    # some exporters leave the triangle count 0, or pad the file: trimesh took such files for
+    # ASCII and failed ("No module named 'charset_normalizer'")
+    import trimesh
+
+    data = trimesh.exchange.stl.export_stl(sphere)
+    zero = (0).to_bytes(4, "little")
+    data = {"count 0": data[:80] + zero + data[84:], "trailing bytes": data + bytes(37),
+            "solid header, count 0": b"solid exported by CAD".ljust(80) + zero + data[84:]}[fault]
+    p = tmp_path / "part.stl"
+    p.write_bytes(data)
+    m = load_mesh(p)
+    assert len(m.mesh.faces) == len(sphere.faces) and m.mesh.is_watertight
+
+
+def test_truncated_binary_stl_says_so(tmp_path, sphere):
+    import trimesh
+
+    p = tmp_path / "cut.stl"
+    p.write_bytes(trimesh.exchange.stl.export_stl(sphere)[:-500])
+    _expect(p, f"binary STL declaring {len(sphere.faces):,} triangles holds {len(sphere.faces) - 10:,}")
+
+
 def test_truncated_ascii_stl_says_it_is_truncated(tmp_path, sphere):
     import trimesh
 

@@ -224,8 +224,32 @@ def _stl_is_binary(data: bytes, size: int | None = None) -> bool:
 
 def _stl_is_ascii(data: bytes) -> bool:
     """Whether an STL file's bytes are the ASCII form (binary files may also begin ``solid``:
-    the binary form is told by its declared triangle count matching the file's size)."""
-    return not _stl_is_binary(data) and data.lstrip()[:5].lower() == b"solid"
+    the binary form is told by its declared triangle count matching the file's size, or,
+    where the count is wrong, by the NUL bytes of its floats, which text never holds)."""
+    return not _stl_is_binary(data) and data.lstrip()[:5].lower() == b"solid" and b"\0" not in data[84:4096]
+
+
+def _binary_stl_counted(name: str, data: bytes) -> bytes:
+    """A binary STL whose header's triangle count disagrees with its size, made to agree: a
+    count of 0 (some exporters never fill it in) becomes the number of whole triangles the
+    file holds, and bytes after the counted triangles are dropped. trimesh otherwise took such
+    a file for ASCII and failed (``No module named 'charset_normalizer'``). Any other file
+    is returned as it is.
+
+    Raises:
+        InputError: it holds fewer triangles than it declares (a truncated download).
+    """
+    if len(data) < 84 or _stl_is_binary(data) or _stl_is_ascii(data):
+        return data
+    declared, held = int.from_bytes(data[80:84], "little"), (len(data) - 84) // 50
+    if declared == 0 and held > 0 and (len(data) - 84) % 50 == 0:
+        return data[:80] + held.to_bytes(4, "little") + data[84:]
+    if 0 < declared <= held:
+        return data[:84 + 50 * declared]
+    if declared > held:
+        raise InputError(f"{name}: binary STL declaring {declared:,} triangles holds {held:,} "
+                         "(a truncated file?)")
+    return data
 
 
 def _gltf_json(ext: str, data: bytes) -> bytes:
@@ -455,6 +479,8 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Tr
             raise InputError(f"{path}: its meshes are Draco-compressed, which needs the DracoPy package "
                              "(pip install DracoPy), or re-export the file without Draco compression")
     data = _text_safe(ext, data)
+    if ext == ".stl":
+        data = _binary_stl_counted(path, data)
     kwargs: dict = {"skip_materials": True} if ext == ".obj" else {}
     if ext == ".gltf":  # its buffers are usually separate .bin files beside it
         kwargs["resolver"] = resolver
