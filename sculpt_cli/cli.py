@@ -499,13 +499,16 @@ def train(
         typer.echo(json.dumps(summary, indent=2) if as_json else summary["checkpoint"])
 
 
-def stop_on_sigterm() -> None:
+def stop_on_sigterm(on_stop=None) -> None:
     """Make SIGTERM (``kill``, a scheduler, ``docker stop``) stop sculpt as Ctrl-C does: the
     run unwinds, removing its temporary files, and exits 130, instead of dying where it
-    stands with ``.part`` files left in its output folder."""
+    stands with ``.part`` files left in its output folder. ``on_stop()``, if given, runs
+    first (a batch worker's note to begin no more rows)."""
     import signal
 
     def _stop(signum, frame):
+        if on_stop is not None:
+            on_stop()
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, _stop)

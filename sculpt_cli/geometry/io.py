@@ -11,6 +11,7 @@ import hashlib
 import io
 import os
 import re
+import sys
 import tempfile
 import zipfile
 import zlib
@@ -597,8 +598,6 @@ def _head(path: Path) -> tuple[bytes, int | None]:
 
 def _read_stdin(limit: int) -> bytes:
     """Standard input's bytes, at most ``limit`` (more is refused as too large)."""
-    import sys
-
     stream = getattr(sys.stdin, "buffer", None)
     if stream is None:
         raise InputError(f"{STDIN_LABEL}: no standard input to read a mesh from")

@@ -178,6 +178,11 @@ def is_complete(row_dir: Path) -> bool:
 _STOPPING = False
 
 
+def _stop_rows() -> None:
+    global _STOPPING
+    _STOPPING = True
+
+
 def run_row(row: BatchRow, out_dir: str, defaults: BlendConfig, threads: int = 1) -> dict:
     """Blend one row; never raises for a bad row (the error goes in the result)."""
     from .blend import blend
@@ -299,14 +304,9 @@ def run_batch(
 def _worker_init(trimesh_log_level: int) -> None:
     """A batch worker process logs trimesh's messages as the process that started it does, and
     like the CLI shows no library warnings unless it shows trimesh's (``--debug``)."""
-    import signal
+    from ..cli import stop_on_sigterm
 
-    def _stop(signum, frame):  # a terminated worker removes its row's temporary files
-        global _STOPPING
-        _STOPPING = True
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, _stop)
+    stop_on_sigterm(_stop_rows)  # a terminated worker removes its row's temporary files
     logging.getLogger("trimesh").setLevel(trimesh_log_level)
     if trimesh_log_level >= logging.ERROR:
         import warnings
