@@ -496,6 +496,8 @@ def train(
 
             summary = run_train(data_dir, out, config, resume=resume, extend_to=extend_to, progress=on_progress)
     if summary.get("rank", 0) == 0:  # under torchrun only rank 0 reports
+        for skip in summary.get("skipped", []):
+            err.print(f"[yellow]skipped:[/yellow] {skip['error']}", highlight=False, soft_wrap=True)
         typer.echo(json.dumps(summary, indent=2) if as_json else summary["checkpoint"])
 
 

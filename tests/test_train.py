@@ -222,3 +222,25 @@ def test_train_cli_architecture_flags_reach_the_checkpoint(collection, tmp_path)
     default = TrainConfig().fit
     assert (fit["encode_source"], fit["encoder_input_scale"]) == (default.encode_source, default.encoder_input_scale)
     assert fit["encoder_points"] == default.encoder_points == 0
+
+
+def test_an_unreadable_file_in_the_collection_is_skipped_and_recorded(collection, tmp_path):
+    # one damaged download among the meshes stopped the whole training with its error
+    import shutil
+
+    data = tmp_path / "data"
+    shutil.copytree(collection, data)
+    (data / "broken.stl").write_bytes(b"solid x\n")
+    out = tmp_path / "m.pt"
+    r = runner.invoke(app, ["train", str(data), "--out", str(out), "--steps", "2", "--iterations", "2",
+                            "--pairs", "1", "--quiet"])
+    assert r.exit_code == 0, r.output
+    assert "skipped:" in r.stderr and "broken.stl" in r.stderr
+    state = load_checkpoint(out)
+    assert [s["file"] for s in state["data"]["skipped"]] == ["broken.stl"]
+    assert "broken.stl" not in state["data"]["files"] and len(state["data"]["files"]) == 8
+    for p in list(data.iterdir())[:7]:
+        if p.name != "broken.stl":
+            p.unlink()
+    with pytest.raises(InputError, match=r"needs at least 3 meshes, found \d \(1 more could not be read"):
+        train(data, tmp_path / "m2.pt", TrainConfig(fit=FitConfig(steps=2, iterations=2, coverage_facing=0.0)))

@@ -22,7 +22,7 @@ import torch
 from torch import nn
 
 from ..config import FitConfig, train_fit_defaults
-from ..errors import InputError, UsageError
+from ..errors import InputError, SculptError, UsageError
 from ..geometry import load_mesh, normalize_frame, surface_chamfer
 from ..geometry.io import is_mesh_input
 from ..model.checkpoint import load_checkpoint, save_checkpoint
@@ -98,18 +98,28 @@ class _Shape:
     faces: np.ndarray
 
 
-def _load_shapes(folder: Path, limit: int) -> list[_Shape]:
+def _load_shapes(folder: Path, limit: int) -> tuple[list[_Shape], list[dict]]:
+    """The first ``limit`` meshes of ``folder`` that load (in name order), and the files
+    passed over, ``{"file", "error"}`` each: one unreadable download in a collection of
+    hundreds no longer stops the training."""
     if not folder.is_dir():
         raise InputError(f"{folder}: not a folder of meshes")
-    files = sorted(p for p in folder.iterdir() if p.is_file() and is_mesh_input(p))[:limit]
-    if len(files) < 3:
-        raise InputError(f"{folder}: training needs at least 3 meshes, found {len(files)}")
-    shapes = []
+    files = sorted(p for p in folder.iterdir() if p.is_file() and is_mesh_input(p))
+    shapes, skipped = [], []
     for p in files:
-        m = load_mesh(p)
+        if len(shapes) == limit:
+            break
+        try:
+            m = load_mesh(p)
+        except SculptError as exc:
+            skipped.append({"file": p.name, "error": str(exc)})
+            continue
         v = normalize_frame(m.mesh.vertices).to_normalized(m.mesh.vertices)
         shapes.append(_Shape(p.name, m.sha256, v, np.asarray(m.mesh.faces, dtype=np.int64)))
-    return shapes
+    if len(shapes) < 3:
+        unread = f" ({len(skipped)} more could not be read: {skipped[0]['error']})" if skipped else ""
+        raise InputError(f"{folder}: training needs at least 3 meshes, found {len(shapes)}{unread}")
+    return shapes, skipped
 
 
 class _Batch(nn.Module):
@@ -184,7 +194,7 @@ def train(
     if device.type == "cuda" and world > 1:
         device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
     torch.set_num_threads(config.fit.threads or default_threads())
-    shapes = _load_shapes(Path(data_dir), config.max_shapes)
+    shapes, skipped = _load_shapes(Path(data_dir), config.max_shapes)
 
     start_it, history, state = 0, {"iteration": [], "loss": [], "chamfer": [], "val": []}, None
     if resume and out.exists():
@@ -234,7 +244,7 @@ def train(
             "history": history,
             "data": {"folder": str(data_dir), "files": [s.path for s in shapes],
                      "sha256": [s.sha256 for s in shapes], "train": train_idx, "val": val_idx,
-                     "val_pairs": [list(p) for p in val_pairs]},
+                     "val_pairs": [list(p) for p in val_pairs], "skipped": skipped},
             "validation": {"zero_shot_chamfer": val, "pairs": len(val_pairs)},
             "world_size": world,
         }
@@ -275,7 +285,8 @@ def train(
         curve = _plot_curve(history, out.with_suffix(".png"))
     return {"rank": rank, "checkpoint": str(out), "curve": str(curve) if curve else None, "iterations": it,
             "seconds": round(seconds, 2), "zero_shot_chamfer": last_val,
-            "shapes": len(shapes), "train_shapes": len(train_idx), "val_shapes": len(val_idx)}
+            "shapes": len(shapes), "train_shapes": len(train_idx), "val_shapes": len(val_idx),
+            "skipped": skipped}
 
 
 def _plot_curve(history: dict, path: Path) -> Path:
