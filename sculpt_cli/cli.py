@@ -386,7 +386,7 @@ def batch(
     """Blend many pairs for a print run. Exit 1 if any row failed."""
     from rich.table import Table
 
-    from .pipeline.batch import all_pairs, read_pairs, run_batch
+    from .pipeline.batch import all_pairs, decode_table, read_pairs, run_batch
 
     show = not quiet and err.is_terminal
     with _reported(debug):
@@ -396,12 +396,12 @@ def batch(
                 raise UsageError(f"{pairs}: --all-pairs needs a folder of meshes")
             rows = all_pairs(folder)
         elif pairs == "-":
-            rows = read_pairs(sys.stdin.read(), "<stdin>", Path.cwd())
+            rows = read_pairs(decode_table(sys.stdin.buffer.read()), "<stdin>", Path.cwd())
         else:
             p = Path(pairs)
             if not p.is_file():
                 raise InputError(f"{p}: no such pairs file" if not p.exists() else f"{p}: not a file")
-            rows = read_pairs(p.read_text(errors="replace"), str(p), p.parent)
+            rows = read_pairs(decode_table(p.read_bytes()), str(p), p.parent)
         defaults = BlendConfig(
             fit=FitConfig(steps=steps, iterations=iterations, seed=seed, device=device),
             export=ExportConfig(size_mm=size, faces=faces, format=fmt, same_scale=same_scale), baseline=baseline,

@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 from sculpt_cli.cli import app
 from sculpt_cli.config import BlendConfig, FitConfig
 from sculpt_cli.errors import InputError
-from sculpt_cli.pipeline.batch import MAX_NAME_BYTES, pair_name, read_pairs, run_batch
+from sculpt_cli.pipeline.batch import MAX_NAME_BYTES, decode_table, pair_name, read_pairs, run_batch
 
 runner = CliRunner()
 FAST = ["--iterations", "20", "--steps", "2", "--faces", "5000"]
@@ -51,6 +51,20 @@ def test_long_file_names_make_row_folders_the_file_system_takes(meshes):
     assert report[2]["error"].endswith(": File name too long") and "internal error" not in report[2]["error"]
     assert r.exit_code == 1
     assert pair_name("a", "b") == "a__b"
+
+
+def test_tables_as_spreadsheets_save_them(tmp_path):
+    # Excel's "CSV" where the comma is the decimal separator uses semicolons, its "Unicode text"
+    # is UTF-16 with tabs, its "CSV UTF-8" has a byte-order mark, plain "CSV" is Windows-1252:
+    # each was refused ("expected a CSV header") or lost its umlauts
+    table = "Source;Target\r\nStühle.obj;b.obj\r\n"
+    for data in (("\ufeff" + table).encode("utf-8"), table.encode("cp1252"),
+                 table.replace(";", "\t").encode("utf-16")):
+        rows = read_pairs(decode_table(data), "p.csv", tmp_path)
+        assert [(Path(r.source).name, Path(r.target).name, r.name) for r in rows] == [
+            ("Stühle.obj", "b.obj", "Stühle__b")]
+    rows = read_pairs('source,target\n"a;1.obj",b.obj\n', "p.csv", tmp_path)  # commas win
+    assert Path(rows[0].source).name == "a;1.obj"
 
 
 @pytest.mark.parametrize("text,msg", [

@@ -100,12 +100,27 @@ def _beside_table(path: str, where: str, base: Path) -> str:
     return str(base / p)
 
 
+def decode_table(data: bytes) -> str:
+    """A pairs table's text from its bytes as spreadsheets save them: UTF-8 (with or without
+    a byte-order mark), UTF-16 (Excel's "Unicode text"), else Windows-1252 (Excel's plain
+    "CSV" on a Western system), so ``Stühle.obj`` in a path stays itself."""
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        return data.decode("utf-16", errors="replace")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        return data.decode("cp1252", errors="replace")
+
+
 def read_pairs(text: str, origin: str, base: Path) -> list[BatchRow]:
-    """Parse a CSV or JSON Lines pairs table.
+    """Parse a CSV or JSON Lines pairs table. The CSV's fields may be separated by commas,
+    semicolons (a spreadsheet saved as CSV where the comma is the decimal separator) or tabs,
+    whichever its header line uses, and it may begin with a byte-order mark.
 
     Raises:
         InputError: a row without source/target, a bad value, duplicate names, no rows.
     """
+    text = text.removeprefix("\ufeff")  # Excel's "CSV UTF-8" begins with one
     stripped = text.lstrip()
     rows: list[BatchRow] = []
     if stripped.startswith("{"):
@@ -120,7 +135,9 @@ def read_pairs(text: str, origin: str, base: Path) -> list[BatchRow]:
                 raise InputError(f"{origin}:{n}: not a JSON object")
             rows.append(_row(obj, f"{origin}:{n}", base))
     else:
-        reader = csv.DictReader(io.StringIO(text))
+        header = stripped.split("\n", 1)[0]
+        delimiter = next((d for d in (",", ";", "\t") if d in header), ",")
+        reader = csv.DictReader(io.StringIO(text), delimiter=delimiter)
         if not reader.fieldnames or "source" not in [f.strip().lower() for f in reader.fieldnames]:
             raise InputError(f"{origin}: expected a CSV header with 'source,target' or JSON Lines")
         for n, raw in enumerate(reader, 2):
