@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from sculpt_cli.errors import InputError
 from sculpt_cli.geometry import (
     area_change_fraction,
     clean_mesh,
@@ -128,6 +129,13 @@ def test_clean_mesh_drops_both_faces_of_a_fin(sphere):
     assert report.duplicate_faces == 2
     assert len(cleaned.faces) == len(sphere.faces)
     assert report.watertight
+
+
+def test_a_shape_of_nothing_but_back_to_back_faces_says_so(sphere):
+    # a sphere pressed flat: each face of one half lies on one of the other, wound the other way
+    flat = np.c_[sphere.vertices[:, :2], np.zeros(len(sphere.vertices))]
+    with pytest.raises(InputError, match="flat.obj: every face has a twin on the same corners facing the other way"):
+        clean_mesh(trimesh.Trimesh(flat, sphere.faces, process=False), name="flat.obj")
 
 
 def test_check_solid_sees_coincident_vertices_as_a_reader_would(sphere):

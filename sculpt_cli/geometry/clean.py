@@ -274,7 +274,9 @@ def clean_mesh(mesh: trimesh.Trimesh, *, name: str = "mesh", tolerance: float = 
     report.duplicate_faces = int(len(f) - keep.sum())
     f = f[keep]
     if len(f) == 0:
-        raise InputError(f"{name}: no faces left after removing duplicates")
+        # (only back-to-back pairs empty it: a group of same-wound copies keeps its first)
+        raise InputError(f"{name}: every face has a twin on the same corners facing the other way (a flat "
+                         "shape whose two sides lie on each other: no thickness, nothing to print)")
 
     used = np.unique(f)
     report.unreferenced_vertices = int(len(v_new) - len(used))
