@@ -219,7 +219,8 @@ def blend(
     )
 )
 def check(
-    files: list[Path] = typer.Argument(..., help="Mesh files to check (units taken as mm; - reads one from stdin)."),
+    files: list[Path] = typer.Argument(..., help="Mesh files or folders of them to check (units taken as mm; - reads one "
+                                                 "from stdin)."),
     as_json: bool = typer.Option(False, "--json", help="Print the reports as one JSON list."),
     max_faces: int = typer.Option(BlendConfig.max_faces, help="Refuse inputs with more triangles."),
     debug: bool = typer.Option(False, "--debug", help="Show tracebacks."),
@@ -228,18 +229,27 @@ def check(
     3 if one cannot be read (the others are still checked and reported)."""
     from rich.table import Table
 
+    from .geometry.io import mesh_files
     from .pipeline.solidify import check_file
 
     reports, unreadable = [], []
     with _reported(debug):
         if sum(str(f) == "-" for f in files) > 1:
             raise UsageError("standard input (-) can be checked only once")
+        todo = []  # (file, the error found listing it): a folder stands for its mesh files
         for f in files:
             try:
+                todo += [(g, None) for g in mesh_files([f])]
+            except InputError as exc:
+                todo.append((f, exc))
+        for f, problem in todo:
+            try:
+                if problem is not None:
+                    raise problem
                 reports.append(check_file(f, max_faces=max_faces))
             except Exception as exc:  # noqa: BLE001 - one unreadable file must not hide the others' reports
                 known = user_error(exc)
-                if known is None or len(files) == 1:
+                if known is None or len(todo) == 1:
                     raise
                 err.print(f"[red]error:[/red] {known}", highlight=False, markup=True, soft_wrap=True)
                 unreadable.append(known)

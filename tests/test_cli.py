@@ -274,6 +274,22 @@ def test_check_reports_every_file_when_one_cannot_be_read(tmp_path, sphere_obj):
     assert reports[1]["printable"]
 
 
+def test_check_of_a_folder_checks_its_mesh_files(tmp_path, sphere_obj):
+    # sculpt check blends/ was "is a folder, not a mesh file"; preview already took folders
+    prints = tmp_path / "prints"
+    prints.mkdir()
+    for name in ("b.obj", "a.obj"):
+        (prints / name).write_bytes(sphere_obj.read_bytes())
+    (prints / "notes.txt").write_text("not a mesh")
+    r = runner.invoke(app, ["check", str(prints)])
+    assert r.exit_code == 0, r.output
+    assert [line.split("\t")[0] for line in r.stdout.strip().splitlines()[1:]] == [
+        str(prints / "a.obj"), str(prints / "b.obj")]
+    (tmp_path / "empty").mkdir()
+    r = runner.invoke(app, ["check", str(tmp_path / "empty"), str(sphere_obj)])
+    assert r.exit_code == 3 and "empty: no mesh files in this folder" in r.stderr
+
+
 def test_check_says_what_mends_a_mesh_that_would_not_print(tmp_path, sphere_obj):
     from .conftest import write_obj
 

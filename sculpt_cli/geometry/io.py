@@ -373,6 +373,25 @@ def is_mesh_input(path: str | os.PathLike) -> bool:
     return _inner_extension(path) in SUPPORTED_INPUT or path.suffix.lower() == ".zip"
 
 
+def mesh_files(inputs) -> list[Path]:
+    """The mesh files ``inputs`` name: a file as it is, a folder its mesh files (by
+    :func:`is_mesh_input`, sorted, not recursing).
+
+    Raises:
+        InputError: a folder holds no mesh file.
+    """
+    files: list[Path] = []
+    for item in map(Path, inputs):
+        if item.is_dir() and not _is_stdin(item):
+            found = sorted(p for p in item.iterdir() if p.is_file() and is_mesh_input(p))
+            if not found:
+                raise InputError(f"{item}: no mesh files in this folder")
+            files += found
+        else:
+            files.append(item)
+    return files
+
+
 def mesh_stem(path: str | os.PathLike) -> str:
     """An input's name without its mesh and archive extensions (``part.stl.gz`` -> ``part``),
     for naming what is made from it."""

@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-import os
 import re
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
-from ..errors import InputError, OutputError, UsageError
+from ..errors import OutputError, UsageError
 from ..geometry import load_mesh
-from ..geometry.io import SUPPORTED_INPUT
+from ..geometry.io import mesh_files
 
 
 def _frame_label(path: Path) -> str:
@@ -43,20 +41,6 @@ def _drawn_to_scale(meshes: list, labels: list[str]) -> tuple[list, list[str]]:
     return out_m, out_l
 
 
-def collect(inputs: Sequence[str | os.PathLike]) -> list[Path]:
-    """Mesh files named by ``inputs`` (folders contribute their mesh files, sorted)."""
-    files: list[Path] = []
-    for item in map(Path, inputs):
-        if item.is_dir():
-            found = sorted(p for p in item.iterdir() if p.suffix.lower() in SUPPORTED_INPUT)
-            if not found:
-                raise InputError(f"{item}: no mesh files in this folder")
-            files += found
-        else:
-            files.append(item)
-    return files
-
-
 def preview_files(inputs, out, *, gif=None, columns: int = 4, force: bool = False) -> list[Path]:
     """Render the meshes in ``inputs`` into the PNG ``out`` (and a GIF); return the paths."""
     from ..render import animation, contact_sheet
@@ -67,7 +51,7 @@ def preview_files(inputs, out, *, gif=None, columns: int = 4, force: bool = Fals
         raise UsageError(f"--gif {gif}: name it .gif")
     if columns < 1:
         raise UsageError(f"--columns must be at least 1, got {columns}")
-    files = collect(inputs)
+    files = mesh_files(inputs)
     for target in [out] + ([gif] if gif else []):
         if Path(target).exists() and not force:
             raise OutputError(f"{target}: already exists; pass --force to overwrite")
