@@ -776,21 +776,15 @@ def write_atomic(path: str | os.PathLike, *, force: bool = True) -> Iterator[Pat
         raise OutputError(f"{path}: already exists; pass --force to overwrite")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-        os.close(fd)
     except OSError as exc:
         raise OutputError(f"{path.parent}: cannot write here ({exc.strerror or exc})") from exc
-    tmp_path = Path(tmp)
-    try:
-        yield tmp_path
-        os.chmod(tmp_path, 0o644)
-        os.replace(tmp_path, path)
-    except OSError as exc:
-        tmp_path.unlink(missing_ok=True)
-        raise OutputError(f"{path}: could not be written ({exc.strerror or exc})") from exc
-    except BaseException:
-        tmp_path.unlink(missing_ok=True)
-        raise
+    with StagedFiles() as staged:  # a set of one
+        tmp = staged.stage(path)
+        try:
+            yield tmp
+        except OSError as exc:
+            raise OutputError(f"{path}: could not be written ({exc.strerror or exc})") from exc
+        staged.commit()
 
 
 class StagedFiles:
