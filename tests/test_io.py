@@ -146,6 +146,15 @@ def test_standard_input_reads_by_its_bytes_and_is_named_stdin(monkeypatch, spher
         with pytest.raises(InputError, match=pattern) as info:
             load_mesh("-")
         assert "\n" not in str(info.value)
+    class _Terminal(io.BytesIO):
+        def isatty(self):
+            return True
+
+    terminal = _Stdin(b"")
+    terminal.buffer = _Terminal(b"")
+    monkeypatch.setattr(sys, "stdin", terminal)  # nothing piped in: refused, not waited on
+    with pytest.raises(InputError, match="<stdin>: is a terminal, not a mesh; pipe one in"):
+        load_mesh("-")
     monkeypatch.setattr(sys, "stdin", _Stdin(b"v 0 0 0\n" * 200_000))
     with pytest.raises(InputError, match="<stdin>: over 1 MB, too large"):
         load_mesh("-", max_faces=1000)

@@ -620,6 +620,8 @@ def _read_stdin(limit: int) -> bytes:
     stream = getattr(sys.stdin, "buffer", None)
     if stream is None:
         raise InputError(f"{STDIN_LABEL}: no standard input to read a mesh from")
+    if stream.isatty():  # nothing piped in: reading would wait for typing
+        raise InputError(f"{STDIN_LABEL}: is a terminal, not a mesh; pipe one in (cat part.stl | sculpt check -)")
     data = stream.read(limit + 1)
     if len(data) > limit:
         raise InputError(f"{STDIN_LABEL}: over {limit / 1e6:,.0f} MB, too large for the face limit; "
