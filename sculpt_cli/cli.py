@@ -406,6 +406,8 @@ def batch(
                 raise UsageError(f"{pairs}: --all-pairs needs a folder of meshes")
             rows = all_pairs(folder)
         elif pairs == "-":
+            if sys.stdin.isatty():  # nothing piped in: reading would wait for typing
+                raise InputError("<stdin>: is a terminal, not a pairs table; pipe one in (cat pairs.csv | sculpt batch -)")
             rows = read_pairs(decode_table(sys.stdin.buffer.read()), "<stdin>", Path.cwd())
         else:
             p = Path(pairs)
