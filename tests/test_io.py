@@ -177,6 +177,18 @@ def test_a_pipe_is_read_once(tmp_path, sphere):
         writer.join(timeout=10)
 
 
+@pytest.mark.parametrize("name, data, pattern", [
+    ("bracket.step", b"ISO-10303-21;\nHEADER;\n", "a STEP CAD model, not a mesh sculpt reads; export it"),
+    ("bracket.download", b"ISO-10303-21;\nHEADER;\n", "a STEP CAD model"),  # told by its bytes
+    ("figure.blend", b"BLENDER-v300", "a Blender file"),
+    ("part.gcode", b"G28\nG1 X10\n", "sliced G-code, .*use the STL or 3MF it was sliced from"),
+])
+def test_files_makers_have_that_are_not_meshes_say_what_to_export(tmp_path, name, data, pattern):
+    p = tmp_path / name
+    p.write_bytes(data)
+    _expect(p, pattern)
+
+
 def test_too_many_faces(tmp_path, sphere_obj):
     _expect(sphere_obj, "over the limit", max_faces=100)
 

@@ -591,12 +591,43 @@ def check_input_path(path: str | os.PathLike) -> Path:
     if path.is_dir():
         raise InputError(f"{path}: is a folder, not a mesh file")
     ext = path.suffix.lower()
-    if ext not in SUPPORTED_INPUT + ARCHIVES and _regular(path) and _content_format(*_head(path)) is None:
+    head, size = _head(path) if ext not in SUPPORTED_INPUT + ARCHIVES and _regular(path) else (None, None)
+    if head is not None and _content_format(head, size) is None:
+        other = _other_kind(ext, head)
+        if other:
+            raise InputError(f"{path}: {other}")
         raise InputError(
             f"{path}: unknown mesh extension {ext or '(none)'!r}, and its bytes are no mesh format sculpt "
             f"knows; expected one of {', '.join(SUPPORTED_INPUT)} (or a .zip, or one of them gzip-compressed)"
         )
     return path
+
+
+_EXPORT = "not a mesh sculpt reads; export it from the program that made it as STL, OBJ or 3MF"
+
+#: Files makers have that are not meshes sculpt reads, by extension or first bytes, and what to
+#: do instead: the refusal names them.
+_OTHER_KINDS = (
+    ((".step", ".stp"), b"ISO-10303-21", f"a STEP CAD model, {_EXPORT}"),
+    ((".iges", ".igs"), None, f"an IGES CAD model, {_EXPORT}"),
+    ((".f3d", ".f3z", ".sldprt", ".ipt", ".catpart", ".prt", ".x_t", ".sat", ".dwg", ".dxf"), b"AC10",
+     f"a CAD file, {_EXPORT}"),
+    ((".fbx",), b"Kaydara FBX Binary", f"an FBX scene, {_EXPORT}"),
+    ((".blend",), b"BLENDER", f"a Blender file, {_EXPORT}"),
+    ((".dae",), None, f"a COLLADA scene, {_EXPORT}"),
+    ((".skp",), None, f"a SketchUp model, {_EXPORT}"),
+    ((".gcode", ".bgcode"), None, "sliced G-code, the printer's moves rather than the part's shape; "
+                                  "use the STL or 3MF it was sliced from"),
+)
+
+
+def _other_kind(ext: str, head: bytes) -> str | None:
+    """What a file that is no mesh sculpt reads is, and what to do instead, where its
+    extension or first bytes say."""
+    for extensions, magic, kind in _OTHER_KINDS:
+        if ext in extensions or (magic is not None and head.lstrip()[:len(magic)] == magic):
+            return kind
+    return None
 
 
 def _regular(path: Path) -> bool:
