@@ -373,6 +373,11 @@ def is_mesh_input(path: str | os.PathLike) -> bool:
     return _inner_extension(path) in SUPPORTED_INPUT or path.suffix.lower() == ".zip"
 
 
+def folder_meshes(folder: str | os.PathLike) -> list[Path]:
+    """The mesh files in ``folder`` (by :func:`is_mesh_input`), sorted by name, not recursing."""
+    return sorted(p for p in Path(folder).iterdir() if p.is_file() and is_mesh_input(p))
+
+
 def mesh_files(inputs) -> list[Path]:
     """The mesh files ``inputs`` name: a file as it is, a folder its mesh files (by
     :func:`is_mesh_input`, sorted, not recursing).
@@ -383,7 +388,7 @@ def mesh_files(inputs) -> list[Path]:
     files: list[Path] = []
     for item in map(Path, inputs):
         if item.is_dir() and not _is_stdin(item):
-            found = sorted(p for p in item.iterdir() if p.is_file() and is_mesh_input(p))
+            found = folder_meshes(item)
             if not found:
                 raise InputError(f"{item}: no mesh files in this folder")
             files += found

@@ -19,7 +19,7 @@ from typing import Callable
 
 from ..config import BlendConfig, ExportConfig, FitConfig
 from ..errors import InputError, UsageError, user_error
-from ..geometry.io import check_writable_dir, is_mesh_input, mesh_stem, write_atomic
+from ..geometry.io import check_writable_dir, folder_meshes, mesh_stem, write_atomic
 from .device import usable_cores
 
 OPTIONAL = {"steps": int, "size": float, "faces": int, "seed": int, "name": str, "format": str}
@@ -153,7 +153,7 @@ def read_pairs(text: str, origin: str, base: Path) -> list[BatchRow]:
 
 def all_pairs(folder: Path) -> list[BatchRow]:
     """Every ordered pair of the mesh files in ``folder``."""
-    files = sorted(p for p in folder.iterdir() if p.is_file() and is_mesh_input(p))
+    files = folder_meshes(folder)
     if len(files) < 2:
         raise InputError(f"{folder}: --all-pairs needs at least two mesh files, found {len(files)}")
     stems = [mesh_stem(p) for p in files]

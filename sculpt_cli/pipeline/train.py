@@ -24,7 +24,7 @@ from torch import nn
 from ..config import FitConfig, train_fit_defaults
 from ..errors import InputError, SculptError, UsageError
 from ..geometry import load_mesh, normalize_frame, surface_chamfer
-from ..geometry.io import is_mesh_input
+from ..geometry.io import folder_meshes
 from ..model.checkpoint import load_checkpoint, save_checkpoint
 from ..model.optim import Adam
 from .device import default_threads, resolve_device, seed_everything
@@ -104,7 +104,7 @@ def _load_shapes(folder: Path, limit: int) -> tuple[list[_Shape], list[dict]]:
     hundreds no longer stops the training."""
     if not folder.is_dir():
         raise InputError(f"{folder}: not a folder of meshes")
-    files = sorted(p for p in folder.iterdir() if p.is_file() and is_mesh_input(p))
+    files = folder_meshes(folder)
     shapes, skipped = [], []
     for p in files:
         if len(shapes) == limit:
