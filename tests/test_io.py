@@ -3,6 +3,7 @@
 import io
 import os
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -187,6 +188,9 @@ def test_files_makers_have_that_are_not_meshes_say_what_to_export(tmp_path, name
     p = tmp_path / name
     p.write_bytes(data)
     _expect(p, pattern)
+    _zip(tmp_path / "download.zip", {"README.txt": "x", f"files/{name}": data})  # such a download, zipped
+    if Path(name).suffix != ".download":
+        _expect(tmp_path / "download.zip", rf"download.zip \(files/{name}\): {pattern}")
 
 
 def test_too_many_faces(tmp_path, sphere_obj):
