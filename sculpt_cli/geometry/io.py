@@ -460,10 +460,11 @@ def _unpack(path: Path, label: str, ext: str, data: bytes,
         raise InputError(f"{label}: not a readable zip archive ({exc})") from exc
     meshes = [i for i in infos if Path(i.filename).suffix.lower() in SUPPORTED_INPUT
               and not i.filename.startswith("__MACOSX/") and not Path(i.filename).name.startswith("._")]
-    others = [(i.filename, _other_kind(Path(i.filename).suffix.lower(), b"")) for i in infos]
-    others = [(name, kind) for name, kind in others if kind]
-    if not meshes and others:  # a download of the CAD model alone
-        raise InputError(f"{label} ({others[0][0]}): {others[0][1]}")
+    if not meshes:  # a download of the CAD model alone is named as such
+        for i in infos:
+            other = _other_kind(Path(i.filename).suffix.lower(), b"")
+            if other:
+                raise InputError(f"{label} ({i.filename}): {other}")
     if len(meshes) != 1:
         names = ", ".join(i.filename for i in meshes[:4]) + (", ..." if len(meshes) > 4 else "")
         raise InputError(f"{label}: holds {len(meshes)} mesh files ({names}); extract the one to use"
