@@ -16,6 +16,7 @@ from typing import Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from . import __version__
@@ -31,6 +32,9 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # click's plain help: at 80 columns rich's boxed tables cut long option names short
+    # ("--neighbourhood-…") and wrapped help text a word a line; plain help fits any width and pipes
+    rich_markup_mode=None,
 )
 err = Console(stderr=True)
 
@@ -77,6 +81,12 @@ def _reported(debug: bool):
             _fail(exc, debug)
 
 
+def _say(colour: str, label: str, text: str) -> None:
+    """One line on stderr: a coloured label, then ``text`` as it is. File names and messages are
+    escaped, so brackets in them (``scan [v2].stl``) are printed, not read as rich markup."""
+    err.print(f"[{colour}]{label}:[/{colour}] {escape(text)}", highlight=False, soft_wrap=True)
+
+
 def _fail(exc: BaseException, debug: bool) -> None:
     if debug:
         err.print_exception()
@@ -85,25 +95,27 @@ def _fail(exc: BaseException, debug: bool) -> None:
         raise typer.Exit(130)
     known = user_error(exc)
     if known is not None:
-        err.print(f"[red]error:[/red] {known}", highlight=False, markup=True, soft_wrap=True)
+        _say("red", "error", str(known))
         raise typer.Exit(known.exit_code)
-    err.print(f"[red]internal error:[/red] {type(exc).__name__}: {exc} (rerun with --debug and report it)",
-              highlight=False, soft_wrap=True)
+    _say("red", "internal error", f"{type(exc).__name__}: {exc} (rerun with --debug and report it)")
     raise typer.Exit(1)
 
 
 @app.command(
+    short_help="Blend SOURCE into TARGET: one printable mesh per learned step.",
     epilog=(
-        "Examples:\n\n"
-        "  sculpt blend examples/meshes/airplane.obj examples/meshes/chair.obj --steps 8 --out blends/\n\n"
-        "  sculpt blend a.stl b.obj --size 150 --format obj --seed 3 --out run3/ --force"
+        "Examples:\n\n\b\n"
+        "  sculpt blend examples/meshes/airplane.obj examples/meshes/chair.obj \\\n"
+        "      --steps 8 --out blends/\n\n\b\n"
+        "  sculpt blend a.stl b.obj --size 150 --format obj --seed 3 \\\n"
+        "      --out run3/ --force"
     )
 )
 def blend(
-    source: Path = typer.Argument(..., help="Mesh whose faces every frame reuses (- reads it from stdin)."),
-    target: Path = typer.Argument(..., help="Mesh the last frame should match (- reads it from stdin)."),
+    source: Path = typer.Argument(..., metavar="SOURCE", help="Mesh whose faces every frame reuses (- reads it from stdin)."),
+    target: Path = typer.Argument(..., metavar="TARGET", help="Mesh the last frame should match (- reads it from stdin)."),
     out: Path = typer.Option(Path("blends"), "--out", "-o", help="Output folder."),
-    steps: Optional[int] = typer.Option(None, "--steps", "-n", help="Learned steps = frames written \\[default: 8, or the model's T]."),
+    steps: Optional[int] = typer.Option(None, "--steps", "-n", help="Learned steps = frames written; 8, or the model's T, by default."),
     iterations: int = typer.Option(FitConfig.iterations, help="Most fitting iterations."),
     model: Optional[Path] = typer.Option(None, "--model", help="Checkpoint from `sculpt train`: blend zero-shot."),
     refine: int = typer.Option(0, "--refine", help="With --model: fine-tune this many iterations on the pair."),
@@ -205,21 +217,22 @@ def blend(
                 + (f" vs {m['naive']['max_flipped']:.2%}" if m["naive"] else ""))
         err.print(msg + f"; {result.report['timings_s']['total']:.1f} s", highlight=False)
         for note in result.report["notes"]:
-            err.print(f"[yellow]note:[/yellow] {note}", highlight=False)
+            _say("yellow", "note", note)
     bad = [f["file"] for f in result.report["frames"] if not f["check"]["printable"]]
     if bad:
-        err.print(f"[yellow]warning:[/yellow] {len(bad)} frame(s) are not printable solids: {', '.join(bad)}")
+        _say("yellow", "warning", f"{len(bad)} frame(s) are not printable solids: {', '.join(bad)}")
 
 
 @app.command(
+    short_help="Printability report per file (exit 1 if one is not printable).",
     epilog=(
-        "Examples:\n\n"
-        "  sculpt check blends/*.stl\n\n"
+        "Examples:\n\n\b\n"
+        "  sculpt check blends/*.stl\n\n\b\n"
         "  sculpt check part.obj --json | jq .[0].thinnest_wall_mm"
     )
 )
 def check(
-    files: list[Path] = typer.Argument(..., help="Mesh files or folders of them to check (units taken as mm; - reads one "
+    files: list[Path] = typer.Argument(..., metavar="FILES", help="Mesh files or folders of them to check (units taken as mm; - reads one "
                                                  "from stdin)."),
     as_json: bool = typer.Option(False, "--json", help="Print the reports as one JSON list."),
     max_faces: int = typer.Option(BlendConfig.max_faces, help="Refuse inputs with more triangles."),
@@ -227,8 +240,6 @@ def check(
 ) -> None:
     """Printability report per file. Exit 0 only if every file is printable, 1 if one is not,
     3 if one cannot be read (the others are still checked and reported)."""
-    from rich.table import Table
-
     from .geometry.io import mesh_files
     from .pipeline.solidify import check_file
 
@@ -251,7 +262,7 @@ def check(
                 known = user_error(exc)
                 if known is None or len(todo) == 1:
                     raise
-                err.print(f"[red]error:[/red] {known}", highlight=False, markup=True, soft_wrap=True)
+                _say("red", "error", str(known))
                 unreadable.append(known)
                 reports.append({"file": str(f), "printable": False, "error": str(known)})
     if as_json:
@@ -270,19 +281,61 @@ def check(
             for row in rows:
                 typer.echo("\t".join(row))
         else:
-            table = Table(title="sculpt check")
-            # the file name folds onto more lines rather than being cut short
-            table.add_column(columns[0], overflow="fold", min_width=16)
-            for col in columns[1:]:
-                table.add_column(col)
-            for row in rows:
-                ok = "[green]yes[/green]" if row[1] == "yes" else "[red]no[/red]"
-                table.add_row(row[0], ok, *row[2:])
-            out.print(table)
+            _check_table(out, reports)
     if unreadable:
         raise typer.Exit(max(e.exit_code for e in unreadable))
     if not all(r["printable"] for r in reports):
         raise typer.Exit(1)
+
+
+def _check_table(out: Console, reports: list[dict]) -> None:
+    """``sculpt check`` on a terminal: a table where it fits (100 columns or more), else one
+    block per file; each file's notes as whole lines after it (in a table cell they were a
+    column of word stubs). Unreadable files are left out of the notes: their error is on stderr."""
+    import textwrap
+
+    from rich.table import Table
+    from rich.text import Text
+
+    def indented(text: str) -> None:  # wrapped lines keep the indent
+        for line in textwrap.wrap(text, max(out.width - 1, 20), initial_indent="  ", subsequent_indent="  "):
+            out.print(line, highlight=False, markup=False, soft_wrap=True)
+
+    def cells(r: dict) -> list[str]:
+        wall = r["thinnest_wall_mm"]
+        return ["yes" if r["watertight"] else "no", str(r["self_intersections"]), str(r["bodies"]),
+                "-" if r["genus"] is None else str(r["genus"]), _mm(r["volume_mm3"]),
+                " x ".join(_mm(x) for x in r["bbox_mm"]), "-" if wall is None else _mm(wall)]
+
+    def verdict(r: dict) -> Text:
+        return Text("yes", style="green") if r["printable"] else Text("no", style="red")
+
+    if out.width >= 100:
+        table = Table(title="sculpt check")
+        table.add_column("file", overflow="fold", min_width=12, ratio=1)  # folds rather than being cut
+        for col in ("printable", "closed", "crossings", "bodies", "genus", "volume mm3", "size mm", "wall mm"):
+            table.add_column(col, no_wrap=col == "size mm")
+        for r in reports:
+            table.add_row(Text(r["file"]), verdict(r), *(["-"] * 7 if "error" in r else cells(r)))
+        out.print(table)
+    for r in reports:
+        if out.width < 100:
+            line = Text(r["file"], style="bold")
+            line.append("  printable: ").append(verdict(r))
+            out.print(line, highlight=False)
+            if "error" not in r:
+                _, _, _, genus, volume, size, wall = cells(r)
+                n, x = r["bodies"], r["self_intersections"]
+                shape = ["closed" if r["watertight"] else "open", f"{n} {'body' if n == 1 else 'bodies'}"]
+                shape += [] if genus == "-" else [f"genus {genus}"]
+                shape += [f"{x} crossing pair{'' if x == 1 else 's'}" if x else "no crossings"]
+                sizes = [f"{volume} mm3", f"{size} mm"] + ([] if wall == "-" else [f"thinnest wall {wall} mm"])
+                indented(f"{', '.join(shape)}; {'; '.join(sizes)}")
+        for note in [] if "error" in r else r["notes"]:
+            if out.width < 100:
+                indented(note)
+            else:
+                out.print(Text(f"{r['file']}: ", style="bold").append(note), highlight=False)
 
 
 def _mm(x: float) -> str:
@@ -291,15 +344,16 @@ def _mm(x: float) -> str:
 
 
 @app.command(
+    short_help="Turn any mesh into a printable solid.",
     epilog=(
-        "Examples:\n\n"
-        "  sculpt repair scan.stl --out scan_fixed.stl\n\n"
-        "  sculpt repair model.obj --out model.3mf --faces 20000 --size 80\n\n"
+        "Examples:\n\n\b\n"
+        "  sculpt repair scan.stl --out scan_fixed.stl\n\n\b\n"
+        "  sculpt repair model.obj --out model.3mf --faces 20000 --size 80\n\n\b\n"
         "  sculpt repair leaf.stl --out leaf_2mm.stl --min-wall 2"
     )
 )
 def repair(
-    source: Path = typer.Argument(..., help="Any mesh file (- reads it from stdin)."),
+    source: Path = typer.Argument(..., metavar="SOURCE", help="Any mesh file (- reads it from stdin)."),
     out: str = typer.Option(..., "--out", "-o",
                             help="Output file (.stl, .obj, .ply, .3mf), a folder (existing, or ending in /) "
                                  "to write <input name>.stl into, or - for stdout."),
@@ -337,14 +391,15 @@ def repair(
 
 
 @app.command(
+    short_help="Render frames side by side as a PNG (or GIF).",
     epilog=(
-        "Examples:\n\n"
-        "  sculpt preview blends/ --out blends/sheet.png\n\n"
+        "Examples:\n\n\b\n"
+        "  sculpt preview blends/ --out blends/sheet.png\n\n\b\n"
         "  sculpt preview blends/frame_*.stl --out sheet.png --gif blend.gif"
     )
 )
 def preview(
-    inputs: list[Path] = typer.Argument(..., help="A blend folder, or mesh files."),
+    inputs: list[Path] = typer.Argument(..., metavar="INPUTS", help="A blend folder, or mesh files."),
     out: Path = typer.Option(Path("sheet.png"), "--out", "-o", help="Contact sheet PNG."),
     gif: Optional[Path] = typer.Option(None, "--gif", help="Also write a frame-by-frame GIF."),
     columns: int = typer.Option(4, help="Panels per row."),
@@ -361,15 +416,16 @@ def preview(
 
 
 @app.command(
+    short_help="Blend many pairs for a print run.",
     epilog=(
-        "Examples:\n\n"
-        "  sculpt batch pairs.csv --out prints/ --workers 2\n\n"
-        "  sculpt batch examples/meshes --all-pairs --out all/ --steps 4\n\n"
+        "Examples:\n\n\b\n"
+        "  sculpt batch pairs.csv --out prints/ --workers 2\n\n\b\n"
+        "  sculpt batch examples/meshes --all-pairs --out all/ --steps 4\n\n\b\n"
         "  cat pairs.jsonl | sculpt batch - --out prints/ --resume --json"
     )
 )
 def batch(
-    pairs: str = typer.Argument(..., help="CSV or JSON Lines of source,target\\[,steps,size,faces,seed,name,format]; "
+    pairs: str = typer.Argument(..., metavar="PAIRS", help="CSV or JSON Lines of source,target[,steps,size,faces,seed,name,format]; "
                                           "'-' reads stdin; a folder with --all-pairs."),
     out: Path = typer.Option(..., "--out", "-o", help="Output folder; one sub-folder per row."),
     all_pairs_: bool = typer.Option(False, "--all-pairs", help="PAIRS is a folder: blend every ordered pair."),
@@ -395,6 +451,7 @@ def batch(
 ) -> None:
     """Blend many pairs for a print run. Exit 1 if any row failed."""
     from rich.table import Table
+    from rich.text import Text
 
     from .pipeline.batch import all_pairs, decode_table, read_pairs, run_batch
 
@@ -426,7 +483,7 @@ def batch(
             def on_row(res: dict) -> None:
                 bar.advance(task)
                 if res["status"] == "failed":
-                    err.print(f"[red]failed:[/red] {res['name']}: {res['error']}", highlight=False, soft_wrap=True)
+                    _say("red", "failed", f"{res['name']}: {res['error']}")
 
             report = run_batch(rows, out, defaults, workers=workers or None, resume=resume,
                                dask_address=dask, on_row=on_row)
@@ -442,28 +499,31 @@ def batch(
         for col in ("name", "status", "Chamfer", "seconds", "error"):
             table.add_column(col)
         for r in report["rows"]:
-            table.add_row(r["name"], r["status"], f"{r['chamfer']:.4f}" if "chamfer" in r else "",
-                          f"{r.get('seconds', 0):.1f}", r.get("error", ""))
+            table.add_row(Text(r["name"]), r["status"], f"{r['chamfer']:.4f}" if "chamfer" in r else "",
+                          f"{r.get('seconds', 0):.1f}", Text(r.get("error", "")))
         err.print(table)
     if report["counts"]["failed"]:
         raise typer.Exit(1)
 
 
 @app.command(
+    short_help="Train the interpolation across a collection of meshes.",
     epilog=(
-        "Examples:\n\n"
-        "  python examples/collection.py --count 300 --out data/collection\n\n"
-        "  sculpt train data/collection --out models/default.pt --iterations 3000\n\n"
-        "  torchrun --nproc_per_node 4 -m sculpt_cli.cli train data/big --out models/big.pt"
+        "Examples:\n\n\b\n"
+        "  python examples/collection.py --count 300 --out data/collection\n\n\b\n"
+        "  sculpt train data/collection --out models/default.pt --iterations 3000\n\n\b\n"
+        "  torchrun --nproc_per_node 4 -m sculpt_cli.cli train data/big \\\n"
+        "      --out models/big.pt"
     )
 )
 def train(
-    data_dir: Path = typer.Argument(..., help="Folder of meshes (any format sculpt reads)."),
+    data_dir: Path = typer.Argument(..., metavar="DATA_DIR", help="Folder of meshes (any format sculpt reads)."),
     out: Path = typer.Option(..., "--out", "-o", help="Checkpoint path (.pt); a loss-curve PNG goes beside it."),
     steps: int = typer.Option(8, "--steps", "-n", help="T, the learned steps."),
     iterations: Optional[int] = typer.Option(
         None, "--iterations",
-        help=f"Training iterations \\[default: {_TRAIN.iterations}]; with --resume, a larger number extends the run."),
+        help=f"Training iterations, {_TRAIN.iterations} by default; with --resume, a larger number extends the "
+             "run."),
     pairs: int = typer.Option(4, "--pairs", help="(source, target) pairs per iteration."),
     lr: float = typer.Option(_TRAIN.lr, "--lr", help="Peak learning rate (cosine decay)."),
     encode_source: bool = typer.Option(
@@ -509,7 +569,7 @@ def train(
             summary = run_train(data_dir, out, config, resume=resume, extend_to=extend_to, progress=on_progress)
     if summary.get("rank", 0) == 0:  # under torchrun only rank 0 reports
         for skip in summary.get("skipped", []):
-            err.print(f"[yellow]skipped:[/yellow] {skip['error']}", highlight=False, soft_wrap=True)
+            _say("yellow", "skipped", skip["error"])
         typer.echo(json.dumps(summary, indent=2) if as_json else summary["checkpoint"])
 
 

@@ -28,12 +28,60 @@ def test_blend_help_shows_examples():
     assert "sculpt blend" in r.output and "--steps" in r.output
 
 
-def test_bracketed_help_text_is_not_eaten_as_markup():
-    # rich reads "[default: ...]" as a style tag and drops it unless escaped
-    wide = {"COLUMNS": "240"}
-    assert "[default: 8, or the model's T]" in runner.invoke(app, ["blend", "--help"], env=wide).output
-    assert "Training iterations [default: 3000]" in runner.invoke(app, ["train", "--help"], env=wide).output
-    assert "source,target[,steps," in runner.invoke(app, ["batch", "--help"], env=wide).output
+def test_help_keeps_option_names_and_brackets_whole_at_80_columns():
+    # rich's boxed help cut long option names short at 80 columns ("--neighbourhood-…") and ate
+    # "[default: ...]" written in help text as a style tag
+    for command in ("blend", "check", "repair", "preview", "batch", "train"):
+        r = runner.invoke(app, [command, "--help"], env={"COLUMNS": "80"}, terminal_width=80)
+        assert r.exit_code == 0, r.output
+        assert "…" not in r.output
+        assert max(len(line) for line in r.output.splitlines()) <= 80
+    out = runner.invoke(app, ["blend", "--help"], env={"COLUMNS": "80"}, terminal_width=80).output
+    assert "--neighbourhood-weight" in out and "--min-source-faces" in out and "--no-baseline" in out
+    assert "source,target[,steps," in runner.invoke(app, ["batch", "--help"], env={"COLUMNS": "240"}).output
+
+
+def test_brackets_in_file_names_are_printed_not_read_as_markup(tmp_path, sphere_obj):
+    # "scan [/final].obj" made rich raise MarkupError (a traceback); "[v2]" vanished from messages
+    r = runner.invoke(app, ["check", str(tmp_path / "scan [/final].obj")])
+    assert r.exit_code == 3 and "Traceback" not in r.output
+    assert f"{tmp_path / 'scan [/final].obj'}: no such file" in r.stderr
+    named = tmp_path / "part [v2].obj"
+    named.write_bytes(sphere_obj.read_bytes())
+    r = runner.invoke(app, ["check", str(named), str(tmp_path / "[red]gone.stl")])
+    assert r.exit_code == 3
+    assert f"{tmp_path / '[red]gone.stl'}: no such file" in r.stderr
+    assert r.stdout.splitlines()[1].startswith(f"{named}\tyes")
+
+
+@pytest.mark.parametrize("width", [80, 140])
+def test_check_on_a_terminal_fits_its_width_and_keeps_names_and_notes_whole(tmp_path, monkeypatch, width):
+    import io
+
+    from rich.console import Console
+
+    from sculpt_cli.cli import _check_table
+    from sculpt_cli.pipeline.solidify import check_file
+
+    from .conftest import write_obj
+
+    monkeypatch.chdir(tmp_path)  # names as a user types them, short enough for a line
+    holed = write_obj(Path("holed [copy 2].obj"), [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]],
+                      [[0, 2, 1], [0, 1, 3], [0, 3, 2]])
+    reports = [check_file(holed), {"file": "[x].stl", "printable": False, "error": "gone"}]
+    buf = io.StringIO()
+    _check_table(Console(file=buf, width=width, force_terminal=True, color_system=None), reports)
+    lines = buf.getvalue().splitlines()
+    assert lines and max(len(line) for line in lines) <= width
+    text = " ".join(" ".join(line.split()) for line in lines)  # words of wrapped lines rejoined
+    for note in reports[0]["notes"]:
+        assert " ".join(note.split()) in text
+    if width < 100:  # one block per file: the name on a line of its own, whole
+        assert any(line.startswith(f"{holed}  printable: no") for line in lines)
+        assert any(line.startswith("[x].stl  printable: no") for line in lines)
+    else:
+        assert "printable" in lines[1] + lines[2] and "wall mm" in lines[1] + lines[2]
+    assert "gone" not in text  # an unreadable file's error is on stderr, once
 
 
 def test_missing_file_is_one_red_line_exit_3(tmp_path, sphere_obj):
