@@ -72,7 +72,7 @@ def contact_sheet(meshes: Sequence[tuple[np.ndarray, np.ndarray]], out: str | Pa
         ax.view_init(elev, azim)
         ax.set_axis_off()
         if labels:
-            ax.set_title(labels[i], fontsize=10, y=-0.02)
+            ax.set_title(labels[i], fontsize=10, y=-0.02, parse_math=False)  # a "$" in a name is text
     fig.subplots_adjust(left=0, right=1, top=1, bottom=0.02, wspace=0, hspace=0.05)
     out = Path(out)
     with write_atomic(out) as tmp:

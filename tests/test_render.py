@@ -60,3 +60,19 @@ def test_files_in_different_units_are_each_drawn_large_enough_to_see(tmp_path):
     _, labels = _drawn_to_scale([(big.vertices, big.faces), (small.vertices, small.faces),
                                  (half.vertices, half.faces)], ["frame", "source", "half"])
     assert labels == ["frame", "source (drawn 50x)", "half"]
+
+
+def test_dollar_signs_in_file_names_are_drawn_as_text(tmp_path):
+    # matplotlib read "a$\frac$b" as TeX: preview stopped with an internal ParseSyntaxException,
+    # and "$x_1^2$.stl" was labelled with a typeset formula
+    from typer.testing import CliRunner
+
+    from sculpt_cli.cli import app
+
+    ball = trimesh.creation.icosphere(subdivisions=2)
+    files = [tmp_path / "a$\\frac$b.stl", tmp_path / "$x_1^2$.stl"]
+    for f in files:
+        ball.export(f)
+    r = CliRunner().invoke(app, ["preview", *map(str, files), "--out", str(tmp_path / "sheet.png")])
+    assert r.exit_code == 0, r.output
+    assert Image.open(tmp_path / "sheet.png").size[0] > 0
