@@ -221,6 +221,7 @@ def blend(
     bad = [f["file"] for f in result.report["frames"] if not f["check"]["printable"]]
     if bad:
         _say("yellow", "warning", f"{len(bad)} frame(s) are not printable solids: {', '.join(bad)}")
+        raise typer.Exit(1)  # written, but a check failed: scripts that go on to slice must know
 
 
 @app.command(
@@ -449,7 +450,8 @@ def batch(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress on stderr."),
     debug: bool = typer.Option(False, "--debug", help="Show tracebacks."),
 ) -> None:
-    """Blend many pairs for a print run. Exit 1 if any row failed."""
+    """Blend many pairs for a print run. Exit 1 if any row failed or wrote a frame that is not a printable
+    solid."""
     from rich.table import Table
     from rich.text import Text
 
@@ -499,10 +501,15 @@ def batch(
         for col in ("name", "status", "Chamfer", "seconds", "error"):
             table.add_column(col)
         for r in report["rows"]:
+            problem = r.get("error") or (f"not printable: {', '.join(r['unprintable'])}" if r.get("unprintable") else "")
             table.add_row(Text(r["name"]), r["status"], f"{r['chamfer']:.4f}" if "chamfer" in r else "",
-                          f"{r.get('seconds', 0):.1f}", Text(r.get("error", "")))
+                          f"{r.get('seconds', 0):.1f}", Text(problem))
         err.print(table)
-    if report["counts"]["failed"]:
+    unprintable = [r for r in report["rows"] if r.get("unprintable")]
+    for r in unprintable:
+        _say("yellow", "warning", f"{r['name']}: {len(r['unprintable'])} frame(s) are not printable solids: "
+                                  f"{', '.join(r['unprintable'])}")
+    if report["counts"]["failed"] or unprintable:
         raise typer.Exit(1)
 
 

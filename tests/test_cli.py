@@ -84,6 +84,37 @@ def test_check_on_a_terminal_fits_its_width_and_keeps_names_and_notes_whole(tmp_
     assert "gone" not in text  # an unreadable file's error is on stderr, once
 
 
+def test_blend_exits_1_when_a_frame_it_wrote_is_not_printable(tmp_path, sphere_obj, monkeypatch):
+    # it exited 0 with a warning: `sculpt blend a b && slice ...` went on with an open frame
+    import dataclasses
+
+    import sculpt_cli.pipeline.blend as blend_module
+    from sculpt_cli.printable import check_solid
+
+    real = blend_module.make_printable
+
+    def leaves_a_hole(v, f, budget, **kw):  # frames only (the source is repaired without thicken)
+        v2, f2, rec = real(v, f, budget, **kw)
+        if "thicken" in kw:
+            f2 = f2[1:]
+            rec = dataclasses.replace(rec, after=check_solid(v2, f2))
+        return v2, f2, rec
+
+    monkeypatch.setattr(blend_module, "make_printable", leaves_a_hole)
+    r = runner.invoke(app, ["blend", str(sphere_obj), str(sphere_obj), "--iterations", "5", "--steps", "2",
+                            "--no-baseline", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 1, r.output
+    assert "2 frame(s) are not printable solids: frame_01.stl, frame_02.stl" in r.stderr
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["blend.json", "frame_01.stl", "frame_02.stl"]
+    pairs = tmp_path / "pairs.csv"  # one row: batch runs it in this process
+    pairs.write_text(f"source,target,name\n{sphere_obj},{sphere_obj},ball\n")
+    r = runner.invoke(app, ["batch", str(pairs), "--iterations", "5", "--steps", "2", "--out", str(tmp_path / "b")])
+    assert r.exit_code == 1, r.output
+    assert "ball: 2 frame(s) are not printable solids: frame_01.stl, frame_02.stl" in r.stderr
+    row = json.loads((tmp_path / "b" / "batch.json").read_text())["rows"][0]
+    assert row["status"] == "ok" and row["unprintable"] == ["frame_01.stl", "frame_02.stl"]
+
+
 def test_missing_file_is_one_red_line_exit_3(tmp_path, sphere_obj):
     r = runner.invoke(app, ["blend", str(sphere_obj), str(tmp_path / "cow.obj"), "--out", str(tmp_path / "o")])
     assert r.exit_code == 3
