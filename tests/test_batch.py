@@ -31,6 +31,14 @@ def test_read_pairs_csv_and_jsonl(tmp_path):
     assert rows[0].name == "a__thing"  # named without the archive extensions
 
 
+def test_a_tilde_in_a_table_is_the_home_folder(tmp_path, monkeypatch):
+    # "~/models/a.stl" in a hand-written table was read as a folder named "~" beside the table
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    rows = read_pairs("source,target\n~/a.obj,~no_such_user_here/b.obj\n", "p.csv", tmp_path / "t")
+    assert rows[0].source == str(tmp_path / "home" / "a.obj")
+    assert rows[0].target == str(tmp_path / "t" / "~no_such_user_here" / "b.obj")  # not a user: a name
+
+
 def test_long_file_names_make_row_folders_the_file_system_takes(meshes):
     # two 150-character names joined went past the 255 bytes a name may have: the row failed
     # with an internal error, and an explicit name as long still fails, but in one line

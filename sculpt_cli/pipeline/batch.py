@@ -84,13 +84,16 @@ def _row(raw: dict, where: str, base: Path) -> BatchRow:
 
 
 def _beside_table(path: str, where: str, base: Path) -> str:
-    """A table's path, relative to the table's folder ``base`` unless absolute.
+    """A table's path, relative to the table's folder ``base`` unless absolute; ``~`` or
+    ``~user`` at its start is the home folder, as a shell would read it (no shell reads a table).
 
     Raises:
         InputError: the path is missing there but exists from the working directory (a table
             written for the shell's folder): said at once, not as a failure of every row.
     """
     p = Path(path)
+    if path.startswith("~"):
+        p = Path(os.path.expanduser(path))  # left as it was where there is no such user
     if p.is_absolute():
         return str(p)
     if not (base / p).exists() and p.exists() and base.resolve() != Path.cwd().resolve():
