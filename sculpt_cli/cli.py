@@ -384,11 +384,17 @@ def repair(
             raise UsageError("--out - writes the mesh to stdout, so --json cannot go there too")
         if to_stdout and sys.stdout.isatty():
             raise UsageError("--out - writes binary mesh data to stdout: redirect it to a file or a pipe")
-    with _reported(debug), (err.status(f"repairing {source.name}") if show else nullcontext()):
+    with _reported(debug), (err.status(f"repairing {escape(source.name)}") if show else nullcontext()):
         result = repair_file(source, sys.stdout.buffer if to_stdout else out, faces=faces, size_mm=size or None,
                              fmt=fmt or None, force=force, max_faces=max_faces, min_wall_mm=min_wall)
     if not to_stdout:
         typer.echo(json.dumps(result, indent=2) if as_json else result["output"])
+    if show:  # what was done, for the person watching: "remeshed; dropped 1 speck body ...; 48,554 faces"
+        actions = [a.split(" (")[0] for a in result["repair"]["actions"]]
+        done = "; ".join(actions) or "already a printable solid: its surface kept as is"
+        if not any(a.startswith("simplified") for a in actions):  # that one names the count itself
+            done += f"; {result['faces']:,} faces"
+        err.print(escape(done), highlight=False, soft_wrap=True)
 
 
 @app.command(

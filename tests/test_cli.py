@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -460,6 +461,30 @@ def test_preview_and_check_refuse_unusable_options(tmp_path, sphere_obj):
         r = runner.invoke(app, args)
         assert r.exit_code == 2 and option in r.output, r.output
     assert not pics.exists()
+
+
+def test_repair_on_a_terminal_says_what_it_did(tmp_path, sphere, monkeypatch):
+    # it printed only the output path: a user watching could not tell a rebuild from a copy
+    import io
+
+    from rich.console import Console
+
+    import sculpt_cli.cli as cli
+
+    from .conftest import write_obj
+
+    screen = io.StringIO()
+    monkeypatch.setattr(cli, "err", Console(file=screen, force_terminal=True, color_system=None, width=200))
+    holed = write_obj(tmp_path / "holed [red].obj", sphere.vertices, sphere.faces[2:])
+    r = runner.invoke(app, ["repair", str(holed), "--out", str(tmp_path / "fixed.stl")])
+    assert r.exit_code == 0, r.output
+    faces = json.loads(runner.invoke(app, ["check", str(tmp_path / "fixed.stl"), "--json"]).stdout)[0]["faces"]
+    lines = [re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", line) for line in screen.getvalue().splitlines()]
+    said = [line for line in lines if line.startswith("remeshed")]  # the rebuild grows to the face budget
+    assert len(said) == 1 and said[0].endswith((f"; {faces:,} faces", f"simplified to {faces} faces")), lines
+    write_obj(tmp_path / "whole.obj", sphere.vertices, sphere.faces)
+    runner.invoke(app, ["repair", str(tmp_path / "whole.obj"), "--out", str(tmp_path / "same.stl")])
+    assert f"its surface kept as is; {len(sphere.faces):,} faces" in screen.getvalue()
 
 
 def test_repair_never_overwrites_its_input_and_writes_into_a_folder(tmp_path, sphere_obj):
