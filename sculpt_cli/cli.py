@@ -112,10 +112,13 @@ def _fail(exc: BaseException, debug: bool) -> None:
     )
 )
 def blend(
-    source: Path = typer.Argument(..., metavar="SOURCE", help="Mesh whose faces every frame reuses (- reads it from stdin)."),
-    target: Path = typer.Argument(..., metavar="TARGET", help="Mesh the last frame should match (- reads it from stdin)."),
+    source: Path = typer.Argument(..., metavar="SOURCE",
+                                  help="Mesh whose faces every frame reuses (- reads it from stdin)."),
+    target: Path = typer.Argument(..., metavar="TARGET",
+                                  help="Mesh the last frame should match (- reads it from stdin)."),
     out: Path = typer.Option(Path("blends"), "--out", "-o", help="Output folder."),
-    steps: Optional[int] = typer.Option(None, "--steps", "-n", help="Learned steps = frames written; 8, or the model's T, by default."),
+    steps: Optional[int] = typer.Option(None, "--steps", "-n",
+                                        help="Learned steps = frames written; 8, or the model's T, by default."),
     iterations: int = typer.Option(FitConfig.iterations, help="Most fitting iterations."),
     model: Optional[Path] = typer.Option(None, "--model", help="Checkpoint from `sculpt train`: blend zero-shot."),
     refine: int = typer.Option(0, "--refine", help="With --model: fine-tune this many iterations on the pair."),
@@ -233,8 +236,9 @@ def blend(
     )
 )
 def check(
-    files: list[Path] = typer.Argument(..., metavar="FILES", help="Mesh files or folders of them to check (units taken as mm; - reads one "
-                                                 "from stdin)."),
+    files: list[Path] = typer.Argument(..., metavar="FILES",
+                                       help="Mesh files or folders of them to check (units taken as mm; - reads "
+                                            "one from stdin)."),
     as_json: bool = typer.Option(False, "--json", help="Print the reports as one JSON list."),
     max_faces: int = typer.Option(BlendConfig.max_faces, help="Refuse inputs with more triangles."),
     debug: bool = typer.Option(False, "--debug", help="Show tracebacks."),
@@ -432,8 +436,9 @@ def preview(
     )
 )
 def batch(
-    pairs: str = typer.Argument(..., metavar="PAIRS", help="CSV or JSON Lines of source,target[,steps,size,faces,seed,name,format]; "
-                                          "'-' reads stdin; a folder with --all-pairs."),
+    pairs: str = typer.Argument(..., metavar="PAIRS",
+                                help="CSV or JSON Lines of source,target[,steps,size,faces,seed,name,format]; "
+                                     "'-' reads stdin; a folder with --all-pairs."),
     out: Path = typer.Option(..., "--out", "-o", help="Output folder; one sub-folder per row."),
     all_pairs_: bool = typer.Option(False, "--all-pairs", help="PAIRS is a folder: blend every ordered pair."),
     workers: int = typer.Option(0, "--workers", "-j", help="Parallel processes (0: one per core, at most 8; each then uses one torch thread)."),
@@ -507,7 +512,8 @@ def batch(
         for col in ("name", "status", "Chamfer", "seconds", "error"):
             table.add_column(col)
         for r in report["rows"]:
-            problem = r.get("error") or (f"not printable: {', '.join(r['unprintable'])}" if r.get("unprintable") else "")
+            problem = r.get("error") or (f"not printable: {', '.join(r['unprintable'])}"
+                                         if r.get("unprintable") else "")
             table.add_row(Text(r["name"]), r["status"], f"{r['chamfer']:.4f}" if "chamfer" in r else "",
                           f"{r.get('seconds', 0):.1f}", Text(problem))
         err.print(table)
