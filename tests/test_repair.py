@@ -922,3 +922,26 @@ def test_check_says_a_curved_sheet_is_filled_by_repair_and_how_to_keep_it_a_shel
     holed.export(tmp_path / "holed.stl")  # a solid with a hole, not a sheet
     [note] = check_file(tmp_path / "holed.stl")["notes"]
     assert note.startswith("not a closed solid")
+
+
+def test_a_simplified_solid_has_no_vertices_that_a_reader_welds_into_a_four_face_edge(monkeypatch):
+    # a downloaded teapot's rebuild, simplified from 98k to 50k faces, came back with two pairs
+    # of distinct vertices at one position: a reader welds them, and an edge has four faces.
+    # Stand-in for that output: two cubes meeting along an edge, each with its own vertices there
+    import sculpt_cli.printable.solid as solid
+    from sculpt_cli.printable.solid import shared_edges, simplify_checked
+
+    a = trimesh.creation.box(extents=[10, 10, 10])
+    b = a.copy()
+    b.apply_translation([10, 10, 0])
+    pair = trimesh.util.concatenate([a, b])
+    v, f = np.asarray(pair.vertices), np.asarray(pair.faces)
+    assert shared_edges(v, f) == 1 and check_solid(v, f).printable  # manifold by index, not by position
+    monkeypatch.setattr(solid.fast_simplification, "simplify",
+                        lambda *a, **k: (v.astype(np.float32), f.astype(np.int32)))
+    big = trimesh.creation.icosphere(subdivisions=4)
+    v2, f2, record, checked = simplify_checked(big.vertices, big.faces, 1000)
+    assert record["simplified"] and checked.printable
+    as_read = v2.astype(np.float32).astype(np.float64)  # what an STL reader gets back
+    assert shared_edges(as_read, f2) == 0
+    assert check_solid(as_read, f2).printable

@@ -277,9 +277,13 @@ def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4):
         )
         m = to_manifold(v2, f2)
         if m.status().name == "NoError" and not m.is_empty():
+            from .repair import separate_pinches
+
             out = m.to_mesh()
-            v3 = np.asarray(out.vert_properties[:, :3], dtype=np.float64)
             f3 = np.asarray(out.tri_verts, dtype=np.int64)
+            # collapses place the copies of a separated pinch back on one point (both quadrics'
+            # best point is where the sheets meet): a reader would weld them into a 4-face edge
+            v3, _ = separate_pinches(np.asarray(out.vert_properties[:, :3], dtype=np.float64), f3)
             check = check_solid(v3, f3)
             mended = 0
             if not check.printable and check.closed_outward and 0 < (check.self_intersections or 0) <= MEND_PAIRS:
