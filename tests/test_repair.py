@@ -945,3 +945,22 @@ def test_a_simplified_solid_has_no_vertices_that_a_reader_welds_into_a_four_face
     as_read = v2.astype(np.float32).astype(np.float64)  # what an STL reader gets back
     assert shared_edges(as_read, f2) == 0
     assert check_solid(as_read, f2).printable
+
+
+def test_crossings_the_level_set_leaves_are_untangled_instead_of_failing_every_rung(monkeypatch):
+    # manifold3d's level set of a soup of 668 touching parts (a downloaded STL) left 9, 5 and 2
+    # crossing pairs on the three rungs of the rebuild: each failed, and so did the repair.
+    # Stand-in for such a level set: a closed ball with one vertex dragged over its neighbour
+    import sculpt_cli.printable.repair as repair
+
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=50)
+    v, f = np.array(ball.vertices), np.array(ball.faces)
+    v[0] += 1.5 * (v[ball.vertex_neighbors[0][0]] - v[0])
+    folded = check_solid(v, f)
+    assert folded.closed_outward and folded.self_intersections == 4
+    monkeypatch.setattr(repair, "winding_remesh", lambda *a, **k: (v.copy(), f.copy(), 2.0))
+    holed = trimesh.creation.icosphere(subdivisions=3, radius=50)
+    out_v, out_f, rec = make_printable(holed.vertices, holed.faces[1:], 50_000)  # open: rebuilt
+    assert rec.after.printable and check_solid(out_v, out_f).printable
+    assert "untangled 4 crossing triangle pair(s) the level set left" in rec.actions
+    assert np.linalg.norm(out_v - v, axis=1).max() < 0.02 * np.linalg.norm(np.ptp(v, axis=0))

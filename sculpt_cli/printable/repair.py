@@ -16,7 +16,7 @@ import manifold3d
 import numpy as np
 
 from ..geometry.sampling import encloses_nothing, face_areas
-from .solid import SolidCheck, check_solid, simplify_checked, with_crossings
+from .solid import MEND_MAX_MOVE, MEND_PAIRS, SolidCheck, check_solid, simplify_checked, with_crossings
 
 #: Triangles per (area / edge^2) that manifold3d's level set produces (measured on spheres).
 _TRIANGLES_PER_AREA_OVER_EDGE2 = 5.2
@@ -917,6 +917,17 @@ def _rebuild(v0: np.ndarray, f0: np.ndarray, target_faces: int, grid_faces: int,
                 if after2.printable:
                     v, f, after = v2, f2, after2
                     actions.append(f"welded coincident vertices, removed {fixed} fin face(s)")
+        if not after.printable and after.closed_outward and 0 < (after.self_intersections or 0) <= MEND_PAIRS:
+            # manifold3d's level set itself can leave a few crossing pairs where sheets pass
+            # within a cell of each other (a soup of 668 touching parts: 9, 5 and 2 on the three
+            # rungs, so every rung failed, 7 s each): untangled in place, as an input's are
+            v2, left, _ = _untangle_in_place(v, f, after.crossing_pairs)
+            moved = float(np.linalg.norm(v2 - v, axis=1).max())
+            near = moved <= MEND_MAX_MOVE * float(np.linalg.norm(np.ptp(v, axis=0)))  # a mend, not a new shape
+            after2 = check_solid(v2, f) if len(left) == 0 and near else None
+            if after2 is not None and after2.printable:
+                actions.append(f"untangled {after.self_intersections} crossing triangle pair(s) the level set left")
+                v, after = v2, after2
         if after.printable:
             v, f, simplify, checked = simplify_checked(v, f, target_faces)
             if simplify.get("simplified"):
