@@ -23,8 +23,11 @@ open sheet with nothing behind it, into).
 And STL files as makers download or export them, from the test and example folders of two more
 npm packages: ``stl@1.1.1`` (a CAD export of a 3D printer's effector base, genus 7; a 20 mm
 cube with a hole, 32 faces; a shark and a ship of crossing, open parts; an ASCII Utah teapot of
-74 open patches) and ``@jscad/examples@2.4.2`` (two Thingiverse prints: a frog and a genus-5
-sculpture).
+74 open patches), ``@jscad/examples@2.4.2`` (two Thingiverse prints: a frog and a genus-5
+sculpture), ``node-stl@0.7.3`` (a 201k-face print file of a pterosaur, not closed; a Raspberry
+Pi case part, a plate and a ``.STL`` in upper case from CAD tools; a box of five open parts) and
+``stl-viewer@0.12.0`` (a bottle of 495 open pieces; a "crazy thing" of 668 touching, crossing
+parts).
 
 Each file goes through the commands a user would run (``sculpt check``, ``sculpt repair``,
 ``sculpt blend``, as subprocesses, so times include start-up), and the table records what
@@ -61,6 +64,13 @@ STL_FILES = {
                   "test/ascii/teapot.stl": "teapot_ascii.stl"},
     "@jscad/examples@2.4.2": {"import/STLImport/frog-OwenCollins.stl": "frog-OwenCollins.stl",
                               "import/STLImport/3d_sculpture-VernonBussler.stl": "3d_sculpture-VernonBussler.stl"},
+    "node-stl@0.7.3": {"test/test_data/Pterosaur_FDM.stl": "Pterosaur_FDM.stl",  # a 201k-face print file
+                       "test/test_data/RasPiCaseLight.stl": "RasPiCaseLight.stl",  # CAD exports
+                       "test/test_data/WALLY_1plate.stl": "WALLY_1plate.stl",
+                       "test/test_data/002.STL": "002.STL",  # an upper-case extension, as CAD tools write
+                       "test/test_data/box.stl": "box.stl"},  # five open parts
+    "stl-viewer@0.12.0": {"dist/static/bottle.stl": "bottle.stl",  # 495 open pieces
+                          "dist/static/crazy-thing.stl": "crazy-thing.stl"},  # 668 touching, crossing parts
 }
 BLENDS = [("bunny.obj", "dragon_vrip_res3.ply"), ("teapot.obj", "bunny.obj"),
           ("dragon_vrip_res2.ply", "teapot.obj"), ("dragon_vrip.ply", "bunny.obj"),
@@ -68,7 +78,9 @@ BLENDS = [("bunny.obj", "dragon_vrip_res3.ply"), ("teapot.obj", "bunny.obj"),
           ("bunny.obj", "face000.ply"),
           ("effector_base.stl", "frog-OwenCollins.stl"), ("frog-OwenCollins.stl", "effector_base.stl"),
           ("cube-20mm-with-hole.stl", "3d_sculpture-VernonBussler.stl"), ("shark.stl", "ship.stl"),
-          ("teapot_ascii.stl", "frog-OwenCollins.stl")]
+          ("teapot_ascii.stl", "frog-OwenCollins.stl"),
+          ("Pterosaur_FDM.stl", "effector_base.stl"), ("RasPiCaseLight.stl", "Pterosaur_FDM.stl"),
+          ("bottle.stl", "002.STL"), ("WALLY_1plate.stl", "crazy-thing.stl")]
 
 
 def _js_mesh_to_obj(js: Path, obj: Path) -> None:
