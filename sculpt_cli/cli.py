@@ -308,7 +308,8 @@ def _check_table(out: Console, reports: list[dict]) -> None:
 
     def cells(r: dict) -> list[str]:
         wall = r["thinnest_wall_mm"]
-        return ["yes" if r["watertight"] else "no", str(r["self_intersections"]), str(r["bodies"]),
+        crossings = r["self_intersections"]  # None: too many overlapping triangles to count
+        return ["yes" if r["watertight"] else "no", "-" if crossings is None else str(crossings), str(r["bodies"]),
                 "-" if r["genus"] is None else str(r["genus"]), _mm(r["volume_mm3"]),
                 " x ".join(_mm(x) for x in r["bbox_mm"]), "-" if wall is None else _mm(wall)]
 
@@ -333,7 +334,8 @@ def _check_table(out: Console, reports: list[dict]) -> None:
                 n, x = r["bodies"], r["self_intersections"]
                 shape = ["closed" if r["watertight"] else "open", f"{n} {'body' if n == 1 else 'bodies'}"]
                 shape += [] if genus == "-" else [f"genus {genus}"]
-                shape += [f"{x} crossing pair{'' if x == 1 else 's'}" if x else "no crossings"]
+                shape += ["crossings not counted" if x is None else
+                          f"{x} crossing pair{'' if x == 1 else 's'}" if x else "no crossings"]
                 sizes = [f"{volume} mm3", f"{size} mm"] + ([] if wall == "-" else [f"thinnest wall {wall} mm"])
                 indented(f"{', '.join(shape)}; {'; '.join(sizes)}")
         for note in [] if "error" in r else r["notes"]:

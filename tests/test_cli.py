@@ -69,7 +69,8 @@ def test_check_on_a_terminal_fits_its_width_and_keeps_names_and_notes_whole(tmp_
     monkeypatch.chdir(tmp_path)  # names as a user types them, short enough for a line
     holed = write_obj(Path("holed [copy 2].obj"), [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]],
                       [[0, 2, 1], [0, 1, 3], [0, 3, 2]])
-    reports = [check_file(holed), {"file": "[x].stl", "printable": False, "error": "gone"}]
+    soup = dict(check_file(holed), file="soup.stl", self_intersections=None)  # too dense to count
+    reports = [check_file(holed), {"file": "[x].stl", "printable": False, "error": "gone"}, soup]
     buf = io.StringIO()
     _check_table(Console(file=buf, width=width, force_terminal=True, color_system=None), reports)
     lines = buf.getvalue().splitlines()
@@ -80,7 +81,9 @@ def test_check_on_a_terminal_fits_its_width_and_keeps_names_and_notes_whole(tmp_
     if width < 100:  # one block per file: the name on a line of its own, whole
         assert any(line.startswith(f"{holed}  printable: no") for line in lines)
         assert any(line.startswith("[x].stl  printable: no") for line in lines)
+        assert "crossings not counted" in text and "no crossings" not in text.split("soup.stl")[1]
     else:
+        assert [line.split("│")[4].strip() for line in lines if line.startswith("│ soup.stl")] == ["-"]
         assert "printable" in lines[1] + lines[2] and "wall mm" in lines[1] + lines[2]
     assert "gone" not in text  # an unreadable file's error is on stderr, once
 
