@@ -83,7 +83,8 @@ def test_face_index_out_of_range(tmp_path):
     assert str(p) in str(info.value)
     obj = tmp_path / "bad.obj"
     obj.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n")
-    with pytest.raises(InputError, match="refers to a vertex the file does not have") as info:
+    # numpy's "index 6 is out of bounds for axis 0 with size 3" told a user nothing: in the file's numbering
+    with pytest.raises(InputError, match=r"a face refers to vertex 7, but the file's vertices are 1\.\.3\)") as info:
         load_mesh(obj)
     assert str(obj) in str(info.value)
 

@@ -530,7 +530,12 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Tr
             raise InputError(f"{path}: refers to {detail}, which is not beside it (copy the .gltf's "
                              "buffer files with it, or use the single-file .glb)") from exc
         if isinstance(exc, IndexError) and "out of bounds" in detail:
-            detail = f"a face refers to a vertex the file does not have: {detail}"
+            # numpy's "index 6 is out of bounds for axis 0 with size 3", in the file's own numbering
+            m = re.search(r"index (-?\d+) is out of bounds for axis 0 with size (\d+)", detail)
+            first = 1 if ext == ".obj" else 0
+            detail = ("a face refers to a vertex the file does not have" if m is None else
+                      f"a face refers to vertex {int(m.group(1)) + first}, but the file's vertices are "
+                      f"{first}..{int(m.group(2)) - 1 + first}")
         needs = f"; it requires the glTF extensions {', '.join(required)}" if required else ""
         raise InputError(f"{path}: not a readable {ext[1:].upper()} mesh ({detail[:120]}){needs[:200]}") from exc
     if isinstance(loaded, trimesh.Scene):  # an empty scene: nothing with faces inside
