@@ -964,3 +964,26 @@ def test_crossings_the_level_set_leaves_are_untangled_instead_of_failing_every_r
     assert rec.after.printable and check_solid(out_v, out_f).printable
     assert "untangled 4 crossing triangle pair(s) the level set left" in rec.actions
     assert np.linalg.norm(out_v - v, axis=1).max() < 0.02 * np.linalg.norm(np.ptp(v, axis=0))
+
+
+def test_an_open_mesh_wound_inside_out_is_turned_and_repaired_like_the_same_mesh_wound_outward(tmp_path):
+    # a downloaded Utah teapot (open patches, every face wound inward: winding number -1 inside)
+    # was refused by repair as "encloses no volume": cleaning turns only closed bodies by volume
+    from sculpt_cli.geometry import load_mesh
+
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=20)
+    open_faces = ball.faces[3:]  # a hole: no volume to turn it by
+    outward = write_obj(tmp_path / "outward.obj", ball.vertices, open_faces)
+    inward = write_obj(tmp_path / "inward.obj", ball.vertices, open_faces[:, ::-1])
+    assert load_mesh(outward).report.flipped_faces == 0
+    turned = load_mesh(inward)
+    assert turned.report.flipped_faces == len(open_faces)
+    # a sheet facing down at z = 1 (a negative signed volume, so it is asked) has no inside to face away from
+    sheet = write_obj(tmp_path / "sheet.obj", [[0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], [[0, 2, 1], [0, 3, 2]])
+    assert load_mesh(sheet).report.flipped_faces == 0
+    volumes = []
+    for src in (outward, inward):
+        report = repair_file(src, tmp_path / f"{src.stem}.stl")
+        assert report["repair"]["after"]["printable"]
+        volumes.append(report["repair"]["after"]["volume"])
+    assert volumes[1] == pytest.approx(volumes[0], rel=1e-6)

@@ -289,6 +289,39 @@ def clean_mesh(mesh: trimesh.Trimesh, *, name: str = "mesh", tolerance: float = 
     trimesh.repair.fix_winding(out)  # neighbours agree (a traversal of the face adjacency)
     oriented, report.bodies, report.watertight, report.winding_consistent = _orient_bodies(
         v_new, np.asarray(out.faces, dtype=np.int64))
+    if not report.watertight:
+        oriented = _turn_open_bodies_outward(v_new, oriented)
     report.flipped_faces = int((oriented != f).any(axis=1).sum())
     out = trimesh.Trimesh(vertices=v_new, faces=oriented, process=False, validate=False)
     return out, report
+
+
+def _turn_open_bodies_outward(v: np.ndarray, f: np.ndarray, samples: int = 4000) -> np.ndarray:
+    """Turn the bodies of an open surface that are wound inside out: ``faces (F, 3)``.
+
+    A closed body is turned by its signed volume (:func:`_orient_bodies`); an open one has no
+    volume to go by, but the whole surface's generalized winding number at its points does:
+    about 1/2 on a body wound outward (less its holes' share), -1/2 inward, 0 on a sheet
+    with nothing behind it (:func:`~sculpt_cli.geometry.sampling.body_windings`). A body
+    whose median is under ``-SHEET_WINDING`` is turned (a downloaded Utah teapot of open
+    patches, every face wound inward, read -0.46 to -0.52 on its bodies and was refused by repair as
+    enclosing nothing). Only asked when the surface's signed volume is negative, so an
+    outward mesh pays nothing."""
+    tri = v[f]
+    if np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() >= 0:
+        return f
+    from .sampling import SHEET_WINDING, SurfaceSampler, body_windings, unit_normals
+
+    sampler = SurfaceSampler(v, f)
+    point_faces, weights = sampler.barycentric(samples, np.random.default_rng(0))
+    median = body_windings(v, f, sampler.points(point_faces, weights), point_faces, unit_normals(v, f)[point_faces])
+    nv = len(v)
+    graph = coo_matrix((np.ones(2 * len(f)), (np.r_[f[:, 0], f[:, 1]], np.r_[f[:, 1], f[:, 2]])), shape=(nv, nv))
+    body = connected_components(graph, directed=False)[1][f[:, 0]]  # as body_windings groups them
+    inward = np.unique(body[point_faces][median < -SHEET_WINDING])
+    if len(inward) == 0:
+        return f
+    out = f.copy()
+    turn = np.isin(body, inward)
+    out[turn] = out[turn][:, ::-1]
+    return out
