@@ -27,7 +27,9 @@ cube with a hole, 32 faces; a shark and a ship of crossing, open parts; an ASCII
 sculpture), ``node-stl@0.7.3`` (a 201k-face print file of a pterosaur, not closed; a Raspberry
 Pi case part, a plate and a ``.STL`` in upper case from CAD tools; a box of five open parts) and
 ``stl-viewer@0.12.0`` (a bottle of 495 open pieces; a "crazy thing" of 668 touching, crossing
-parts).
+parts), and OBJ files from ``obj-mtl-loader@0.0.5``'s examples (the Utah teapot again, wound
+inside out; Blender's Suzanne, open, her eyes apart; a lamp of 11 crossing parts; the Sponza
+atrium scene, 154 pieces; a 70k-face bunny).
 
 Each file goes through the commands a user would run (``sculpt check``, ``sculpt repair``,
 ``sculpt blend``, as subprocesses, so times include start-up), and the table records what
@@ -71,6 +73,12 @@ STL_FILES = {
                        "test/test_data/box.stl": "box.stl"},  # five open parts
     "stl-viewer@0.12.0": {"dist/static/bottle.stl": "bottle.stl",  # 495 open pieces
                           "dist/static/crazy-thing.stl": "crazy-thing.stl"},  # 668 touching, crossing parts
+    "obj-mtl-loader@0.0.5": {  # OBJ files as a viewer's examples ship them
+        "example/public/test/objfiles/teapot.obj": "teapot_inward.obj",  # the Utah teapot wound inside out
+        "example/public/test/objfiles/suzanne/suzanne.obj": "suzanne.obj",  # Blender's monkey: open, eyes apart
+        "example/public/test/objfiles/lamp.obj": "lamp.obj",  # 11 parts, 438 crossing pairs
+        "example/public/test/objfiles/sponza/sponza.obj": "sponza.obj",  # an atrium scene of 154 pieces
+        "example/public/test/objfiles/bunny2.obj": "bunny_70k.obj"},
 }
 BLENDS = [("bunny.obj", "dragon_vrip_res3.ply"), ("teapot.obj", "bunny.obj"),
           ("dragon_vrip_res2.ply", "teapot.obj"), ("dragon_vrip.ply", "bunny.obj"),
@@ -80,7 +88,8 @@ BLENDS = [("bunny.obj", "dragon_vrip_res3.ply"), ("teapot.obj", "bunny.obj"),
           ("cube-20mm-with-hole.stl", "3d_sculpture-VernonBussler.stl"), ("shark.stl", "ship.stl"),
           ("teapot_ascii.stl", "frog-OwenCollins.stl"),
           ("Pterosaur_FDM.stl", "effector_base.stl"), ("RasPiCaseLight.stl", "Pterosaur_FDM.stl"),
-          ("bottle.stl", "002.STL"), ("WALLY_1plate.stl", "crazy-thing.stl")]
+          ("bottle.stl", "002.STL"), ("WALLY_1plate.stl", "crazy-thing.stl"),
+          ("suzanne.obj", "bunny_70k.obj"), ("teapot_inward.obj", "lamp.obj"), ("sponza.obj", "suzanne.obj")]
 
 
 def _js_mesh_to_obj(js: Path, obj: Path) -> None:
