@@ -387,3 +387,32 @@ def test_sheet_targets_are_covered_from_both_sides():
     assert sheet["chamfer"] < 0.4 * as_wound["chamfer"]
     assert sheet["chamfer"] < 0.008
     assert sheet["a_to_b"] < 0.3 * as_wound["a_to_b"]  # no lid across the rim
+
+
+def test_frames_do_not_retry_a_simplification_their_source_s_rebuild_could_not_reach(tmp_path, monkeypatch):
+    # Sponza's rebuild stopped at 114,708 faces over the 50k budget; each frame then tried again
+    # (8-17 s a frame) and stopped at 98-107k: the export took 41 of the blend's 62 s
+    import sculpt_cli.pipeline.blend as blend_module
+
+    real = blend_module.make_printable
+    calls = []
+
+    def source_rebuild_over_budget(v, f, budget, **kw):
+        if "thicken_cells" not in kw:  # the source's rebuild: as if no simplification kept it a solid
+            budget = 20_000
+        out = real(v, f, budget, **kw)
+        calls.append((kw.get("keep_up_to", 0), len(out[1])))
+        return out
+
+    monkeypatch.setattr(blend_module, "make_printable", source_rebuild_over_budget)
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=1.0)
+    from .conftest import write_obj
+
+    src = write_obj(tmp_path / "open.obj", ball.vertices, ball.faces[2:])  # open: rebuilt before the fit
+    config = BlendConfig(fit=FitConfig(steps=2, iterations=20), export=ExportConfig(faces=3000), baseline=False)
+    r = blend(src, src, tmp_path / "o", config)
+    source_faces = calls[0][1]
+    assert source_faces > 3000  # over the budget, as Sponza's was
+    assert [keep for keep, _ in calls[1:]] == [source_faces] * 2
+    kept = [fr for fr in r.report["frames"] if fr["source_faces_kept"]]
+    assert kept and all(fr["faces"] == source_faces and fr["check"]["printable"] for fr in kept)

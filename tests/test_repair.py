@@ -987,3 +987,13 @@ def test_an_open_mesh_wound_inside_out_is_turned_and_repaired_like_the_same_mesh
         assert report["repair"]["after"]["printable"]
         volumes.append(report["repair"]["after"]["volume"])
     assert volumes[1] == pytest.approx(volumes[0], rel=1e-6)
+
+
+def test_a_solid_kept_as_it_is_is_not_simplified_up_to_keep_up_to():
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=20)  # 5,120 faces, a printable solid
+    v, f, rec = make_printable(ball.vertices, ball.faces, 1000)
+    assert len(f) <= 1050 and rec.simplify["simplified"]
+    v, f, rec = make_printable(ball.vertices, ball.faces, 1000, keep_up_to=len(ball.faces))
+    assert len(f) == len(ball.faces) and not rec.simplify.get("simplified") and rec.after.printable
+    v, f, rec = make_printable(ball.vertices, ball.faces, 1000, keep_up_to=2000)  # over it: to the budget
+    assert len(f) <= 1050

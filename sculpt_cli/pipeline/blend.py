@@ -364,14 +364,14 @@ def _frame_sizes(frames: np.ndarray, size_mm: float, same_scale: bool) -> list[f
 
 
 def _export_frame(frame: np.ndarray, faces: np.ndarray, path: Path, step: int, config: BlendConfig,
-                  size_mm: float, staging: StagedFiles):
+                  size_mm: float, staging: StagedFiles, keep_up_to: int = 0):
     """Repair, simplify and stage one frame ``(V, 3)`` with its longest extent ``size_mm`` as
-    ``path``; ``(path, report record)``."""
+    ``path``; ``(path, report record)``. ``keep_up_to``: see :func:`make_printable`."""
     t = time.perf_counter()
     v_mm = place_on_bed(frame, size_mm)
     budget = min(config.export.faces, max(2 * len(faces), 10_000))
     v_out, f_out, rec = make_printable(v_mm, faces, budget, thicken=config.export.min_wall_mm / 2,
-                                       thicken_cells=0.5)
+                                       thicken_cells=0.5, keep_up_to=keep_up_to)
     v_out = place_repaired(v_out, rec, size_mm)  # a thickened rebuild grew by its wall
     path = staging.write_bytes(path, mesh_bytes(v_out, f_out, config.export.format))
     return path, {
@@ -414,6 +414,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress, staging
     src_check = check_solid(src_vertices, src_faces, intersections="if_closed")
     source_rebuilt = None
     fitted_check = src_check  # of the source as fitted: the frames' topology
+    unsimplified = 0  # frames keeping the source's triangles are not simplified up to this many
     if not src_check.printable:
         # rebuilt once, before fitting, so every frame inherits clean connectivity
         budget = min(config.export.faces, max(len(src_faces), 20_000))
@@ -427,6 +428,8 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress, staging
                                                           thicken=config.export.min_wall_mm / 2 / mm)
         source_rebuilt = rec.as_dict()
         fitted_check = rec.after
+        if len(src_faces) > budget:  # no simplification of it kept a solid under the budget
+            unsimplified = len(src_faces)
         if not rec.after.printable:
             raise InputError(f"{src.label}: not a closed solid and could not be rebuilt as one "
                              f"({rec.after.status}); a flat sheet or open surface encloses no volume"
@@ -465,7 +468,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress, staging
         last = steps - 1
         sizes = _frame_sizes(frames, config.export.size_mm, config.export.same_scale)
         jobs = {last: pool.submit(_export_frame, frames[last], faces, out_dir / names[last], steps, config,
-                                  sizes[last], staging)}
+                                  sizes[last], staging, unsimplified)}
         target_job = pool.submit(SurfaceReference, tv, tgt.mesh.faces, seed=config.fit.seed + 1)
         target_check_job = pool.submit(check_solid, tv, tgt.mesh.faces, intersections=False)
         baseline_job = pool.submit(_timed, _naive_metrics, sv, faces, tv, tgt.mesh.faces, config, target_job) \
@@ -474,7 +477,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress, staging
                                   target_job)
         for t in reversed(range(last)):
             jobs[t] = pool.submit(_export_frame, frames[t], faces, out_dir / names[t], t + 1, config, sizes[t],
-                                  staging)
+                                  staging, unsimplified)
         files, frame_records = [], []
         notify("export", 0, steps, {})
         for t in range(steps):

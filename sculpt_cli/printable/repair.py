@@ -737,7 +737,7 @@ def drop_specks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np
 
 def make_printable(
     vertices: np.ndarray, faces: np.ndarray, target_faces: int = 50_000, *, keep_if_valid: bool = True,
-    thicken: float = 0.0, thicken_cells: float = 0.0, before: SolidCheck | None = None,
+    thicken: float = 0.0, thicken_cells: float = 0.0, before: SolidCheck | None = None, keep_up_to: int = 0,
 ) -> tuple[np.ndarray, np.ndarray, RepairRecord]:
     """A printable solid from any mesh, at most about ``target_faces`` triangles.
 
@@ -752,19 +752,25 @@ def make_printable(
     first attempt at that many grid cells of thickening (blend frames use 0.5: their
     rebuilds are nearly always folds, and skipping the doomed attempt halves the time).
     ``before`` is the input's :func:`check_solid` result when the caller already has it.
+    ``keep_up_to``: a solid that keeps its own triangles is not simplified if it has at most
+    this many (over that, to ``target_faces`` as ever). Blend passes the face count its
+    source's rebuild could not be simplified below, so that each frame does not try again
+    (Sponza's 115k faces: 8-17 s a frame, ending at 98-107k).
 
     Returns:
         ``(vertices, faces, record)``; ``record.after.printable`` tells whether it worked.
     """
     rec = RepairRecord()
     v0, f0 = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
-    if before is None and keep_if_valid and len(f0) > target_faces:
+    # the budget of a mesh that keeps its triangles
+    kept_faces = max(target_faces, len(f0)) if len(f0) <= keep_up_to else target_faces
+    if before is None and keep_if_valid and len(f0) > kept_faces:
         # Over budget: a closed outward solid is decimated first, and only what gets written
         # is searched for crossings; the whole mesh's own search (the dearest part of its
         # check: 0.9 of 1.3 s on a 327k-face frame) runs only if that does not give a solid.
         before = check_solid(v0, f0, intersections=False)
         if before.closed_outward:
-            v, f, simplify, checked = simplify_checked(v0, f0, target_faces, attempts=1)
+            v, f, simplify, checked = simplify_checked(v0, f0, kept_faces, attempts=1)
             if checked is not None and checked.printable:
                 rec.before = replace(before, self_intersections=None)  # not searched
                 rec.actions.append(f"simplified to {len(f)} faces")
@@ -773,7 +779,7 @@ def make_printable(
         before = with_crossings(before, v0, f0)
     rec.before = before or check_solid(v0, f0, intersections="if_closed")
     if keep_if_valid and rec.before.printable:
-        v, f, rec.simplify, checked = simplify_checked(v0, f0, target_faces)
+        v, f, rec.simplify, checked = simplify_checked(v0, f0, kept_faces)
         if rec.simplify.get("simplified"):
             rec.actions.append(f"simplified to {len(f)} faces")
         rec.after = checked or rec.before  # a failed simplification returns the input unchanged
@@ -786,7 +792,7 @@ def make_printable(
         # next round and is searched again), so its empty result needs no second full search
         after = check_solid(v1, f0, intersections=False) if len(left) == 0 and small else None
         if after is not None and after.printable:
-            v, f, rec.simplify, checked = simplify_checked(v1, f0, target_faces)
+            v, f, rec.simplify, checked = simplify_checked(v1, f0, kept_faces)
             moved = np.linalg.norm(v1 - v0, axis=1)
             rec.actions.append(f"untangled {rec.before.self_intersections} crossing triangle pair(s) "
                                f"in place ({how}): {int((moved > 0).sum())} vertices moved, at most "
