@@ -107,18 +107,25 @@ def body_windings(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, p
     if len(f) == 0 or _closed(f):
         return np.full(len(points), 0.5)
     import point_cloud_utils as pcu
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
 
     p, n = np.asarray(points, dtype=np.float64), np.asarray(normals, dtype=np.float64)
     w = np.asarray(pcu.triangle_soup_fast_winding_number(
         np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(f),
         np.ascontiguousarray(np.vstack([p + offset * n, p - offset * n])))).reshape(-1)
     mid = 0.5 * (w[:len(p)] + w[len(p):])
-    nv = len(vertices)
-    graph = coo_matrix((np.ones(2 * len(f)), (np.r_[f[:, 0], f[:, 1]], np.r_[f[:, 1], f[:, 2]])), shape=(nv, nv))
-    body = connected_components(graph, directed=False)[1][f[np.asarray(point_faces), 0]]
+    body = face_bodies(len(vertices), f)[np.asarray(point_faces)]
     return _group_medians(body, mid)  # one sort, however many bodies (a fragmented model)
+
+
+def face_bodies(n_vertices: int, faces: np.ndarray) -> np.ndarray:
+    """``(F,) int`` the body of each face, bodies being faces joined through their corners."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    f = np.asarray(faces, dtype=np.int64)
+    graph = coo_matrix((np.ones(2 * len(f)), (np.r_[f[:, 0], f[:, 1]], np.r_[f[:, 1], f[:, 2]])),
+                       shape=(n_vertices, n_vertices))
+    return connected_components(graph, directed=False)[1][f[:, 0]]
 
 
 #: :func:`encloses_nothing`: a body that the surface winds around by less than this (median
