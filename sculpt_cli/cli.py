@@ -169,7 +169,8 @@ def blend(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress on stderr."),
     debug: bool = typer.Option(False, "--debug", help="Show tracebacks."),
 ) -> None:
-    """Blend SOURCE into TARGET: write one printable mesh per learned step, plus blend.json."""
+    """Blend SOURCE into TARGET: write one printable mesh per learned step, plus blend.json.
+    Exit 1 if a frame it wrote is not a printable solid (named on stderr)."""
     from .pipeline.blend import blend as run_blend
 
     show = not quiet and err.is_terminal
