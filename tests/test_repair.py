@@ -987,6 +987,13 @@ def test_an_open_mesh_wound_inside_out_is_turned_and_repaired_like_the_same_mesh
         assert report["repair"]["after"]["printable"]
         volumes.append(report["repair"]["after"]["volume"])
     assert volumes[1] == pytest.approx(volumes[0], rel=1e-6)
+    # a third of its faces gone, the surface winds around an inward ball's points by about -0.35
+    holey = open_faces[np.random.default_rng(0).random(len(open_faces)) > 0.33]
+    out_report = repair_file(write_obj(tmp_path / "holey_out.obj", ball.vertices, holey), tmp_path / "ho.stl")
+    in_src = write_obj(tmp_path / "holey_in.obj", ball.vertices, holey[:, ::-1])
+    assert load_mesh(in_src).report.flipped_faces == len(holey)
+    in_report = repair_file(in_src, tmp_path / "hi.stl")
+    assert in_report["repair"]["after"]["volume"] == pytest.approx(out_report["repair"]["after"]["volume"], rel=1e-6)
 
 
 def test_a_solid_kept_as_it_is_is_not_simplified_up_to_keep_up_to():

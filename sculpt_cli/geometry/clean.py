@@ -303,20 +303,22 @@ def _turn_open_bodies_outward(v: np.ndarray, f: np.ndarray, samples: int = 4000)
     volume to go by, but the whole surface's generalized winding number at its points does:
     about 1/2 on a body wound outward (less its holes' share), -1/2 inward, 0 on a sheet
     with nothing behind it (:func:`~sculpt_cli.geometry.sampling.body_windings`). A body
-    whose median is under ``-SHEET_WINDING`` is turned (a downloaded Utah teapot of open
-    patches, every face wound inward, read -0.46 to -0.52 on its bodies and was refused by
-    repair as enclosing nothing). Only asked when the surface's signed volume is negative, so an
+    whose median is under ``-FLAT_SHEET_WINDING`` (-0.1) is turned; a flat sheet is left. A
+    downloaded Utah teapot of open patches, every face wound inward, read -0.46 to -0.52 on
+    its bodies and was refused by repair as enclosing nothing; inward balls and tori with a
+    third of their faces gone read -0.33 to -0.37, and are now rebuilt as the same bodies
+    wound outward are. Only asked when the surface's signed volume is negative, so an
     outward mesh pays nothing."""
     tri = v[f]
     if np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() >= 0:
         return f
-    from .sampling import SHEET_WINDING, SurfaceSampler, body_windings, face_bodies, unit_normals
+    from .sampling import FLAT_SHEET_WINDING, SurfaceSampler, body_windings, face_bodies, unit_normals
 
     sampler = SurfaceSampler(v, f)
     point_faces, weights = sampler.barycentric(samples, np.random.default_rng(0))
     median = body_windings(v, f, sampler.points(point_faces, weights), point_faces, unit_normals(v, f)[point_faces])
     body = face_bodies(len(v), f)  # as body_windings groups them
-    inward = np.unique(body[point_faces][median < -SHEET_WINDING])
+    inward = np.unique(body[point_faces][median < -FLAT_SHEET_WINDING])
     if len(inward) == 0:
         return f
     out = f.copy()
