@@ -222,7 +222,7 @@ def blend(
         err.print(msg + f"; {result.report['timings_s']['total']:.1f} s", highlight=False)
         for note in result.report["notes"]:
             _say("yellow", "note", note)
-    bad = [f["file"] for f in result.report["frames"] if not f["check"]["printable"]]
+    bad = result.unprintable
     if bad:
         _say("yellow", "warning", f"{len(bad)} frame(s) are not printable solids: {', '.join(bad)}")
         raise typer.Exit(1)  # written, but a check failed: scripts that go on to slice must know

@@ -217,9 +217,8 @@ def run_row(row: BatchRow, out_dir: str, defaults: BlendConfig, threads: int = 1
         result.update(status="ok", files=[str(p) for p in r.files], report=str(r.report_path),
                       chamfer=r.report["metrics"]["learned"]["final_chamfer"]["chamfer"],
                       timings_s=r.report["timings_s"])
-        unprintable = [f["file"] for f in r.report["frames"] if not f["check"]["printable"]]
-        if unprintable:  # written, but not solids: the CLI warns and exits 1, as blend does
-            result["unprintable"] = unprintable
+        if r.unprintable:  # written, but not solids: the CLI warns and exits 1, as blend does
+            result["unprintable"] = r.unprintable
     except Exception as exc:  # noqa: BLE001 - one bad row must not stop the batch
         known = user_error(exc)
         result.update(status="failed", error=str(known) if known is not None

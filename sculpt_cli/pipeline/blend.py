@@ -61,6 +61,11 @@ class BlendResult:
     report_path: Path
     report: dict = field(default_factory=dict)
 
+    @property
+    def unprintable(self) -> list[str]:
+        """The names of the frames written that are not printable solids (the CLI exits 1)."""
+        return [f["file"] for f in self.report["frames"] if not f["check"]["printable"]]
+
 
 def _versions() -> dict:
     import fast_simplification
