@@ -625,8 +625,8 @@ def test_a_deeper_probe_is_tried_when_the_first_cannot_tell_the_sides(monkeypatc
 def test_two_bodies_that_overlap_a_little_are_fused_not_nudged_apart():
     """Parts of a model that sink slightly into each other (a CAD assembly exported as
     separate bodies) cross along a short curve, few pairs; the fix that prints as one piece
-    is their union, so crossings between bodies are rebuilt even where the in-place fix
-    would have separated them until they merely touch."""
+    is their union, even where the in-place fix would have separated them until they merely
+    touch. The union is exact: the spheres' own triangles, cut where they meet."""
     a = _sphere(sub=4, r=10.0)
     b = _sphere(sub=4, r=10.0, at=(19.9, 0.3, 0.2))  # 0.1 deep into each other
     both = _cat(a, b)
@@ -634,7 +634,46 @@ def test_two_bodies_that_overlap_a_little_are_fused_not_nudged_apart():
     assert before.bodies == 2 and 0 < before.self_intersections <= 40
     v, f, rec = make_printable(both.vertices, both.faces, 50_000)
     assert rec.after.printable and rec.after.bodies == 1
-    assert rec.actions[0].startswith("remeshed"), rec.actions
+    assert rec.actions[0].startswith("joined 2 overlapping bodies by their exact union"), rec.actions
+    assert len(f) < 1.1 * len(both.faces)  # not a level set's 50k
+    # every vertex of the union lies on one of the two spheres (within their facets' sag, 5e-3)
+    gap = np.minimum(np.abs(np.linalg.norm(v, axis=1) - 10.0),
+                     np.abs(np.linalg.norm(v - (19.9, 0.3, 0.2), axis=1) - 10.0))
+    assert gap.max() < 1e-2
+
+
+def _box(lo, hi):
+    return trimesh.creation.box(bounds=np.array([lo, hi], dtype=float))
+
+
+def test_an_assembly_of_overlapping_boxes_becomes_their_exact_union():
+    """Three closed boxes pushed into each other (CAD bodies exported as one file) cross
+    where they overlap; repair joins them by their exact union: the volume of the union to
+    float precision, flat faces kept (tens of triangles, not a level set's thousands)."""
+    parts = [_box((0, 0, 0), (10, 10, 10)), _box((5, 2, 2), (15, 8, 8)), _box((12, 3, 3), (20, 7, 7))]
+    both = _cat(*parts)
+    before = check_solid(both.vertices, both.faces)
+    assert before.bodies == 3 and before.self_intersections > 0 and not before.printable
+    v, f, rec = make_printable(both.vertices, both.faces, 50_000)
+    assert rec.after.printable and rec.after.bodies == 1, rec.actions
+    assert rec.actions[0].startswith("joined 3 overlapping bodies"), rec.actions
+    union_volume = 1000 + 5 * 6 * 6 + 5 * 4 * 4  # the second box's part outside the first, the third's outside the second
+    assert rec.after.volume == pytest.approx(union_volume, rel=1e-6)
+    assert len(f) < 200
+
+
+def test_overlapping_bodies_with_a_cavity_are_rebuilt_not_unioned():
+    """A hollow body (an inner wall wound inward) overlapped by another: which body the
+    cavity belongs to is not the union's to guess, so the rebuild decides, as before."""
+    outer, inner = _box((0, 0, 0), (10, 10, 10)), _box((3, 3, 3), (7, 7, 7))
+    inner.invert()
+    other = _box((8, 2, 2), (14, 8, 8))
+    mesh = _cat(outer, inner, other)
+    before = check_solid(mesh.vertices, mesh.faces)
+    assert before.closed_outward and before.self_intersections > 0
+    v, f, rec = make_printable(mesh.vertices, mesh.faces, 20_000)
+    assert rec.after.printable
+    assert not any(a.startswith("joined") for a in rec.actions), rec.actions
 
 
 def test_repair_searches_crossings_only_where_they_decide_the_repair():

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..geometry.sampling import encloses_nothing, face_areas
 from .solid import MEND_MAX_MOVE, MEND_PAIRS, SolidCheck, check_solid, simplify_checked, with_crossings
+from .union import may_overlap, union_bodies
 
 #: Triangles per (area / edge^2) that manifold3d's level set produces (measured on spheres).
 _TRIANGLES_PER_AREA_OVER_EDGE2 = 5.2
@@ -563,8 +564,9 @@ LOCAL_MAX_MOVE = 0.10
 
 def _only_crossings(check: SolidCheck, faces: np.ndarray) -> bool:
     """A closed, outward solid whose only fault is some crossing triangle pairs, each within
-    one body: where two bodies overlap, the fix a user expects is their union (a rebuild),
-    not two parts nudged apart until they merely touch."""
+    one body: where two bodies overlap, the fix a user expects is their union
+    (:func:`~sculpt_cli.printable.union.union_bodies`, or a rebuild), not two parts nudged
+    apart until they merely touch."""
     ok = (check.closed_outward and check.self_intersections is not None
           and 0 < check.self_intersections <= PUSH_FRACTION * len(faces))
     if not ok or check.bodies <= 1:
@@ -745,7 +747,9 @@ def make_printable(
     budget), and so does a closed solid whose only fault is some crossing triangle pairs
     (a small fold, or a thin part whose sides passed through each other): its vertices near
     the crossings are smoothed and pushed apart until none cross (:func:`_untangle_in_place`).
-    Any other is rebuilt by :func:`winding_remesh` (pushed out by ``thicken``, in the mesh's
+    Closed bodies that overlap each other (an assembly exported as one file) are joined by
+    their exact union (:func:`~sculpt_cli.printable.union.union_bodies`), keeping their own
+    triangles, when that gives a printable solid. Any other is rebuilt by :func:`winding_remesh` (pushed out by ``thicken``, in the mesh's
     units, so thin folds survive as walls). If a rebuild is still not printable
     (near-coincident sheets the grid cannot separate), it is redone thickened by half a
     grid cell, then a whole one, which fuses such sheets. ``thicken_cells`` starts the
@@ -801,6 +805,17 @@ def make_printable(
                 rec.actions.append(f"simplified to {len(f)} faces")
             rec.after = checked or after
             return v, f, rec
+    if keep_if_valid and may_overlap(rec.before):
+        joined = union_bodies(v0, f0)
+        after = check_solid(joined[0], joined[1]) if joined is not None else None
+        if after is not None and after.printable:
+            v, f, info = joined
+            v, f, rec.simplify, checked = simplify_checked(v, f, kept_faces)
+            rec.actions.extend(_union_actions(info))
+            if rec.simplify.get("simplified"):
+                rec.actions.append(f"simplified to {len(f)} faces")
+            rec.after = checked or after
+            return v, f, rec
     if thicken <= 0 and thicken_cells <= 0 and not rec.before.watertight and encloses_nothing(v0, f0):
         # a relief or a height field: just behind a sheet the winding number is 1/2 plus what
         # the rest of the sheet subtends, near 0 here, so its level set is a perforated skin
@@ -845,6 +860,19 @@ def make_printable(
             v, f, rec.actions, rec.after, rec.simplify = _rebuild(v0, f0, target_faces, target_faces, thicken,
                                                                   thicken_cells)
     return v, f, rec
+
+
+def _union_actions(info: dict) -> list[str]:
+    """The repair actions of a :func:`~sculpt_cli.printable.union.union_bodies` result."""
+    left = info["bodies_out"]
+    actions = [f"joined {info['bodies_in']} overlapping bodies by their exact union ({left} "
+               f"bod{'y' if left == 1 else 'ies'} left; their own triangles kept, cut where they meet)"]
+    if info["separated"]:
+        actions.append(f"separated {info['separated']} vertices where bodies touch along an edge or at a point")
+    if info["dropped"]:
+        actions.append(f"dropped {info['dropped']} speck bod{'y' if info['dropped'] == 1 else 'ies'} under "
+                       f"{SPECK_FRACTION:.1%} of the volume (triangles a reader of the file would collapse)")
+    return actions
 
 
 def _wall_to_resolve(v: np.ndarray, f: np.ndarray, target_faces: int, thicken: float,

@@ -1,0 +1,79 @@
+"""The exact union of a closed mesh's overlapping bodies (manifold3d's booleans).
+
+CAD exports of assemblies and kit-bashed models are often several closed bodies pushed into
+each other: each is a clean solid, but their triangles cross where they overlap, so the file
+as a whole is not one. Their union is exact where a level-set rebuild is not: the bodies'
+own triangles are kept and cut only along the lines where they meet, so flat faces and sharp
+edges survive and the face count stays near the input's (a 14-part robot body: 21,812 faces in
+0.4 s, against a 258,534-face level set in 54 s that still missed the face budget).
+"""
+
+from __future__ import annotations
+
+import manifold3d
+import numpy as np
+
+from ..geometry.sampling import face_bodies
+from .solid import SolidCheck, to_manifold
+
+
+def may_overlap(check: SolidCheck) -> bool:
+    """Whether ``check`` is of a closed outward mesh of several bodies with crossing triangles
+    (or too many to count): bodies that may overlap, the case for :func:`union_bodies`. Which
+    crossings are between bodies is not asked: manifold3d's bodies are joined through edges
+    only, so parts that share a vertex and cross each other count as one body of the mesh's
+    faces (a 668-part soup read as 167), and a body that crosses only itself fails the check
+    of the union instead, at the cost of one boolean (a few tenths of a second)."""
+    return (check.closed_outward and check.bodies > 1
+            and (check.crossings_uncounted or bool(check.self_intersections)))
+
+
+def union_bodies(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict] | None:
+    """The union of the closed bodies of ``vertices (V, 3)``, ``faces (F, 3)``.
+
+    Returns ``(vertices (V', 3) float64, faces (F', 3) int64, info)`` with ``info``'s
+    ``bodies_in`` / ``bodies_out`` (connected bodies before and after), ``separated``
+    (vertices moved apart where two bodies meet along an edge or at a point, see
+    :func:`~sculpt_cli.printable.repair.separate_pinches`) and ``dropped`` (bodies left out:
+    specks whose triangles a reader of the file would collapse). ``None`` where the union
+    does not apply: the mesh is not a closed manifold, has one body, or has a cavity (an inner
+    wall wound inward: which body it hollows is not the union's to decide, so the rebuild
+    does it). The result is not checked: the caller checks it, crossings included (a body
+    that crosses itself stays crossed).
+    """
+    from ..geometry.clean import weld
+    from .repair import SPECK_FRACTION, separate_pinches
+
+    m = to_manifold(vertices, faces)
+    if m.status().name != "NoError" or m.is_empty():
+        return None
+    parts = m.decompose()
+    if len(parts) < 2 or any(p.volume() <= 0 for p in parts):
+        return None
+    u = manifold3d.Manifold.batch_boolean(parts, manifold3d.OpType.Add)
+    if u.status().name != "NoError" or u.is_empty():
+        return None
+    out = u.to_mesh()
+    v = np.asarray(out.vert_properties[:, :3], dtype=np.float64)
+    f = np.asarray(out.tri_verts, dtype=np.int64)
+    # Where two bodies touch along an edge or at a point, manifold3d keeps a copy of the
+    # vertex for each (joined by an edge of zero length): a reader welds them. Moved apart.
+    v, separated = separate_pinches(v, f)
+    wv, wf = weld(v, f)
+    collapsed = (wf[:, 0] == wf[:, 1]) | (wf[:, 1] == wf[:, 2]) | (wf[:, 0] == wf[:, 2])
+    body = face_bodies(len(v), f)
+    dropped = 0
+    if collapsed.any():  # copies separate_pinches could not move without crossing: speck bodies go
+        tri = v[f]
+        volume = np.bincount(body, np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0)
+        bad = np.unique(body[collapsed])
+        if np.any(volume[bad] >= SPECK_FRACTION * volume.sum()):
+            return None  # a real part would go: the rebuild decides instead
+        keep = ~np.isin(body, bad)
+        used = np.unique(f[keep])
+        index = np.full(len(v), -1, dtype=np.int64)
+        index[used] = np.arange(len(used))
+        v, f, body, dropped = v[used], index[f[keep]], body[keep], len(bad)
+    info = {"bodies_in": len(parts), "bodies_out": int(len(np.unique(body))), "separated": int(separated),
+            "dropped": int(dropped)}
+    return v, f, info
