@@ -259,3 +259,68 @@ def test_encloses_nothing_only_for_sheets_that_wind_around_nothing():
     assert encloses_nothing(relief.vertices, relief.faces)
     for mesh in (sphere, _cap(sphere, 0.2), _cap(sphere, 0.9)):
         assert not encloses_nothing(mesh.vertices, mesh.faces)
+
+
+def _capped_pyramid(mid=(1.0, 0.0, 0.0)):
+    """A closed pyramid whose base triangle (a, d, b) is split by a T-junction: the vertex
+    c = ``mid`` on the edge a-b makes the cap (a, b, c), of (nearly) no area."""
+    v = np.array([[0, 0, 0], [2, 0, 0], mid, [1, 1, 0], [1, 0.3, 1]], dtype=float)
+    a, b, c, d, e = range(5)
+    f = np.array([[a, b, c], [b, a, d], [a, c, e], [c, b, e], [b, d, e], [d, a, e]])
+    return v, f
+
+
+def test_clean_mesh_flips_a_cap_away_instead_of_opening_a_slit():
+    """A zero-area face of three distinct corners (a T-junction's cap, as CAD exporters and
+    booleans leave them) was dropped, which opened the closed pyramid; it is flipped away
+    with its neighbour across the long edge instead: closed, same volume, no face without area."""
+    v, f = _capped_pyramid()
+    assert trimesh.Trimesh(v, f, process=False).is_watertight
+    cleaned, report = clean_mesh(trimesh.Trimesh(v, f, process=False))
+    assert report.flipped_caps == 1 and report.degenerate_faces == 0, report
+    assert cleaned.is_watertight and cleaned.is_winding_consistent
+    assert cleaned.volume == pytest.approx(1.0 / 3.0)
+    assert cleaned.area_faces.min() > 1e-3
+
+
+def test_flip_caps_keeps_the_surface_point_for_point():
+    """The flip splits the face beyond the cap at the cap's middle corner: the same total area
+    and volume, every edge still shared by two faces; a cap with no single face beyond its long
+    edge (an open edge) is left as it is."""
+    from sculpt_cli.geometry.clean import flip_caps
+
+    v, f = _capped_pyramid()
+    f2, flipped = flip_caps(v, f)
+    before, after = trimesh.Trimesh(v, f, process=False), trimesh.Trimesh(v, f2, process=False)
+    assert flipped == 1 and after.is_watertight and after.is_winding_consistent
+    assert after.area == pytest.approx(before.area) and after.volume == pytest.approx(before.volume)
+    open_f, none = flip_caps(v, f[[0, 2, 3, 4, 5]])  # the face beyond the cap removed
+    assert none == 0 and np.array_equal(open_f, f[[0, 2, 3, 4, 5]])
+
+
+def test_a_face_that_float32_puts_on_a_line_is_flipped_before_writing(tmp_path):
+    """A sliver whose middle corner is off the line by less than float32 resolves (a CAD
+    export's, once scaled to size) has area in memory and none in the written file, whose
+    readers drop it (sculpt's own check then called a repaired file open). The writer flips
+    it away: the file read back is closed and has no face without area."""
+    from sculpt_cli.printable import write_mesh
+
+    v, f = _capped_pyramid(mid=(1.0, 1e-9, 0.0))
+    v[:, 1] += 1000.0  # far from the origin: float32 rounds the middle corner onto the line
+    assert np.cross(v[1] - v[0], v[2] - v[0])[2] != 0  # some area in float64
+    assert np.cross(*(v.astype(np.float32)[[1, 2]] - v.astype(np.float32)[0]))[2] == 0  # none in float32
+    path = write_mesh(tmp_path / "pyramid.stl", v, f, "stl")
+    back = trimesh.load(path, process=False)
+    back.merge_vertices()
+    tri = back.vertices[back.faces]
+    areas = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    assert back.is_watertight and areas.min() > 1e-3
+    report = check_solid(*_read(path))
+    assert report.printable, report
+
+
+def _read(path):
+    from sculpt_cli.geometry.io import load_mesh
+
+    m = load_mesh(path).mesh
+    return m.vertices, m.faces

@@ -30,6 +30,7 @@ class CleanReport:
     Attributes:
         merged_vertices: vertices merged into a neighbour within the tolerance.
         degenerate_faces: faces dropped because two corners coincide or area is zero.
+        flipped_caps: zero-area faces removed by an edge flip instead (see :func:`flip_caps`).
         duplicate_faces: faces dropped because another face has the same corners.
         unreferenced_vertices: vertices dropped because no face uses them.
         flipped_faces: faces whose winding was reversed to agree with their neighbours
@@ -42,6 +43,7 @@ class CleanReport:
 
     merged_vertices: int = 0
     degenerate_faces: int = 0
+    flipped_caps: int = 0
     duplicate_faces: int = 0
     unreferenced_vertices: int = 0
     flipped_faces: int = 0
@@ -223,6 +225,74 @@ def _holders(v: np.ndarray, f: np.ndarray, label: np.ndarray, closed: np.ndarray
     return holder
 
 
+#: A face whose corners span less than this times the squared bounding-box diagonal (twice
+#: its area) has no area: its corners lie on one line.
+ZERO_AREA = 1e-12
+
+
+def _doubled_areas(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+
+
+def flip_caps(vertices: np.ndarray, faces: np.ndarray, tolerance: float = ZERO_AREA) -> tuple[np.ndarray, int]:
+    """Remove "caps" by edge flips: ``(faces (F, 3) int64, flipped)``.
+
+    A cap is a face of three distinct corners on one line (its area under ``tolerance`` times
+    the squared diagonal): the middle corner lies on the long edge, where a CAD exporter or a
+    boolean cut put a vertex of the next strip (a T-junction). Dropping it, as a reader may,
+    opens a slit; flipping the long edge with the face beyond it splits that face at the middle
+    corner instead, so the surface is the same point for point and stays closed. A cap is left
+    as it is where its long edge has no single face beyond it, that face is a cap too, the
+    new edge exists already, or a new face would have no area either.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.array(faces, dtype=np.int64)
+    if len(f) == 0:
+        return f, 0
+    limit = tolerance * float(np.ptp(v, axis=0) @ np.ptp(v, axis=0))
+    n = len(v)
+    flipped = 0
+    for _ in range(4):  # a flip can leave a cap on the far side: a few rounds
+        distinct = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
+        caps = np.flatnonzero(distinct & (_doubled_areas(v, f) <= limit))
+        if len(caps) == 0:
+            break
+        directed = np.concatenate([f[:, 0] * n + f[:, 1], f[:, 1] * n + f[:, 2], f[:, 2] * n + f[:, 0]])
+        order = np.argsort(directed, kind="stable")
+        sorted_keys = directed[order]
+        undirected = np.sort(np.minimum(directed // n, directed % n) * n + np.maximum(directed // n, directed % n))
+        busy = np.zeros(len(f), dtype=bool)
+        done = 0
+        for i in caps:
+            if busy[i]:
+                continue
+            tri = v[f[i]]
+            lengths = [np.sum((tri[(k + 1) % 3] - tri[k]) ** 2) for k in range(3)]
+            k = int(np.argmax(lengths))  # the long edge: corner k -> k + 1
+            a, b, c = f[i, k], f[i, (k + 1) % 3], f[i, (k + 2) % 3]
+            lo, hi = np.searchsorted(sorted_keys, [b * n + a, b * n + a + 1])
+            if hi - lo != 1:
+                continue
+            j = int(order[lo] % len(f))
+            if busy[j] or j == i:
+                continue
+            d = int(next(x for x in f[j] if x != a and x != b))
+            key = min(c, d) * n + max(c, d)
+            at = np.searchsorted(undirected, key)
+            if d == c or (at < len(undirected) and undirected[at] == key):
+                continue
+            new = np.array([[a, d, c], [d, b, c]], dtype=np.int64)
+            if np.any(_doubled_areas(v, new) <= limit):
+                continue
+            f[i], f[j] = new
+            busy[[i, j]] = True
+            done += 1
+        flipped += done
+        if done == 0:
+            break
+    return f, flipped
+
+
 def clean_mesh(mesh: trimesh.Trimesh, *, name: str = "mesh", tolerance: float = MERGE_TOLERANCE):
     """Merge close vertices, drop bad faces, and wind every body consistently outward.
 
@@ -250,10 +320,11 @@ def clean_mesh(mesh: trimesh.Trimesh, *, name: str = "mesh", tolerance: float = 
     report.merged_vertices = int(len(v) - len(v_new))
     f = remap[f]
 
-    # degenerate: repeated corner or (numerically) zero area
+    # degenerate: repeated corner or (numerically) zero area; a zero-area face of three
+    # distinct corners is first flipped away where that keeps the surface as it is
+    f, report.flipped_caps = flip_caps(v_new, f)
     repeated = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
-    cross = np.cross(v_new[f[:, 1]] - v_new[f[:, 0]], v_new[f[:, 2]] - v_new[f[:, 0]])
-    zero_area = np.linalg.norm(cross, axis=1) <= (1e-12 * diag * diag)
+    zero_area = _doubled_areas(v_new, f) <= (ZERO_AREA * diag * diag)
     bad = repeated | zero_area
     report.degenerate_faces = int(bad.sum())
     f = f[~bad]

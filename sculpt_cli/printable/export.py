@@ -79,7 +79,15 @@ def _3mf_bytes(vertices: np.ndarray, faces: np.ndarray) -> bytes:
 
 
 def mesh_bytes(vertices: np.ndarray, faces: np.ndarray, fmt: str) -> bytes:
-    """A mesh in millimetres as the bytes of a ``fmt`` file (``stl``, ``obj``, ``ply``, ``3mf``)."""
+    """A mesh in millimetres as the bytes of a ``fmt`` file (``stl``, ``obj``, ``ply``, ``3mf``).
+
+    Faces that the file's float32 coordinates put on one line (a near-collinear sliver of a
+    CAD export, scaled to size) are flipped away first (:func:`~sculpt_cli.geometry.clean.flip_caps`):
+    readers drop faces without area, which would open a slit in the solid.
+    """
+    from ..geometry.clean import flip_caps
+
+    faces, _ = flip_caps(np.asarray(vertices, dtype=np.float32).astype(np.float64), faces)
     if fmt == "stl":
         return _stl_bytes(vertices, faces)
     if fmt == "3mf":
