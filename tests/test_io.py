@@ -351,6 +351,45 @@ def test_broken_ascii_ply_gets_a_one_line_error(tmp_path, sphere, fault, pattern
     _expect(p, pattern)
 
 
+def _binary_ply(vertices, polygons, *, faces_first=False, endian="<"):
+    """A binary PLY of ``vertices`` (float32) and ``polygons`` (lists of any length), the
+    face element first if ``faces_first`` (legal PLY: the order is the writer's choice)."""
+    import struct
+
+    kind = "little" if endian == "<" else "big"
+    vert = (f"element vertex {len(vertices)}\nproperty float x\nproperty float y\nproperty float z\n",
+            b"".join(struct.pack(f"{endian}3f", *p) for p in vertices))
+    face = (f"element face {len(polygons)}\nproperty list uchar int vertex_indices\n",
+            b"".join(struct.pack(f"{endian}B{len(q)}i", len(q), *q) for q in polygons))
+    parts = [face, vert] if faces_first else [vert, face]
+    header = f"ply\nformat binary_{kind}_endian 1.0\n" + "".join(h for h, _ in parts) + "end_header\n"
+    return header.encode("ascii") + b"".join(body for _, body in parts)
+
+
+@pytest.mark.parametrize("faces_first, endian", [(False, "<"), (True, "<"), (False, ">")])
+def test_binary_ply_of_quads_and_triangles_loads(tmp_path, faces_first, endian):
+    """Modelling tools write binary PLY with quads beside triangles; trimesh's reader takes
+    the first face's corner count for all and refused such files ("PLY is unexpected length"),
+    and files whose faces come before their vertices. They load, polygons fanned into
+    triangles: a unit cube of five quads and one quad split in two is closed, volume 1."""
+    corners = [(x, y, z) for x in (0, 1) for y in (0, 1) for z in (0, 1)]
+    quads = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4]]
+    polygons = quads + [[1, 5, 7], [1, 7, 3]]  # the z = 1 side as two triangles
+    p = tmp_path / "cube.ply"
+    p.write_bytes(_binary_ply(corners, polygons, faces_first=faces_first, endian=endian))
+    got = load_mesh(p)
+    assert len(got.mesh.faces) == 12
+    assert got.mesh.is_watertight and got.mesh.volume == pytest.approx(1.0)
+
+
+def test_a_binary_ply_cut_short_still_gets_a_one_line_error(tmp_path):
+    corners = [(x, y, z) for x in (0, 1) for y in (0, 1) for z in (0, 1)]
+    data = _binary_ply(corners, [[0, 1, 3, 2], [4, 6, 7, 5], [1, 5, 7]])
+    p = tmp_path / "cut.ply"
+    p.write_bytes(data[:-7])
+    _expect(p, "cut.ply: not a readable PLY mesh")
+
+
 @pytest.mark.parametrize("fmt", ["obj", "off", "stl_ascii", "ply_ascii", "ply_binary"])
 def test_names_and_comments_in_latin1_do_not_stop_a_file_loading(tmp_path, sphere, fmt):
     # exporters write names and comments in the user's own encoding; trimesh's parsers then

@@ -163,6 +163,42 @@ def _ascii_ply_triangles(data: bytes) -> trimesh.Trimesh | None:
     return trimesh.Trimesh(vertices=xyz, faces=faces.astype(np.int64), process=False, validate=False)
 
 
+def _ply_polygons(data: bytes) -> trimesh.Trimesh | None:
+    """A PLY file read with plyfile, its polygons fanned into triangles, or ``None``.
+
+    trimesh's binary PLY reader takes the corner count of the first face for every face, so
+    it refuses a file that mixes triangles with quads or pentagons ("PLY is unexpected
+    length"), which modelling tools write, and one whose faces come before its vertices
+    (the order is the writer's choice). plyfile reads any element order and list lengths.
+    ``None`` where plyfile cannot read the file either, or it has no vertex or face element.
+    """
+    from plyfile import PlyData
+
+    try:
+        ply = PlyData.read(io.BytesIO(data))
+        vertex, face = ply["vertex"], ply["face"]
+        xyz = np.column_stack([np.asarray(vertex[axis], dtype=np.float64) for axis in ("x", "y", "z")])
+        name = next(p.name for p in face.properties if p.name in ("vertex_indices", "vertex_index"))
+        polygons = face[name]
+    except Exception:  # plyfile raises its own errors, KeyError, StopIteration, ValueError, ...
+        return None
+    sizes = np.fromiter((len(p) for p in polygons), dtype=np.int64, count=len(polygons))
+    if len(sizes) and sizes.min() < 3:
+        return None
+    flat = np.concatenate([np.asarray(p, dtype=np.int64) for p in polygons]) if len(sizes) else sizes
+    starts = np.cumsum(sizes) - sizes
+    owner, triangles = [np.zeros(0, np.int64)], [np.zeros((0, 3), np.int64)]
+    for n in np.unique(sizes):  # fan every n-gon from its first corner: n - 2 triangles each
+        which = np.flatnonzero(sizes == n)
+        corners = flat[starts[which][:, None] + np.arange(n)]
+        fan = np.stack([np.repeat(corners[:, :1], n - 2, axis=1), corners[:, 1:-1], corners[:, 2:]], axis=2)
+        owner.append(np.repeat(which, n - 2))
+        triangles.append(fan.reshape(-1, 3))
+    order = np.argsort(np.concatenate(owner), kind="stable")  # the file's face order
+    faces = np.concatenate(triangles)[order]
+    return trimesh.Trimesh(vertices=xyz, faces=faces, process=False, validate=False)
+
+
 #: The UTF-8 byte-order mark some Windows tools write at the start of text files.
 _UTF8_BOM = b"\xef\xbb\xbf"
 
@@ -525,6 +561,9 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Tr
     except InputError:
         raise
     except Exception as exc:  # parsers raise anything from ValueError to IndexError
+        mixed = _ply_polygons(data) if ext == ".ply" else None
+        if mixed is not None:
+            return mixed
         detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         if ext == ".gltf" and isinstance(exc, FileNotFoundError):
             raise InputError(f"{path}: refers to {detail}, which is not beside it (copy the .gltf's "
