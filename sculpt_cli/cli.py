@@ -401,6 +401,8 @@ def repair(
         done = "; ".join(actions) or "already a printable solid: its surface kept as is"
         if not any(a.startswith("simplified") for a in actions):  # that one names the count itself
             done += f"; {result['faces']:,} faces"
+        if result["faces"] > faces:
+            done += f" (over the {faces:,}-face budget: simplifying further broke the solid)"
         err.print(escape(done), highlight=False, soft_wrap=True)
 
 

@@ -490,6 +490,36 @@ def test_repair_on_a_terminal_says_what_it_did(tmp_path, sphere, monkeypatch):
     assert f"its surface kept as is; {len(sphere.faces):,} faces" in screen.getvalue()
 
 
+def test_repair_on_a_terminal_says_when_it_missed_the_face_budget(tmp_path, sphere, monkeypatch):
+    """Where no simplification keeps the solid whole (thin walls crossing when decimated), the
+    file keeps more faces than --faces asked for; the summary said only the count, as if the
+    budget had been met."""
+    import io
+
+    import fast_simplification
+    from rich.console import Console
+
+    import sculpt_cli.cli as cli
+
+    from .conftest import write_obj
+
+    screen = io.StringIO()
+    monkeypatch.setattr(cli, "err", Console(file=screen, force_terminal=True, color_system=None, width=200))
+    # every decimation comes back open (its first face gone), so none is kept
+    real = fast_simplification.simplify
+    monkeypatch.setattr(fast_simplification, "simplify", lambda *a, **k: (lambda v, f: (v, f[1:]))(*real(*a, **k)))
+    write_obj(tmp_path / "whole.obj", sphere.vertices, sphere.faces)
+    r = runner.invoke(app, ["repair", str(tmp_path / "whole.obj"), "--out", str(tmp_path / "same.stl"),
+                            "--faces", "100"])
+    assert r.exit_code == 0, r.output
+    said = screen.getvalue()
+    assert f"{len(sphere.faces):,} faces (over the 100-face budget: simplifying further broke the solid)" in said
+    seen = len(said)
+    runner.invoke(app, ["repair", str(tmp_path / "whole.obj"), "--out", str(tmp_path / "kept.stl")])
+    rest = screen.getvalue()[seen:]
+    assert f"kept as is; {len(sphere.faces):,} faces" in rest and "over the" not in rest
+
+
 def test_repair_never_overwrites_its_input_and_writes_into_a_folder(tmp_path, sphere_obj):
     # --out naming the input with --force replaced the user's original; an existing folder
     # as --out was an internal error (IsADirectoryError)
