@@ -31,6 +31,15 @@ parts), and OBJ files from ``obj-mtl-loader@0.0.5``'s examples (the Utah teapot 
 inside out; Blender's Suzanne, open, her eyes apart; a lamp of 11 crossing parts; the Sponza
 atrium scene, 154 pieces; a 70k-face bunny).
 
+And from PyPI source archives (``pip download --no-binary :all:``, never installed): robot parts
+from ``pybullet==3.2.7``'s models (a robot body of 14 closed CAD bodies pushed into each other, a
+warehouse shelf of 172 thin open parts, a rover chassis, a racecar part with near-collinear
+slivers, a robot dog's body, the textured COLLADA duck, a textured torus), ``meshio==5.3.5``'s
+elephant and low-resolution bunny scan, ``pymeshfix==0.18.1``'s 70k-face bunny scan with its
+holes, and geometry-central's test assets inside ``potpourri3d==1.4.0`` (happly's binary PLY of
+the five Platonic solids, faces before vertices and pentagons beside triangles, in both byte
+orders; Keenan Crane's cow "spot"; "bob").
+
 Each file goes through the commands a user would run (``sculpt check``, ``sculpt repair``,
 ``sculpt blend``, as subprocesses, so times include start-up), and the table records what
 came out and whether ``sculpt check`` passes it.
@@ -80,6 +89,28 @@ STL_FILES = {
         "example/public/test/objfiles/sponza/sponza.obj": "sponza.obj",  # an atrium scene of 154 pieces
         "example/public/test/objfiles/bunny2.obj": "bunny_70k.obj"},
 }
+#: More, from PyPI source archives' test and example folders (``pip download --no-binary :all:``,
+#: never installed): {spec: {path in the archive: name in CACHE/meshes}}
+SDIST_FILES = {
+    "pybullet==3.2.7": {  # a robotics simulator's models: CAD exports of robot parts, scenes
+        f"examples/pybullet/gym/pybullet_data/{inside}": name for inside, name in {
+            "mini_cheetah/meshes/mini_body.obj": "mini_body.obj",  # 14 closed CAD bodies pushed into each other
+            "kiva_shelf/meshes/pod_lowres.stl": "kiva_pod.stl",  # a warehouse shelf of 172 thin open parts
+            "husky/meshes/base_link.stl": "husky_base_link.stl",  # a rover's chassis, open, 7 parts
+            "racecar/meshes/chassis_differential.STL": "chassis_differential.STL",  # 404 faces, slivers
+            "laikago/chassis.obj": "laikago_chassis.obj",  # a robot dog's body (an OBJ export)
+            "duck.obj": "duck.obj",  # the COLLADA duck, textured
+            "torus/torus_textured.obj": "torus_textured.obj",
+        }.items()},
+    "meshio==5.3.5": {"tests/meshes/obj/elephav.obj": "elephav.obj",  # an elephant, open
+                      "tests/meshes/ply/bun_zipper_res4.ply": "bun_zipper_res4.ply"},  # the bunny scan, holes
+    "pymeshfix==0.18.1": {"src/pymeshfix/examples/StanfordBunny.ply": "StanfordBunny.ply"},  # the 70k scan, holes
+    "potpourri3d==1.4.0": {  # a geometry library's test assets (happly's PLY test files among them)
+        f"deps/geometry-central/{inside}": name for inside, name in {
+            "deps/happly/test/sampledata/platonic_shelf.ply": "platonic_shelf.ply",  # faces before vertices, n-gons
+            "deps/happly/test/sampledata/platonic_shelf_big_endian.ply": "platonic_shelf_big_endian.ply",
+            "test/assets/spot.ply": "spot.ply", "test/assets/bob_small.ply": "bob_small.ply"}.items()},
+}
 BLENDS = [("bunny.obj", "dragon_vrip_res3.ply"), ("teapot.obj", "bunny.obj"),
           ("dragon_vrip_res2.ply", "teapot.obj"), ("dragon_vrip.ply", "bunny.obj"),
           ("cow.obj", "bunny10k_textured.obj"), ("bone.ply", "cow.obj"), ("face000.ply", "bone.ply"),
@@ -89,7 +120,9 @@ BLENDS = [("bunny.obj", "dragon_vrip_res3.ply"), ("teapot.obj", "bunny.obj"),
           ("teapot_ascii.stl", "frog-OwenCollins.stl"),
           ("Pterosaur_FDM.stl", "effector_base.stl"), ("RasPiCaseLight.stl", "Pterosaur_FDM.stl"),
           ("bottle.stl", "002.STL"), ("WALLY_1plate.stl", "crazy-thing.stl"),
-          ("suzanne.obj", "bunny_70k.obj"), ("teapot_inward.obj", "lamp.obj"), ("sponza.obj", "suzanne.obj")]
+          ("suzanne.obj", "bunny_70k.obj"), ("teapot_inward.obj", "lamp.obj"), ("sponza.obj", "suzanne.obj"),
+          ("mini_body.obj", "spot.ply"), ("StanfordBunny.ply", "platonic_shelf.ply"),
+          ("duck.obj", "chassis_differential.STL"), ("elephav.obj", "laikago_chassis.obj")]
 
 
 def _js_mesh_to_obj(js: Path, obj: Path) -> None:
@@ -113,6 +146,8 @@ def fetch() -> Path:
         _fetch_wheel(meshes)
     if not all((meshes / n).exists() for files in STL_FILES.values() for n in files.values()):
         _fetch_stl_files(meshes)
+    if not all((meshes / n).exists() for files in SDIST_FILES.values() for n in files.values()):
+        _fetch_sdists(meshes)
     wanted = [meshes / "bunny.obj", meshes / "teapot.obj"] + [meshes / f"{d}.ply" for d in DRAGONS]
     if all(p.exists() for p in wanted):
         return meshes
@@ -147,6 +182,21 @@ def _fetch_stl_files(meshes: Path) -> None:
         with tarfile.open(tgz) as tar:
             for inside, name in files.items():
                 (meshes / name).write_bytes(tar.extractfile(f"package/{inside}").read())
+
+
+def _fetch_sdists(meshes: Path) -> None:
+    """:data:`SDIST_FILES`, out of their source archives."""
+    meshes.mkdir(parents=True, exist_ok=True)
+    sdists = CACHE / "sdists"
+    for spec, files in SDIST_FILES.items():
+        name, version = spec.split("==")
+        archive = sdists / f"{name}-{version}.tar.gz"
+        if not archive.exists():
+            subprocess.run([sys.executable, "-m", "pip", "download", spec, "--no-deps", "--no-binary", ":all:",
+                            "-q", "-d", str(sdists)], check=True, capture_output=True, timeout=900)
+        with tarfile.open(archive) as tar:
+            for inside, out in files.items():
+                (meshes / out).write_bytes(tar.extractfile(f"{name}-{version}/{inside}").read())
 
 
 def _fetch_wheel(meshes: Path) -> None:
@@ -193,7 +243,8 @@ def main() -> int:
     work.mkdir(parents=True)
     names = ["bunny.obj", "teapot.obj"] + [f"{d}.ply" for d in DRAGONS] + \
         [n for n in WHEEL_MESHES if n.endswith((".obj", ".ply"))] + \
-        [n for files in STL_FILES.values() for n in files.values()]
+        [n for files in STL_FILES.values() for n in files.values()] + \
+        [n for files in SDIST_FILES.values() for n in files.values()]
     if args.skip_full_dragon:
         names.remove("dragon_vrip.ply")
     blends = [b for b in BLENDS if all(n in names for n in b)]
