@@ -1043,3 +1043,37 @@ def test_a_solid_kept_as_it_is_is_not_simplified_up_to_keep_up_to():
     assert len(f) == len(ball.faces) and not rec.simplify.get("simplified") and rec.after.printable
     v, f, rec = make_printable(ball.vertices, ball.faces, 1000, keep_up_to=2000)  # over it: to the budget
     assert len(f) <= 1050
+
+
+def _pleated(mesh, R=5.0, k=0.45, h=0.6):
+    """``mesh``'s vertices with a pleat pressed into each pole (a fold of the surface over
+    itself, as decimation leaves across a thin wall): crossing pairs smoothing undoes."""
+    v = np.array(mesh.vertices, dtype=np.float64)
+    for sign in (1.0, -1.0):
+        r = np.hypot(v[:, 0], v[:, 1])
+        m = (sign * v[:, 2] > 0) & (r < R)
+        w = np.cos(np.pi * r[m] / (2 * R)) ** 2
+        v[m, 0] -= k * R * np.sin(np.pi * v[m, 0] / R) * w  # folded over along x ...
+        v[m, 2] += sign * h * np.sin(np.pi * v[m, 0] / R) * w  # ... and its layers lifted apart
+    return v
+
+
+def test_a_decimation_with_more_than_forty_crossings_but_few_for_its_size_is_mended(monkeypatch):
+    """Decimating the thin walls of a large rebuild (a warehouse shelf of 172 thin parts:
+    105 crossing pairs in 49,426 faces) crossed at more pairs than the 40 mended in place,
+    and every gentler decimation crossed too, so the file was written at 270,228 faces
+    against a 50k budget. Up to 0.5 % of the faces are now mended: here the decimation
+    (stood in for by the sphere with two pleats, 54 pairs in 81,920 faces) is kept."""
+    import fast_simplification
+
+    from sculpt_cli.printable import solid
+
+    sphere = _sphere(sub=6, r=50.0)
+    pleated = _pleated(sphere)
+    pairs = check_solid(pleated, sphere.faces).self_intersections
+    assert 40 < pairs <= 0.005 * len(sphere.faces)
+    monkeypatch.setattr(fast_simplification, "simplify", lambda v, f, **k: (pleated, np.asarray(sphere.faces)))
+    v, f, record, checked = solid.simplify_checked(sphere.vertices, sphere.faces, len(sphere.faces) - 100)
+    assert record["simplified"] and record["attempts"] == 1, record
+    assert record["crossings_smoothed"] == pairs and checked.printable
+    assert len(self_intersections(v, f)) == 0

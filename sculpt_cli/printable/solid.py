@@ -240,6 +240,17 @@ def simplify_solid(
 #: budget with 10 crossing pairs, and the gentler attempts and a rebuild on a coarser grid
 #: took 6 s.
 MEND_PAIRS = 40
+#: ... or at most this fraction of its faces, if more: a warehouse shelf of 172 thin parts
+#: (pybullet's kiva pod), rebuilt on a grid fine enough for its 0.25 mm walls, decimated to its
+#: 50k budget with 105 crossing pairs (0.2 %), and every gentler decimation also crossed
+#: (94-209 pairs), so it was written at 270,228 faces; mended, 49,426.
+MEND_FRACTION = 0.005
+
+
+def mend_limit(faces: int) -> int:
+    """The most crossing pairs a decimated or rebuilt solid of ``faces`` triangles has mended
+    in place (:data:`MEND_PAIRS`, :data:`MEND_FRACTION`)."""
+    return max(MEND_PAIRS, int(MEND_FRACTION * faces))
 #: ... moving no vertex further than this fraction of the bounding-box diagonal (about an edge
 #: of a 50k-face decimation of a 100 mm part, which is what decimation itself moves the surface
 #: by; the folded frame's 10 pairs: 1.7 mm of 166).
@@ -286,7 +297,7 @@ def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4):
             v3, _ = separate_pinches(np.asarray(out.vert_properties[:, :3], dtype=np.float64), f3)
             check = check_solid(v3, f3)
             mended = 0
-            if not check.printable and check.closed_outward and 0 < (check.self_intersections or 0) <= MEND_PAIRS:
+            if not check.printable and check.closed_outward and 0 < (check.self_intersections or 0) <= mend_limit(len(f3)):
                 v3, check, mended = _mend_crossings(v3, f3, check)
             if check.printable:
                 record = {"simplified": True, "from_faces": n, "to_faces": int(len(f3)),
