@@ -1077,3 +1077,24 @@ def test_a_decimation_with_more_than_forty_crossings_but_few_for_its_size_is_men
     assert record["simplified"] and record["attempts"] == 1, record
     assert record["crossings_smoothed"] == pairs and checked.printable
     assert len(self_intersections(v, f)) == 0
+
+
+def test_untangle_stops_where_its_moves_multiply_the_crossings(monkeypatch):
+    """Smoothing a CAD gear ring of long slivers (348 pairs) raised its crossings to 1,374 and
+    then 2,489, each search slower than the last (4-5 s), through every round its patience
+    allowed: 76 s before the rebuild it needed anyway. A round that leaves over three times
+    the fewest crossings so far (at least 40 counted) ends the search at once."""
+    from sculpt_cli.printable import intersect, repair
+
+    ball = _sphere(sub=3, r=10.0)
+    start = np.array([[i, i + 300] for i in range(50)])  # 50 pairs (faces far apart)
+    calls = []
+
+    def worse(v, f, hot, spheres=None):  # every round: four times as many crossing pairs
+        calls.append(len(hot))
+        return np.array([[i, i + 600] for i in range(200)])
+
+    monkeypatch.setattr(intersect, "crossings_near", worse)
+    v, left = repair.untangle(ball.vertices, ball.faces, rounds=40, patience=8, pairs=start)
+    assert len(calls) == 1 and len(left) == 50
+    assert np.array_equal(v, ball.vertices)  # the best state, the one it started from, is returned

@@ -505,12 +505,23 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
         pairs = crossings_near(v, f, moved_faces, spheres)  # every crossing left involves a moved face
         if len(pairs) < len(best_pairs):
             best_v, best_pairs, since = v.copy(), pairs, 0
+        elif len(pairs) > UNTANGLE_BLOWUP * max(len(best_pairs), LOCAL_MIN_PAIRS):
+            break  # the moves multiply the crossings: not a fold they undo (see UNTANGLE_BLOWUP)
         else:
             since += 1
     # No final full search is needed: a pair of faces that both stayed put in a round cannot
     # start crossing in it, and every face of a crossing pair is moved in the next round.
     return best_v, best_pairs
 
+
+#: :func:`untangle` stops at a round that leaves more than this many times the fewest crossings
+#: so far: moving the vertices then tangles the surface further instead of undoing a fold. A
+#: CAD gear ring of long slivers (pybullet's differential, 57,632 faces, 348 pairs) went to
+#: 1,374-2,489 pairs in its rounds of smoothing, each search slower than the last as the
+#: moved slivers reached across the part (4-5 s a round, 76 s before its rebuild). Counts under
+#: :data:`LOCAL_MIN_PAIRS` count as that many: a few pairs rise and fall as a pleat is ironed
+#: out (a decimated fold's 10 pairs went over 30 before none were left).
+UNTANGLE_BLOWUP = 3.0
 
 #: A closed solid whose only fault is crossing triangles, at most this fraction of its faces
 #: in crossing pairs, is first untangled in place (:func:`_untangle_in_place`), keeping its
@@ -774,7 +785,7 @@ def make_printable(
         # check: 0.9 of 1.3 s on a 327k-face frame) runs only if that does not give a solid.
         before = check_solid(v0, f0, intersections=False)
         if before.closed_outward:
-            v, f, simplify, checked = simplify_checked(v0, f0, kept_faces, attempts=1)
+            v, f, simplify, checked = simplify_checked(v0, f0, kept_faces, attempts=1, mend_up_to=MEND_PAIRS)
             if checked is not None and checked.printable:
                 rec.before = replace(before, self_intersections=None)  # not searched
                 rec.actions.append(f"simplified to {len(f)} faces")

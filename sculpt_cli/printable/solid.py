@@ -273,10 +273,13 @@ def _mend_crossings(v: np.ndarray, f: np.ndarray, check: SolidCheck) -> tuple[np
     return v2, replace(after, self_intersections=0), int(check.self_intersections)
 
 
-def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4):
+def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4, mend_up_to: int | None = None):
     """:func:`simplify_solid`, also returning the :class:`SolidCheck` of a simplified
     result (``None`` when nothing was simplified), so callers need not check it again.
-    ``attempts``: how many ever gentler reductions are tried before giving up."""
+    ``attempts``: how many ever gentler reductions are tried before giving up.
+    ``mend_up_to``: the most crossing pairs of a decimation mended in place (default
+    :func:`mend_limit`; a caller whose input may cross already passes :data:`MEND_PAIRS`, as
+    those crossings are the input's, not the decimation's)."""
     n = len(faces)
     if n <= target_faces:
         return vertices, faces, {"simplified": False}, None
@@ -297,7 +300,8 @@ def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4):
             v3, _ = separate_pinches(np.asarray(out.vert_properties[:, :3], dtype=np.float64), f3)
             check = check_solid(v3, f3)
             mended = 0
-            if not check.printable and check.closed_outward and 0 < (check.self_intersections or 0) <= mend_limit(len(f3)):
+            limit = mend_limit(len(f3)) if mend_up_to is None else mend_up_to
+            if not check.printable and check.closed_outward and 0 < (check.self_intersections or 0) <= limit:
                 v3, check, mended = _mend_crossings(v3, f3, check)
             if check.printable:
                 record = {"simplified": True, "from_faces": n, "to_faces": int(len(f3)),
