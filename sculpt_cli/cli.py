@@ -284,8 +284,9 @@ def check(
         out = Console()
         if not out.is_terminal:  # a pipe or a file: one tab-separated line per file, whole
             typer.echo("\t".join(columns))
-            for row in rows:
-                typer.echo("\t".join(row))
+            for row in rows:  # a tab or line break inside a field (a file name) would split it
+                typer.echo("\t".join(x.replace("\\", "\\\\").replace("\t", "\\t").replace("\n", "\\n")
+                                     .replace("\r", "\\r") for x in row))
         else:
             _check_table(out, reports)
     if unreadable:

@@ -341,6 +341,21 @@ def test_check_piped_prints_one_tab_separated_line_per_file(tmp_path, sphere_obj
     assert all(len(row) == len(lines[0].split("\t")) for row in rows)
 
 
+def test_check_piped_escapes_tabs_and_line_breaks_in_file_names(tmp_path, sphere):
+    """A file name with a tab or a line break (possible on Linux, and a download's name can be
+    anything) split its line into more fields or two lines, so `awk -F'\\t'` read the wrong
+    column; they are written as \\t and \\n (a backslash as \\\\), as `ls -b` does."""
+    from .conftest import write_obj
+
+    odd = write_obj(tmp_path / "scan\tv2\nfinal\\x.obj", sphere.vertices, sphere.faces)
+    r = runner.invoke(app, ["check", str(odd)])
+    assert r.exit_code == 0, r.output
+    lines = r.stdout.strip().split("\n")
+    header, row = lines[0].split("\t"), lines[1].split("\t")
+    assert len(lines) == 2 and len(row) == len(header)
+    assert row[0].endswith("scan\\tv2\\nfinal\\\\x.obj") and row[1] == "yes"
+
+
 def test_check_reports_every_file_when_one_cannot_be_read(tmp_path, sphere_obj):
     # sculpt check prints/*.stl with one damaged file printed nothing for the others
     broken = tmp_path / "broken.stl"
