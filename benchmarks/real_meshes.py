@@ -251,7 +251,7 @@ def main() -> int:
 
     out = ["# sculpt on downloaded meshes", "",
            f"`python benchmarks/real_meshes.py` on {dt.date.today()} ({_machine()}); meshes from the npm registry "
-           "and a PyPI wheel (see the script's docstring). Every command is run as a user runs it, in a "
+           "and PyPI (a wheel, source archives; see the script's docstring). Every command is run as a user runs it, in a "
            "subprocess, so seconds include start-up (imports ~2-3 s).", "",
            *_table("The files as downloaded (`sculpt check`)",
                    ["file", "faces", "printable", "watertight", "status", "self-int. pairs", "bodies",

@@ -1059,11 +1059,11 @@ def _pleated(mesh, R=5.0, k=0.45, h=0.6):
 
 
 def test_a_decimation_with_more_than_forty_crossings_but_few_for_its_size_is_mended(monkeypatch):
-    """Decimating the thin walls of a large rebuild (a warehouse shelf of 172 thin parts:
-    105 crossing pairs in 49,426 faces) crossed at more pairs than the 40 mended in place,
-    and every gentler decimation crossed too, so the file was written at 270,228 faces
-    against a 50k budget. Up to 0.5 % of the faces are now mended: here the decimation
-    (stood in for by the sphere with two pleats, 54 pairs in 81,920 faces) is kept."""
+    """Decimating the thin walls of a large rebuild (a warehouse shelf of 172 thin parts, in its
+    own units: 105 crossing pairs in 49,426 faces) crossed at more pairs than the 40 mended in
+    place, and every gentler decimation crossed too, so it ended at 270,228 faces against a 50k
+    budget. Up to 0.5 % of the faces are now mended: here the decimation (stood in for by the
+    sphere with two pleats, 54 pairs in 81,920 faces) is kept."""
     import fast_simplification
 
     from sculpt_cli.printable import solid

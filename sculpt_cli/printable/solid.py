@@ -241,9 +241,11 @@ def simplify_solid(
 #: took 6 s.
 MEND_PAIRS = 40
 #: ... or at most this fraction of its faces, if more: a warehouse shelf of 172 thin parts
-#: (pybullet's kiva pod), rebuilt on a grid fine enough for its 0.25 mm walls, decimated to its
-#: 50k budget with 105 crossing pairs (0.2 %), and every gentler decimation also crossed
-#: (94-209 pairs), so it was written at 270,228 faces; mended, 49,426.
+#: (pybullet's kiva pod), rebuilt in its own units on a grid fine enough for its walls, decimated
+#: to its 50k budget with 105 crossing pairs (0.2 %), and every gentler decimation also crossed
+#: (94-209 pairs), so it came out at 270,228 faces; mended, 49,426. (Scaled to 100 mm first, as
+#: ``repair`` does, its decimation crosses at 233 pairs and their mend moves a vertex 2.2 % of
+#: the diagonal, over :data:`MEND_MAX_MOVE`: still 270,228 there.)
 MEND_FRACTION = 0.005
 
 
