@@ -230,6 +230,12 @@ def _holders(v: np.ndarray, f: np.ndarray, label: np.ndarray, closed: np.ndarray
 ZERO_AREA = 1e-12
 
 
+def repeated_corners(faces: np.ndarray) -> np.ndarray:
+    """``(F,) bool``: faces ``(F, 3)`` with a corner index repeated (collapsed to a line or a point)."""
+    f = np.asarray(faces)
+    return (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
+
+
 def _doubled_areas(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
 
@@ -253,8 +259,7 @@ def flip_caps(vertices: np.ndarray, faces: np.ndarray, tolerance: float = ZERO_A
     n = len(v)
     flipped = 0
     for _ in range(4):  # a flip can leave a cap on the far side: a few rounds
-        distinct = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
-        caps = np.flatnonzero(distinct & (_doubled_areas(v, f) <= limit))
+        caps = np.flatnonzero(~repeated_corners(f) & (_doubled_areas(v, f) <= limit))
         if len(caps) == 0:
             break
         directed = np.concatenate([f[:, 0] * n + f[:, 1], f[:, 1] * n + f[:, 2], f[:, 2] * n + f[:, 0]])
@@ -323,7 +328,7 @@ def clean_mesh(mesh: trimesh.Trimesh, *, name: str = "mesh", tolerance: float = 
     # degenerate: repeated corner or (numerically) zero area; a zero-area face of three
     # distinct corners is first flipped away where that keeps the surface as it is
     f, report.flipped_caps = flip_caps(v_new, f)
-    repeated = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
+    repeated = repeated_corners(f)
     zero_area = _doubled_areas(v_new, f) <= (ZERO_AREA * diag * diag)
     bad = repeated | zero_area
     report.degenerate_faces = int(bad.sum())

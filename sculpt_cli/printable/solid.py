@@ -117,14 +117,14 @@ def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool 
     coincident vertices welded (:func:`~sculpt_cli.geometry.clean.weld`), so two sheets that
     touch only through distinct but coincident vertices do not pass as a manifold.
     """
-    from ..geometry.clean import weld
+    from ..geometry.clean import repeated_corners, weld
 
     if len(faces) == 0:
         return SolidCheck("Empty", False, 0.0, 0, 0.0, 0, 0, 0)
     wv, wf = weld(vertices, faces)
     m = to_manifold(wv, wf)
     status = m.status().name
-    collapsed = (wf[:, 0] == wf[:, 1]) | (wf[:, 1] == wf[:, 2]) | (wf[:, 0] == wf[:, 2])
+    collapsed = repeated_corners(wf)
     if status == "NoError" and collapsed.any():
         status = "CollapsedFaces"
     elif status == "NoError" and _has_duplicate_faces(wf, len(wv)):
@@ -240,7 +240,12 @@ def simplify_solid(
 #: budget with 10 crossing pairs, and the gentler attempts and a rebuild on a coarser grid
 #: took 6 s.
 MEND_PAIRS = 40
-#: ... or at most this fraction of its faces, if more: a warehouse shelf of 172 thin parts
+#: ... moving no vertex further than this fraction of the bounding-box diagonal (about an edge
+#: of a 50k-face decimation of a 100 mm part, which is what decimation itself moves the surface
+#: by; the folded frame's 10 pairs: 1.7 mm of 166).
+MEND_MAX_MOVE = 0.02
+#: A decimation is also mended with up to this fraction of its faces crossing, if that is more
+#: than :data:`MEND_PAIRS`: a warehouse shelf of 172 thin parts
 #: (pybullet's kiva pod), rebuilt in its own units on a grid fine enough for its walls, decimated
 #: to its 50k budget with 105 crossing pairs (0.2 %), and every gentler decimation also crossed
 #: (94-209 pairs), so it came out at 270,228 faces; mended, 49,426. (Scaled to 100 mm first, as
@@ -250,13 +255,9 @@ MEND_FRACTION = 0.005
 
 
 def mend_limit(faces: int) -> int:
-    """The most crossing pairs a decimated or rebuilt solid of ``faces`` triangles has mended
+    """The most crossing pairs a decimation of ``faces`` triangles has mended
     in place (:data:`MEND_PAIRS`, :data:`MEND_FRACTION`)."""
     return max(MEND_PAIRS, int(MEND_FRACTION * faces))
-#: ... moving no vertex further than this fraction of the bounding-box diagonal (about an edge
-#: of a 50k-face decimation of a 100 mm part, which is what decimation itself moves the surface
-#: by; the folded frame's 10 pairs: 1.7 mm of 166).
-MEND_MAX_MOVE = 0.02
 
 
 def _mend_crossings(v: np.ndarray, f: np.ndarray, check: SolidCheck) -> tuple[np.ndarray, SolidCheck, int]:

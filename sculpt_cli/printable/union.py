@@ -41,7 +41,7 @@ def union_bodies(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
     does it). The result is not checked: the caller checks it, crossings included (a body
     that crosses itself stays crossed).
     """
-    from ..geometry.clean import weld
+    from ..geometry.clean import repeated_corners, weld
     from .repair import SPECK_FRACTION, separate_pinches
 
     m = to_manifold(vertices, faces)
@@ -59,8 +59,7 @@ def union_bodies(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
     # Where two bodies touch along an edge or at a point, manifold3d keeps a copy of the
     # vertex for each (joined by an edge of zero length): a reader welds them. Moved apart.
     v, separated = separate_pinches(v, f)
-    wv, wf = weld(v, f)
-    collapsed = (wf[:, 0] == wf[:, 1]) | (wf[:, 1] == wf[:, 2]) | (wf[:, 0] == wf[:, 2])
+    collapsed = repeated_corners(weld(v, f)[1])
     body = face_bodies(len(v), f)
     dropped = 0
     if collapsed.any():  # copies separate_pinches could not move without crossing: speck bodies go
