@@ -249,8 +249,9 @@ MEND_MAX_MOVE = 0.02
 #: (pybullet's kiva pod), rebuilt in its own units on a grid fine enough for its walls, decimated
 #: to its 50k budget with 105 crossing pairs (0.2 %), and every gentler decimation also crossed
 #: (94-209 pairs), so it came out at 270,228 faces; mended, 49,426. (Scaled to 100 mm first, as
-#: ``repair`` does, its decimation crosses at 233 pairs and their mend moves a vertex 2.2 % of
-#: the diagonal, over :data:`MEND_MAX_MOVE`: still 270,228 there.)
+#: ``repair`` does, its decimation to 50k crosses at 403 pairs, over this limit, and the next
+#: try's 233 pairs in 195,624 faces mend only by moving a vertex 2.5 mm, 2.2 % of the diagonal,
+#: over :data:`MEND_MAX_MOVE`: still 270,228 there.)
 MEND_FRACTION = 0.005
 
 
