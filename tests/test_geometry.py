@@ -324,3 +324,26 @@ def _read(path):
 
     m = load_mesh(path).mesh
     return m.vertices, m.faces
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_winding_agreement_turns_the_faces_trimesh_turns(seed):
+    """clean_mesh's neighbour-winding pass is trimesh's repair.fix_winding without its numpy
+    calls for every face (11.4 of 12.8 s reading a 124k-face scene of 5,062 pieces): the same
+    faces turned, on random part soups with faces shuffled, some flipped, some removed."""
+    from sculpt_cli.geometry.clean import _agree_winding
+
+    rng = np.random.default_rng(seed)
+    parts = [trimesh.creation.icosphere(subdivisions=2), trimesh.creation.torus(3, 1), trimesh.creation.box(),
+             trimesh.creation.cylinder(1, 3)]
+    mesh = trimesh.util.concatenate([p.apply_translation(rng.normal(0, 5, 3)) for p in parts])
+    f = mesh.faces[rng.permutation(len(mesh.faces))]
+    if seed % 2:
+        f = f[rng.random(len(f)) > 0.05]  # open parts
+    flip = rng.random(len(f)) < 0.3
+    f[flip] = f[flip][:, ::-1]
+    reference = trimesh.Trimesh(mesh.vertices, f.copy(), process=False)
+    trimesh.repair.fix_winding(reference)
+    ours = _agree_winding(trimesh.Trimesh(mesh.vertices, f.copy(), process=False))
+    assert np.array_equal(ours, reference.faces)
+    assert trimesh.Trimesh(mesh.vertices, ours, process=False).is_winding_consistent

@@ -100,6 +100,51 @@ def weld(vertices: np.ndarray, faces: np.ndarray, tolerance: float = MERGE_TOLER
     return v_new, remap[f]
 
 
+def _agree_winding(mesh: trimesh.Trimesh) -> np.ndarray:
+    """``mesh``'s faces ``(F, 3) int64`` with neighbours wound alike: trimesh's
+    ``repair.fix_winding``, the same faces turned, without its numpy calls for every face.
+
+    The traversal is trimesh's own (networkx's breadth-first tree of the face adjacency, from
+    the face it starts each part at), so a part that cannot be wound consistently (a Moebius
+    band, sheets meeting at edges of four faces) comes out as it did; whether a face is turned
+    is then one vectorised test per tree edge (it runs the shared edge the same way as the face
+    it was reached from, after that one's own turn), where trimesh calls ``group_rows`` for each:
+    11.4 of the 12.8 s it took to read a 124k-face scene of 5,062 pieces (pybullet's samurai
+    monastery).
+    """
+    import networkx as nx
+
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    if len(f) == 0 or mesh.is_winding_consistent:
+        return f.copy()
+    pairs = np.asarray(mesh.face_adjacency, dtype=np.int64)
+    if len(pairs) == 0:
+        return f.copy()
+    graph = nx.from_edgelist(pairs.tolist())
+    tree = [edge for part in nx.connected_components(graph)
+            for edge in nx.bfs_edges(graph.subgraph(part), next(iter(graph.subgraph(part).nodes())))]
+    parent, child = np.array(tree, dtype=np.int64).reshape(-1, 2).T
+    # the edge each tree pair shares: the one of the parent's three that the child also has
+    corners = f[parent]
+    edges = np.stack([corners, np.roll(corners, -1, axis=1)], axis=2)  # (P, 3, 2) parent's edges, as run
+    kid = f[child]
+    has = np.zeros(edges.shape[:2], dtype=bool)
+    same_way = np.zeros(edges.shape[:2], dtype=bool)
+    for k in range(3):  # the child's edge k, as it runs
+        a, b = kid[:, k, None], kid[:, (k + 1) % 3, None]
+        same_way |= (edges[..., 0] == a) & (edges[..., 1] == b)
+        has |= ((edges[..., 0] == a) & (edges[..., 1] == b)) | ((edges[..., 0] == b) & (edges[..., 1] == a))
+    first = np.argmax(has, axis=1)  # trimesh takes the first shared edge
+    rows = np.arange(len(parent))
+    disagree = has[rows, first] & same_way[rows, first]
+    flip = np.zeros(len(f), dtype=bool)
+    for p, c, d in zip(parent.tolist(), child.tolist(), disagree.tolist()):  # parents come first
+        flip[c] = flip[p] ^ d
+    out = f.copy()
+    out[flip] = out[flip][:, ::-1]
+    return out
+
+
 def _cyclic_parity(f: np.ndarray) -> np.ndarray:
     """+1 for faces whose corners are an even rotation of their sorted order, -1 if odd."""
     order = np.argsort(f, axis=1)
@@ -362,9 +407,8 @@ def clean_mesh(mesh: trimesh.Trimesh, *, name: str = "mesh", tolerance: float = 
     f = compact[f]
 
     out = trimesh.Trimesh(vertices=v_new, faces=f, process=False, validate=False)
-    trimesh.repair.fix_winding(out)  # neighbours agree (a traversal of the face adjacency)
     oriented, report.bodies, report.watertight, report.winding_consistent = _orient_bodies(
-        v_new, np.asarray(out.faces, dtype=np.int64))
+        v_new, _agree_winding(out))  # neighbours agree, then every closed body outward
     if not report.watertight:
         oriented = _turn_open_bodies_outward(v_new, oriented)
     report.flipped_faces = int((oriented != f).any(axis=1).sum())
