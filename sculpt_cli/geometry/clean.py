@@ -121,8 +121,10 @@ def _agree_winding(mesh: trimesh.Trimesh) -> np.ndarray:
     if len(pairs) == 0:
         return f.copy()
     graph = nx.from_edgelist(pairs.tolist())
-    tree = [edge for part in nx.connected_components(graph)
-            for edge in nx.bfs_edges(graph.subgraph(part), next(iter(graph.subgraph(part).nodes())))]
+    tree = []
+    for part in nx.connected_components(graph):
+        sub = graph.subgraph(part)
+        tree.extend(nx.bfs_edges(sub, next(iter(sub.nodes()))))
     parent, child = np.array(tree, dtype=np.int64).reshape(-1, 2).T
     # the edge each tree pair shares: the one of the parent's three that the child also has
     corners = f[parent]
