@@ -334,10 +334,18 @@ def train_fit_defaults(**overrides) -> FitConfig:
     return FitConfig(**{**values, **overrides})
 
 
+#: The smallest part size accepted, mm: below it no printer resolves the shape, and the
+#: value is more likely metres or centimetres typed for millimetres.
+MIN_SIZE_MM = 1.0
+
+
 def check_size_mm(size_mm: float) -> float:
-    """A part size in millimetres: positive and finite, or :class:`UsageError`."""
+    """A part size in millimetres: finite and at least :data:`MIN_SIZE_MM`, or :class:`UsageError`."""
     if not 0 < size_mm < math.inf:
         raise UsageError(f"--size must be positive millimetres, got {size_mm}")
+    if size_mm < MIN_SIZE_MM:
+        raise UsageError(f"--size is the longest extent in millimetres: {size_mm:g} mm is smaller than any "
+                         f"printer resolves (at least {MIN_SIZE_MM:g} mm; 10 cm is --size 100)")
     return size_mm
 
 

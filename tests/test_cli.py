@@ -136,6 +136,17 @@ def test_bad_option_is_exit_2(tmp_path, sphere_obj):
     assert r.exit_code == 2 and "weights" in r.output
 
 
+@pytest.mark.parametrize("command", ["blend", "repair"])
+def test_size_below_a_millimetre_is_refused_with_the_unit(tmp_path, sphere_obj, command):
+    # --size 0.001 (metres meant) wrote a 1 um part; 0.1 (centimetres meant) a 0.1 mm one
+    out = tmp_path / "out"
+    args = [str(sphere_obj), str(sphere_obj)] if command == "blend" else [str(sphere_obj)]
+    r = runner.invoke(app, [command, *args, "--size", "0.1", "--out", str(out)])
+    assert r.exit_code == 2, r.output
+    assert "--size" in r.output and "millimetres" in r.output and len(r.output.strip().splitlines()) == 1
+    assert not out.exists() or not any(out.iterdir())
+
+
 @pytest.mark.parametrize("option,value", [("--size", "inf"), ("--size", "nan"), ("--min-wall", "nan"),
                                           ("--seed", "-1"), ("--neighbourhood-weight", "nan"),
                                           ("--area-weight", "inf"), ("--coverage-facing", "nan"),
