@@ -95,6 +95,28 @@ def test_vertices_without_faces(tmp_path):
     _expect(p, "no faces")
 
 
+_PLY_HEAD = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+
+
+@pytest.mark.parametrize("name,text", [
+    ("curves.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\ncstype bspline\ndeg 2\ncurv 0 1 1 2 3\nend\n"),
+    ("polyline.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nl 1 2 3\n"),
+    ("edges.ply", _PLY_HEAD + "element edge 2\nproperty int vertex1\nproperty int vertex2\nend_header\n"
+                  "0 0 0\n1 0 0\n0 1 0\n0 1\n1 2\n"),
+])
+def test_lines_without_faces_are_named_as_lines(tmp_path, name, text):
+    # COMPAS's curve-network OBJ samples were "no faces (a point cloud?)"
+    p = tmp_path / name
+    p.write_text(text)
+    _expect(p, r"no faces \(only lines or curves")
+
+
+def test_points_without_faces_stay_a_point_cloud(tmp_path):
+    p = tmp_path / "points.ply"
+    p.write_text(_PLY_HEAD + "end_header\n0 0 0\n1 0 0\n0 1 0\n")
+    _expect(p, r"no faces \(a point cloud\?\)")
+
+
 def test_all_vertices_at_one_point(tmp_path):
     p = write_obj(tmp_path / "dot.obj", np.zeros((3, 3)), [[0, 1, 2]])
     _expect(p, "one point")

@@ -786,7 +786,7 @@ def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> Loade
     if len(faces) == 0:
         if ext == ".stl" and not _stl_is_binary(body) and b"endsolid" not in body[-4096:].lower():
             raise InputError(f"{name}: ASCII STL that stops before its 'endsolid' (a truncated file?)")
-        raise InputError(f"{name}: no faces (a point cloud?); sculpt needs triangles")
+        raise InputError(f"{name}: no faces ({_faceless_kind(ext, body)}); sculpt needs triangles")
     if len(faces) > limit:
         raise InputError(
             f"{name}: {len(faces):,} faces is over the limit of {limit:,}; "
@@ -804,6 +804,20 @@ def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> Loade
         member=member,
         units=units,
     )
+
+
+_LINE_ELEMENTS = {".obj": re.compile(rb"^[ \t]*(l|curv|curv2|cstype)[ \t]", re.M),
+                  ".ply": re.compile(rb"^element[ \t]+edge[ \t]+[1-9]", re.M)}
+
+
+def _faceless_kind(ext: str, body: bytes) -> str:
+    """What a file read with no faces holds instead, for its error message: lines or curves
+    (an OBJ's ``l``/``curv`` records, a PLY's edges: a wireframe) or points."""
+    pattern = _LINE_ELEMENTS.get(ext)
+    head = body if ext == ".obj" else body[:4096]
+    if pattern is not None and pattern.search(head):
+        return "only lines or curves: a wireframe or curve network, not a surface"
+    return "a point cloud?"
 
 
 #: The largest coordinate magnitude accepted: far beyond any part in any unit, and safely
