@@ -245,10 +245,13 @@ def test_group_medians_match_numpy_per_group():
     assert len(_group_medians(np.zeros(0, int), np.zeros(0))) == 0
 
 
-def test_encloses_nothing_only_for_sheets_that_wind_around_nothing():
+def test_only_sheets_that_wind_around_nothing_are_mostly_flat():
     """A relief encloses nothing; a bowl with no thickness, a sphere with a hole and a closed
     sphere do (their winding-number interiors are the bowl, the ball)."""
-    from sculpt_cli.geometry.sampling import encloses_nothing
+    from sculpt_cli.geometry.sampling import mostly_flat_sheet, sheet_windings
+
+    def encloses_nothing(v, f):
+        return mostly_flat_sheet(sheet_windings(v, f))
 
     sphere = trimesh.creation.icosphere(subdivisions=3)
     x, y = np.meshgrid(np.linspace(-1, 1, 20), np.linspace(-1, 1, 20))

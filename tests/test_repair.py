@@ -373,10 +373,40 @@ def test_a_rebuild_that_cannot_be_simplified_is_redone_on_a_coarser_grid(monkeyp
         return v, f, {"simplified": False, "reason": "every simplification broke the solid"}, None
 
     monkeypatch.setattr(repair, "simplify_checked", refuse)
+    # the first grid sized for the sheet's area alone, as an estimate that misses would size it
+    monkeypatch.setattr(repair, "_pilot_growth", lambda *args: 1.0)
     v, f, rec = repair.make_printable(cap.vertices, cap.faces, budget)
     assert rec.after.printable and check_solid(v, f).printable
     assert len(f) <= repair.BUDGET_SLACK * budget, rec.actions
     assert any("coarser grid" in a for a in rec.actions), rec.actions
+
+
+@pytest.mark.parametrize("zcut", [20.0, -5.0])
+def test_an_open_sheet_is_rebuilt_once_on_a_grid_sized_for_its_level_set(monkeypatch, zcut):
+    """A sheet's level set has more surface than the sheet (both sides, and a cap across its
+    opening): 2-3x on these caps, which a small pilot level set measures. Sized for the
+    sheet's area alone, the shallow cap's first
+    level set came out over twice the budget and was thrown away for a second, coarser one
+    (a 342-face open tube section: 14 s in all, 6.5 of them the first level set)."""
+    from sculpt_cli.printable import repair
+
+    s = _sphere(4, 40.0)
+    cap = trimesh.Trimesh(s.vertices, s.faces[s.vertices[s.faces].mean(axis=1)[:, 2] > zcut])
+    assert 1.5 < repair._pilot_growth(cap.vertices, cap.faces, 0.0) < 3.0
+    calls = []
+    real = repair.winding_remesh
+
+    def spy(*args, **kw):
+        calls.append(args[2])
+        return real(*args, **kw)
+
+    monkeypatch.setattr(repair, "winding_remesh", spy)
+    budget = 3000
+    v, f, rec = repair.make_printable(cap.vertices, cap.faces, budget)
+    assert rec.after.printable and check_solid(v, f).printable
+    # the pilot (PILOT_FACES), then one level set for the budget
+    assert calls[:-1] == [repair.PILOT_FACES] and not any("coarser grid" in a for a in rec.actions), rec.actions
+    assert 0.8 * budget <= len(f) <= repair.BUDGET_SLACK * budget
 
 
 def test_repair_shows_a_spinner_on_a_terminal_only_and_never_on_stdout(tmp_path, sphere_obj, monkeypatch):
@@ -723,6 +753,9 @@ def test_a_level_set_far_over_budget_goes_to_a_coarser_grid_at_once(monkeypatch)
     # the oversized level set's path on its own
     monkeypatch.setattr(repair, "_wall_to_resolve", lambda *args: float("inf"))
     monkeypatch.setattr(repair, "simplify_checked", spy)
+    # and that grid sized for the sheet's area alone (a pilot level set now sizes it for
+    # about the budget: the test before)
+    monkeypatch.setattr(repair, "_pilot_growth", lambda *args: 1.0)
     out_v, out_f, rec = repair.make_printable(v, f, budget, thicken=1.0)
     assert rec.after.printable and check_solid(out_v, out_f).printable
     assert len(out_f) <= repair.BUDGET_SLACK * budget

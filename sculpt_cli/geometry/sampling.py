@@ -128,7 +128,7 @@ def face_bodies(n_vertices: int, faces: np.ndarray) -> np.ndarray:
     return connected_components(graph, directed=False)[1][f[:, 0]]
 
 
-#: :func:`encloses_nothing`: a body that the surface winds around by less than this (median
+#: :func:`mostly_flat_sheet`: a body that the surface winds around by less than this (median
 #: ``|w|`` at its points) is a sheet with nothing on either side to fill: a relief, a terrain.
 FLAT_SHEET_WINDING = 0.1
 
@@ -146,18 +146,12 @@ def sheet_windings(vertices: np.ndarray, faces: np.ndarray, samples: int = 4000,
                          unit_normals(sampler.vertices, f)[point_faces])
 
 
-def encloses_nothing(vertices: np.ndarray, faces: np.ndarray) -> bool:
-    """Whether most of the surface ``faces (F, 3)`` (by area) lies on sheets that wind around
-    nothing (:func:`mostly_flat_sheet` of its :func:`sheet_windings`): a relief or a height
-    field (median 0.02), where a winding-number interior is noise along the sheet's back, not
-    a solid; a bowl with no thickness (0.36), a one-sided face scan (0.17) or a scan with
-    holes (0.48) enclose something. ``False`` for a closed surface, without a query."""
-    return mostly_flat_sheet(sheet_windings(vertices, faces))
-
-
 def mostly_flat_sheet(windings: np.ndarray | None) -> bool:
     """Whether most of a surface (by area) whose :func:`sheet_windings` are ``windings`` lies
-    on sheets that wind around nothing (:data:`FLAT_SHEET_WINDING`)."""
+    on sheets that wind around nothing (:data:`FLAT_SHEET_WINDING`): a relief or a height
+    field (median 0.02), where a winding-number interior is noise along the sheet's back, not
+    a solid; a bowl with no thickness (0.36), a one-sided face scan (0.17) or a scan with
+    holes (0.48) enclose something. ``False`` for a closed surface (``None``)."""
     return windings is not None and bool(np.mean(np.abs(windings) < FLAT_SHEET_WINDING) > 0.5)
 
 

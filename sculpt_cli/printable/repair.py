@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 import manifold3d
 import numpy as np
 
-from ..geometry.sampling import encloses_nothing, face_areas
+from ..geometry.sampling import SHEET_WINDING, face_areas, mostly_flat_sheet, sheet_windings
 from .solid import MEND_MAX_MOVE, MEND_PAIRS, SolidCheck, check_solid, simplify_checked, with_crossings
 from .union import may_overlap, union_bodies
 
@@ -827,7 +827,8 @@ def make_printable(
                 rec.actions.append(f"simplified to {len(f)} faces")
             rec.after = checked or after
             return v, f, rec
-    if thicken <= 0 and thicken_cells <= 0 and not rec.before.watertight and encloses_nothing(v0, f0):
+    windings = None if rec.before.watertight else sheet_windings(v0, f0)
+    if thicken <= 0 and thicken_cells <= 0 and mostly_flat_sheet(windings):
         # a relief or a height field: just behind a sheet the winding number is 1/2 plus what
         # the rest of the sheet subtends, near 0 here, so its level set is a perforated skin
         # along the back (a 60 x 60 relief came out "printable" with genus 136), not a solid
@@ -836,6 +837,11 @@ def make_printable(
         return v0, f0, rec
     feature = _wall_to_resolve(v0, f0, target_faces, thicken, thicken_cells)
     fine = math.isfinite(feature)  # walls or gaps under a cell: a finer grid, kept whatever its faces
+    grid_faces = target_faces
+    if not fine and windings is not None and np.mean(np.abs(windings) < SHEET_WINDING) > PILOT_SHEET_SHARE:
+        growth = _pilot_growth(v0, f0, thicken)  # sheets: how much surface the level set will have
+        if growth > PILOT_TOLERANCE:  # (a level set under the budget is left as it comes)
+            grid_faces = max(100, int(target_faces / growth))
     why = ""
     if fine:
         cell = grid_edge(v0, f0, target_faces, feature=feature)
@@ -849,18 +855,17 @@ def make_printable(
             why += (f"; thickened {extra:.3g} on each side, {feature:.3g} being under {FEATURE_CELLS:g} "
                     f"cells of the finest grid allowed ({cell:.3g})")
     v, f, rec.actions, rec.after, rec.simplify = _rebuild(
-        v0, f0, target_faces, target_faces, thicken, thicken_cells,
+        v0, f0, target_faces, grid_faces, thicken, thicken_cells,
         oversize=None if fine else OVERSIZE * target_faces, feature=feature)
     if why:
         rec.actions.insert(0, why)
     abandoned = rec.after.status == "OverBudget"
     if not fine and (rec.after.printable or abandoned) and len(f) > BUDGET_SLACK * target_faces:
-        # The level set came out over budget (an open sheet's has two sides, and a cap where
-        # its winding number crosses 1/2, so more area than the grid was sized for) and either
+        # The level set came out over budget (more area than the grid was sized for) and either
         # far over it, or no decimation kept it a solid (thin slabs cross themselves when
         # decimated): rebuild once on a grid coarse enough for it.
-        grid_faces = max(100, int(0.9 * target_faces * target_faces / len(f)))
-        v2, f2, actions2, after2, simplify2 = _rebuild(v0, f0, target_faces, grid_faces, thicken, thicken_cells)
+        coarser = max(100, int(0.9 * grid_faces * target_faces / len(f)))  # faces go as 1 / edge^2
+        v2, f2, actions2, after2, simplify2 = _rebuild(v0, f0, target_faces, coarser, thicken, thicken_cells)
         if after2.printable and (abandoned or len(f2) < len(f)):
             why = (f"over {OVERSIZE:g}x the budget" if abandoned
                    else "which no simplification kept a solid")
@@ -868,9 +873,33 @@ def make_printable(
                             f"of {target_faces}, {why})")
             v, f, rec.actions, rec.after, rec.simplify = v2, f2, actions2, after2, simplify2
         elif abandoned:  # the coarser grid did not give a solid either: finish the first after all
-            v, f, rec.actions, rec.after, rec.simplify = _rebuild(v0, f0, target_faces, target_faces, thicken,
+            v, f, rec.actions, rec.after, rec.simplify = _rebuild(v0, f0, target_faces, grid_faces, thicken,
                                                                   thicken_cells)
     return v, f, rec
+
+
+#: :func:`make_printable`: a surface with over this share of its area on sheets
+#: (:data:`~sculpt_cli.geometry.sampling.SHEET_WINDING`) gets a pilot level set
+#: (:func:`_pilot_growth`) of this many faces before its rebuild.
+PILOT_SHEET_SHARE = 0.05
+PILOT_FACES = 4000
+#: A pilot that finds the level set under this many times its area's estimate leaves the
+#: budget's grid as it is.
+PILOT_TOLERANCE = 1.1
+
+
+def _pilot_growth(v: np.ndarray, f: np.ndarray, thicken: float) -> float:
+    """How many times the faces its area predicts (:func:`grid_edge`) a level set of ``v (V,
+    3)``, ``f (F, 3)`` has: measured on a level set for :data:`PILOT_FACES` (0.05-0.6 s; within
+    10 % of the ratio at 50k faces on two spherical caps, a vault, a tube section, a range scan
+    and two files of open and crossing bodies, where it read 0.81-2.9).
+
+    An open sheet's level set has more surface than the sheet (both sides near its rim, and a
+    cap where the winding number crosses 1/2): sized for the sheet's area alone, a 342-face
+    tube section's first level set came out at 126k faces for a budget of 50k and was thrown
+    away (6.5 of 14 s). Bodies pushed into each other have less."""
+    _, pf, _ = winding_remesh(v, f, PILOT_FACES, thicken=thicken, max_faces=20 * PILOT_FACES)
+    return max(len(pf), 1) / PILOT_FACES
 
 
 def _union_actions(info: dict) -> list[str]:
