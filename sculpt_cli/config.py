@@ -446,6 +446,9 @@ class BlendConfig:
             raise UsageError(f"--refine must be >= 0, got {self.refine}")
         if self.refine and not self.model:
             raise UsageError("--refine needs --model (a checkpoint to start from)")
+        if not self.model and self.fit.iterations == 0:
+            raise UsageError("--iterations 0 fits nothing: every frame would be the source, only stretched "
+                             "towards the target's box (give at least 1, or --model to blend with a trained model)")
         if self.max_faces < 1:
             raise UsageError(f"--max-faces must be at least 1, got {self.max_faces}")
         return self

@@ -136,6 +136,15 @@ def test_bad_option_is_exit_2(tmp_path, sphere_obj):
     assert r.exit_code == 2 and "weights" in r.output
 
 
+def test_blend_with_no_iterations_and_no_model_is_refused(tmp_path, sphere_obj, box_obj):
+    # it wrote 8 frames of the source, stretched to the target's box, and called that a blend
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["blend", str(sphere_obj), str(box_obj), "--iterations", "0", "--out", str(out)])
+    assert r.exit_code == 2, r.output
+    assert "--iterations 0" in r.output and len(r.output.strip().splitlines()) == 1
+    assert not out.exists() or not any(out.iterdir())
+
+
 @pytest.mark.parametrize("command", ["blend", "repair"])
 def test_size_below_a_millimetre_is_refused_with_the_unit(tmp_path, sphere_obj, command):
     # --size 0.001 (metres meant) wrote a 1 um part; 0.1 (centimetres meant) a 0.1 mm one
