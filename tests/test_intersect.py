@@ -1,6 +1,7 @@
 """Self-intersection detection: hand-made cases and the broad phase against brute force."""
 
 import numpy as np
+import pytest
 import trimesh
 
 from sculpt_cli.printable.intersect import (
@@ -70,6 +71,12 @@ def test_random_triangle_soup_matches_bruteforce():
     assert np.array_equal(np.unique(fast, axis=0), np.unique(ref, axis=0))
 
 
+def _radii(v, f):
+    """``(F,)`` each face's largest corner distance from its centre."""
+    tri = v[f]
+    return np.linalg.norm(tri - tri.mean(axis=1, keepdims=True), axis=2).max(axis=1)
+
+
 def test_crossings_near_finds_the_pairs_of_the_hot_faces():
     from sculpt_cli.printable.intersect import crossings_near
 
@@ -81,22 +88,31 @@ def test_crossings_near_finds_the_pairs_of_the_hot_faces():
     assert np.array_equal(np.unique(near, axis=0), np.unique(expect, axis=0))
 
 
-def test_crossings_near_with_a_few_very_large_faces_matches_bruteforce():
+@pytest.mark.parametrize("large_cells", [None, 4])
+def test_crossings_near_with_a_few_very_large_faces_matches_bruteforce(monkeypatch, large_cells):
     """Faces far larger than the rest (a fold's slivers, a frame's stretched webs) are paired
-    by spheres and boxes rather than widening every ball query to their size (a folded
-    82k-face sphere with 80 mm slivers exhausted 24 GB that way); the pairs must not change."""
+    by boxes directly rather than entered in every grid cell they span (through ball queries
+    as wide as they are, a folded 82k-face sphere with 80 mm slivers exhausted 24 GB); the
+    pairs must not change."""
     import trimesh
 
-    from sculpt_cli.printable.intersect import LARGE_FACE_FACTOR, FaceSpheres, crossings_near
+    from sculpt_cli.printable import intersect
+    from sculpt_cli.printable.intersect import FaceBoxes, crossings_near
+
+    if large_cells is not None:  # more of the slivers paired by boxes, fewer through the grid
+        monkeypatch.setattr(intersect, "LARGE_FACE_CELLS", large_cells)
 
     s = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
     v, f = np.array(s.vertices), np.asarray(s.faces)
     top = v[:, 2] > 6.0
     v[top, 2] -= 16.0  # the cap pushed down through the bottom: slivers straddle the cut
     v[top, 0] += 0.3
-    radius = FaceSpheres(v, f).radius
-    large = np.flatnonzero(radius > LARGE_FACE_FACTOR * np.median(radius))
+    boxes = FaceBoxes(v, f)
+    radius = _radii(v, f)
+    large = np.flatnonzero(radius > 8.0 * np.median(radius))  # the straddling slivers
     assert 0 < len(large) < 0.1 * len(f)
+    cells = np.ceil((boxes.hi - boxes.lo) / np.median((boxes.hi - boxes.lo).max(axis=1))).prod(axis=1)
+    assert (cells[large] > intersect.LARGE_FACE_CELLS).all() == (large_cells is not None)
     ref = self_intersections_bruteforce(v, f)
     assert np.isin(ref, large).any()  # some crossings involve the large faces
     rng = np.random.default_rng(0)
@@ -108,10 +124,10 @@ def test_crossings_near_with_a_few_very_large_faces_matches_bruteforce():
 
 
 def test_crossings_near_over_faces_of_many_sizes_matches_bruteforce():
-    """The ball queries run in tiers of face radius (each tier's reach at most twice what its
-    faces need); a soup whose triangles span every tier, hot sets of every kind, must give
-    the brute force's pairs."""
-    from sculpt_cli.printable.intersect import FaceSpheres, crossings_near
+    """A soup of triangles of every size (one grid cell to many, needles pierced near their
+    tips), hot sets of every kind, must give the brute force's pairs (through the ball queries
+    this search once made, a reach short of a needle's size missed them)."""
+    from sculpt_cli.printable.intersect import FaceBoxes, crossings_near
 
     rng = np.random.default_rng(7)
     n = 400
@@ -129,8 +145,8 @@ def test_crossings_near_over_faces_of_many_sizes_matches_bruteforce():
     v = np.concatenate([t.reshape(-1, 3) for t in tris])
     f = np.arange(len(v)).reshape(-1, 3)
     n = len(f)
-    radius = FaceSpheres(v, f).radius
-    assert radius.max() > 4 * np.median(radius)  # several tiers under the large-face cap
+    radius = _radii(v, f)
+    assert radius.max() > 4 * np.median(radius)  # many sizes
     ref = self_intersections_bruteforce(v, f)
     assert len(ref) > 20
     for hot in (np.arange(n), np.unique(ref[:, 1])[:25], np.argsort(radius)[:30],

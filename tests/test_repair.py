@@ -1123,7 +1123,7 @@ def test_untangle_stops_where_its_moves_multiply_the_crossings(monkeypatch):
     start = np.array([[i, i + 300] for i in range(50)])  # 50 pairs (faces far apart)
     calls = []
 
-    def worse(v, f, hot, spheres=None):  # every round: four times as many crossing pairs
+    def worse(v, f, hot, boxes=None):  # every round: four times as many crossing pairs
         calls.append(len(hot))
         return np.array([[i, i + 600] for i in range(200)])
 

@@ -107,9 +107,10 @@ def _apart(a: np.ndarray, b: np.ndarray, faces: np.ndarray):
 
 
 def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, faces: np.ndarray, cell: float,
-                     max_pairs: int) -> np.ndarray:
+                     max_pairs: int, hot: np.ndarray | None = None) -> np.ndarray:
     """Unique ``(P, 2)`` pairs of faces that share no vertex and whose AABBs overlap, via a
-    uniform grid.
+    uniform grid; with ``hot`` (``(F,) bool``), only the pairs with a hot face, formed only
+    in the cells that hold one.
 
     Each box is entered in every cell it touches; a pair is kept only in the cell that
     holds the low corner of the two boxes' overlap, so no pair is produced twice. That cell
@@ -131,6 +132,14 @@ def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, faces: np.ndarray, cell: fl
     key = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
     order = np.argsort(key, kind="stable")
     key, owner, bits = key[order], owner[order], bits[order]
+    if hot is not None:  # the entries of cells that hold a hot face
+        run = np.cumsum(np.r_[0, (np.diff(key) != 0).astype(np.int64)])
+        hot_run = np.zeros(int(run[-1]) + 1 if len(run) else 0, dtype=bool)
+        hot_run[run[hot[owner]]] = True
+        sel = hot_run[run]
+        key, owner, bits = key[sel], owner[sel], bits[sel]
+        if len(key) == 0:
+            return np.empty((0, 2), dtype=np.int64)
     # every entry is paired with the entries after it in its cell: ``later`` of them
     run_start = np.concatenate([[0], np.flatnonzero(np.diff(key)) + 1])
     run_size = np.diff(np.concatenate([run_start, [len(key)]]))
@@ -151,6 +160,8 @@ def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, faces: np.ndarray, cell: fl
         i = np.repeat(np.arange(first, last), n_after)
         j = i + 1 + np.arange(len(i)) - np.repeat(np.cumsum(n_after) - n_after, n_after)
         keep = (bits[i] | bits[j]) == 7
+        if hot is not None:
+            keep &= hot[owner[i]] | hot[owner[j]]
         a, b = _apart(*_boxes_meet(owner[i[keep]], owner[j[keep]], lo_t, hi_t), f_int)
         total += len(a)
         if total > max_pairs:
@@ -200,127 +211,95 @@ def self_intersections_bruteforce(vertices: np.ndarray, faces: np.ndarray) -> np
     return np.stack([i[hit], j[hit]], axis=1)
 
 
-class FaceSpheres:
-    """Centres ``(F, 3)``, bounding radii ``(F,)`` and boxes (``lo``, ``hi``: ``(F, 3)``) of a
-    mesh's faces, updated face by face as vertices move, so that a search around a few moved
-    faces need not recompute them all (on a 327k-face frame that recomputation was most of
-    :func:`crossings_near`'s time)."""
+class FaceBoxes:
+    """The boxes (``lo``, ``hi``: ``(F, 3)``) of a mesh's faces, updated face by face as
+    vertices move, so that a search around a few moved faces need not recompute them all (on
+    a 327k-face frame that recomputation was most of :func:`crossings_near`'s time)."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray):
         self.faces = np.asarray(faces, dtype=np.int64)
-        self.centre, self.radius, self.lo, self.hi = self._of(np.asarray(vertices, dtype=np.float64), slice(None))
+        self.lo, self.hi = self._of(np.asarray(vertices, dtype=np.float64), slice(None))
 
     def _of(self, v: np.ndarray, idx):
         tri = v[self.faces[idx]]
-        centre = tri.mean(axis=1)
-        return (centre, np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1),
-                tri.min(axis=1), tri.max(axis=1))
+        return tri.min(axis=1), tri.max(axis=1)
 
     def update(self, vertices: np.ndarray, moved_faces: np.ndarray) -> None:
-        """Recompute the spheres and boxes of ``moved_faces`` (indices) from ``vertices``."""
-        (self.centre[moved_faces], self.radius[moved_faces],
-         self.lo[moved_faces], self.hi[moved_faces]) = self._of(vertices, moved_faces)
+        """Recompute the boxes of ``moved_faces`` (indices) from ``vertices``."""
+        self.lo[moved_faces], self.hi[moved_faces] = self._of(vertices, moved_faces)
 
 
-#: In :func:`crossings_near`, faces whose bounding radius is over this many times the median
-#: are paired with the hot faces directly instead of through the KD-tree's ball queries.
-LARGE_FACE_FACTOR = 8.0
+#: In :func:`crossings_near`, faces whose boxes span more grid cells than this are paired
+#: with the hot faces by their boxes directly instead of through the grid (a fold's straddling
+#: slivers would otherwise fill thousands of cells each).
+LARGE_FACE_CELLS = 64
 
 
-def _sphere_pairs(centre: np.ndarray, radius: np.ndarray, hot: np.ndarray, large: np.ndarray,
-                  chunk: int = 4_000_000) -> tuple[np.ndarray, np.ndarray]:
-    """Pairs ``(a in hot, b in large)`` whose bounding spheres meet, in blocks of at most
-    ``chunk`` tests."""
-    out_a, out_b = [], []
-    step = max(1, chunk // max(len(large), 1))
-    cl, rl = centre[large], radius[large]
-    for start in range(0, len(hot), step):
-        h = hot[start:start + step]
-        d = np.linalg.norm(centre[h][:, None, :] - cl[None, :, :], axis=2)
-        i, j = np.nonzero(d <= radius[h][:, None] + rl[None, :])
-        out_a.append(h[i])
-        out_b.append(large[j])
+def _box_pairs(a_faces: np.ndarray, b_faces: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+               chunk: int = 4_000_000) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs ``(a in a_faces, b in b_faces)``, ``a != b``, whose boxes (``lo``, ``hi``: ``(F,
+    3)``) overlap, in blocks of at most ``chunk`` tests."""
+    out_a, out_b = [np.empty(0, dtype=np.int64)], [np.empty(0, dtype=np.int64)]
+    step = max(1, chunk // max(len(b_faces), 1))
+    blo, bhi = lo[b_faces], hi[b_faces]
+    for start in range(0, len(a_faces), step):
+        h = a_faces[start:start + step]
+        i, j = np.nonzero(np.all((blo[None] <= hi[h][:, None]) & (bhi[None] >= lo[h][:, None]), axis=2))
+        keep = h[i] != b_faces[j]
+        out_a.append(h[i][keep])
+        out_b.append(b_faces[j][keep])
     return np.concatenate(out_a), np.concatenate(out_b)
 
 
 def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarray,
-                   spheres: FaceSpheres | None = None) -> np.ndarray:
+                   boxes: FaceBoxes | None = None, *, max_pairs: int = 50_000_000) -> np.ndarray:
     """Crossing pairs ``(K, 2)`` that involve at least one face of ``hot_faces`` (indices).
 
-    Cheaper than :func:`self_intersections` when few faces moved: candidates come from a
-    KD-tree over the centres of the faces in reach of the hot ones, queried only around the
-    hot faces. ``spheres``: the faces' :class:`FaceSpheres` for ``vertices``, when the caller
-    keeps them up to date.
+    Cheaper than :func:`self_intersections` when few faces moved: the same grid broad phase,
+    over only the faces whose boxes reach the hot faces' box, forms pairs only in the cells
+    that hold a hot face. ``boxes``: the faces' :class:`FaceBoxes` for ``vertices``, when
+    the caller keeps them up to date.
+
+    Faces spanning more than :data:`LARGE_FACE_CELLS` cells (a fold's straddling slivers, a
+    frame's stretched webs) are paired by boxes directly: a large face with the hot ones, a
+    large hot face with every face in reach. (Before, bounding-sphere ball queries on a KD-tree
+    found the candidates: on a CAD gear ring of long slivers, 8.6 million sphere pairs for 0.55
+    million box pairs, 4.3 s a search.)
     """
-    from itertools import chain
-
-    from scipy.spatial import cKDTree
-
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     hot = np.unique(np.asarray(hot_faces, dtype=np.int64))
     if len(hot) == 0:
         return np.empty((0, 2), dtype=np.int64)
-    spheres = FaceSpheres(v, f) if spheres is None else spheres
-    centre, radius = spheres.centre, spheres.radius
-    # Candidates are the faces whose bounding spheres meet a hot face's. Faces far larger than
-    # the rest (a frame's stretched webs, a fold's straddling slivers) would widen every hot
-    # face's ball query to their size and the lists to most of the mesh (a folded 82k-face
-    # sphere with 80 mm slivers ran out of 24 GB), so they are paired by other means: a large
-    # face with the hot ones by their spheres, a large hot face with every face by boxes.
-    median = float(np.median(radius))
-    cap = LARGE_FACE_FACTOR * median
-    is_large = radius > cap
-    large = np.flatnonzero(is_large)
-    hot_small, hot_large = hot[~is_large[hot]], hot[is_large[hot]]
-    parts_a, parts_b = [], []
-    if len(hot_small):
-        # Ball queries reach a hot face's radius plus the largest radius they may meet, so
-        # the faces are queried in tiers of radii within a factor of two (a tier's reach is
-        # at most twice what its faces need): one reach for all (3.3x the median radius on a
-        # blend frame's stretched knot) made four in five candidates miss.
-        m = median or float(radius.max()) or 1.0
-        small = ~is_large
-        tier = np.maximum(np.ceil(np.log2(np.maximum(radius, 1e-300) / m)), 1.0)
-        for k in np.unique(tier[small]):
-            bound = m * 2.0 ** k
-            reach = radius[hot_small] + bound
-            # only faces whose centres lie in the hot faces' box grown by the reach can be
-            # candidates: the tree is built over those, not the whole mesh
-            lo = (centre[hot_small] - reach[:, None]).min(axis=0)
-            hi = (centre[hot_small] + reach[:, None]).max(axis=0)
-            near = np.flatnonzero(np.all((centre >= lo) & (centre <= hi), axis=1) & small & (tier == k))
-            if len(near) == 0:
-                continue
-            # unsorted lists (30-40 % faster queries on a frame's 2,400 moved faces), flattened in
-            # one pass; the pairs found are sorted at the end either way
-            lists = cKDTree(centre[near]).query_ball_point(centre[hot_small], reach, workers=1,
-                                                           return_sorted=False)
-            counts = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
-            parts_a.append(np.repeat(hot_small, counts))
-            parts_b.append(near[np.fromiter(chain.from_iterable(lists), dtype=np.int64, count=int(counts.sum()))])
-        if len(large):
-            la, lb = _sphere_pairs(centre, radius, hot_small, large)
-            parts_a.append(la)
-            parts_b.append(lb)
-    if len(hot_large):
-        flo, fhi = spheres.lo, spheres.hi
-        step = max(1, 2_000_000 // len(f))
-        for start in range(0, len(hot_large), step):  # blocks of large hot faces against all
-            h = hot_large[start:start + step]
-            i, j = np.nonzero(np.all((flo[None] <= fhi[h][:, None]) & (fhi[None] >= flo[h][:, None]), axis=2))
-            parts_a.append(h[i])
-            parts_b.append(j)
-    a, b = np.concatenate(parts_a), np.concatenate(parts_b)
-    # spheres that meet, then boxes that overlap (one axis at a time, on the survivors), then
-    # no shared vertex: cheap tests before the narrow phase gathers the triangles
-    d = centre[a] - centre[b]
-    keep = (a != b) & (np.einsum("ij,ij->i", d, d) <= ((radius[a] + radius[b]) * (1.0 + 1e-9)) ** 2)
-    a, b = _apart(*_boxes_meet(a[keep], b[keep], spheres.lo.T, spheres.hi.T), f)
+    boxes = FaceBoxes(v, f) if boxes is None else boxes
+    lo, hi = boxes.lo, boxes.hi
+    is_hot = np.zeros(len(f), dtype=bool)
+    is_hot[hot] = True
+    reach_lo, reach_hi = lo[hot].min(axis=0), hi[hot].max(axis=0)
+    sub = np.flatnonzero(np.all(lo <= reach_hi, axis=1) & np.all(hi >= reach_lo, axis=1))
+    ext = (hi[sub] - lo[sub]).max(axis=1)
+    cell = float(np.median(ext))
+    if not cell > 0:
+        cell = float(np.ptp(v, axis=0).max()) / 100.0 or 1.0
+    origin = lo[sub].min(axis=0)
+    span = np.floor((hi[sub] - origin) / cell) - np.floor((lo[sub] - origin) / cell) + 1
+    large = span.prod(axis=1) > LARGE_FACE_CELLS
+    in_grid, big = sub[~large], sub[large]
+    pairs = [np.empty((0, 2), dtype=np.int64)]
+    if is_hot[in_grid].any():
+        pairs.append(in_grid[_candidate_pairs(lo[in_grid], hi[in_grid], f[in_grid], cell, max_pairs,
+                                              hot=is_hot[in_grid])])
+    if len(big):
+        big_hot = big[is_hot[big]]
+        a1, b1 = _box_pairs(hot, big, lo, hi)  # large faces with the hot ones
+        a2, b2 = _box_pairs(big_hot, sub, lo, hi)  # large hot faces with every face in reach
+        a, b = _apart(np.concatenate([a1, a2]), np.concatenate([b1, b2]), f)
+        pairs.append(np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1))
+    cand = np.concatenate(pairs)
     found = []
-    for start in range(0, len(a), 200_000):  # the narrow phase in blocks: bounded memory
-        ca, cb = a[start:start + 200_000], b[start:start + 200_000]
+    for start in range(0, len(cand), 200_000):  # the narrow phase in blocks: bounded memory
+        ca, cb = cand[start:start + 200_000, 0], cand[start:start + 200_000, 1]
         hit = triangles_intersect(v[f[ca]], v[f[cb]])
-        found.append(np.stack([np.minimum(ca, cb)[hit], np.maximum(ca, cb)[hit]], axis=1))
-    pairs = np.concatenate(found) if found else np.empty((0, 2), dtype=np.int64)
-    return np.unique(pairs, axis=0) if len(pairs) else pairs
+        found.append(np.stack([ca[hit], cb[hit]], axis=1))
+    out = np.concatenate(found) if found else np.empty((0, 2), dtype=np.int64)
+    return np.unique(out, axis=0) if len(out) else out

@@ -465,12 +465,12 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
     which evens out a pleat without pulling a thin part's side into the side behind it.
     Returns ``(vertices, crossing pairs left (P', 2))``.
     """
-    from .intersect import FaceSpheres, crossings_near, self_intersections
+    from .intersect import FaceBoxes, crossings_near, self_intersections
 
     v = np.array(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     rings = _Rings(f, len(v))
-    spheres = None  # the faces' bounding spheres, built at the first round and kept up to date
+    boxes = None  # the faces' boxes, built at the first round and kept up to date
     src, dst = rings.src, rings.dst
     pairs = self_intersections(v, f) if pairs is None else np.asarray(pairs, dtype=np.int64)
     if push > 0 and len(pairs):
@@ -498,11 +498,11 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
         if push > 0:
             v[idx] += step * sign[:, None] * normal
         moved_faces = np.flatnonzero(hot[f].any(axis=1))
-        if spheres is None:
-            spheres = FaceSpheres(v, f)
+        if boxes is None:
+            boxes = FaceBoxes(v, f)
         else:
-            spheres.update(v, moved_faces)
-        pairs = crossings_near(v, f, moved_faces, spheres)  # every crossing left involves a moved face
+            boxes.update(v, moved_faces)
+        pairs = crossings_near(v, f, moved_faces, boxes)  # every crossing left involves a moved face
         if len(pairs) < len(best_pairs):
             best_v, best_pairs, since = v.copy(), pairs, 0
         elif len(pairs) > UNTANGLE_BLOWUP * max(len(best_pairs), LOCAL_MIN_PAIRS):
