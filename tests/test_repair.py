@@ -1115,8 +1115,8 @@ def test_a_decimation_with_more_than_forty_crossings_but_few_for_its_size_is_men
 def test_untangle_stops_where_its_moves_multiply_the_crossings(monkeypatch):
     """Smoothing a CAD gear ring of long slivers (348 pairs) raised its crossings to 1,374 and
     then 2,489, each search slower than the last (4-5 s), through every round its patience
-    allowed: 76 s before the rebuild it needed anyway. A round that leaves over three times
-    the fewest crossings so far (at least 40 counted) ends the search at once."""
+    allowed: 76 s before the rebuild it needed anyway. Rounds that leave over three times
+    the fewest crossings so far (at least 40 counted), two in a row, end the search."""
     from sculpt_cli.printable import intersect, repair
 
     ball = _sphere(sub=3, r=10.0)
@@ -1129,5 +1129,25 @@ def test_untangle_stops_where_its_moves_multiply_the_crossings(monkeypatch):
 
     monkeypatch.setattr(intersect, "crossings_near", worse)
     v, left = repair.untangle(ball.vertices, ball.faces, rounds=40, patience=8, pairs=start)
-    assert len(calls) == 1 and len(left) == 50
+    assert len(calls) == repair.UNTANGLE_BLOWUP_ROUNDS == 2 and len(left) == 50
     assert np.array_equal(v, ball.vertices)  # the best state, the one it started from, is returned
+
+
+def test_untangle_goes_on_past_one_round_that_multiplies_the_crossings(monkeypatch):
+    """The first round of smoothing a level set's fold can triple its crossings before they
+    fall (the benchmark's folded 82k-face sphere: 120 -> 376 -> 235 -> ... -> 0). Stopped
+    there, its rebuild's first rung failed and the thickened next one wrote 50,000 faces in
+    6.1 s instead of 24,270 in 2.8 s."""
+    from sculpt_cli.printable import intersect, repair
+
+    ball = _sphere(sub=3, r=10.0)
+    start = np.array([[i, i + 300] for i in range(50)])
+    counts = iter([200, 120, 10, 0])  # a spike, then falling to none
+
+    def spike(v, f, hot, boxes=None):
+        n = next(counts)
+        return np.array([[i, i + 600] for i in range(n)], dtype=np.int64).reshape(-1, 2)
+
+    monkeypatch.setattr(intersect, "crossings_near", spike)
+    v, left = repair.untangle(ball.vertices, ball.faces, rounds=40, patience=8, pairs=start)
+    assert len(left) == 0 and not np.array_equal(v, ball.vertices)

@@ -476,7 +476,7 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
     if push > 0 and len(pairs):
         step = push * float(np.linalg.norm(np.ptp(v, axis=0)))
         probe = probe * float(np.linalg.norm(v[src] - v[dst], axis=1).mean())  # every edge, both ways
-    best_v, best_pairs, since = v.copy(), pairs, 0
+    best_v, best_pairs, since, blown = v.copy(), pairs, 0, 0
     for r in range(rounds):
         if len(pairs) == 0 or since >= patience:
             break
@@ -503,9 +503,10 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
         else:
             boxes.update(v, moved_faces)
         pairs = crossings_near(v, f, moved_faces, boxes)  # every crossing left involves a moved face
+        blown = blown + 1 if len(pairs) > UNTANGLE_BLOWUP * max(len(best_pairs), LOCAL_MIN_PAIRS) else 0
         if len(pairs) < len(best_pairs):
             best_v, best_pairs, since = v.copy(), pairs, 0
-        elif len(pairs) > UNTANGLE_BLOWUP * max(len(best_pairs), LOCAL_MIN_PAIRS):
+        elif blown >= UNTANGLE_BLOWUP_ROUNDS:
             break  # the moves multiply the crossings: not a fold they undo (see UNTANGLE_BLOWUP)
         else:
             since += 1
@@ -522,6 +523,11 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
 #: :data:`LOCAL_MIN_PAIRS` count as that many: a few pairs rise and fall as a pleat is ironed
 #: out (a decimated fold's 10 pairs went over 30 before none were left).
 UNTANGLE_BLOWUP = 3.0
+#: ... in this many rounds running: the first round of smoothing a level set's fold can triple
+#: its crossings before they fall (the benchmark's folded 82k-face sphere: 120 -> 376 -> 235 ->
+#: 147 -> 37 -> ... -> 0; stopped at 376, that rung failed and the next, thickened, rung wrote
+#: 50,000 faces in 6.1 s instead of 24,270 in 2.8 s).
+UNTANGLE_BLOWUP_ROUNDS = 2
 
 #: A closed solid whose only fault is crossing triangles, at most this fraction of its faces
 #: in crossing pairs, is first untangled in place (:func:`_untangle_in_place`), keeping its
