@@ -173,6 +173,16 @@ def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, faces: np.ndarray, cell: fl
     return np.concatenate(pairs).astype(np.int64, copy=False)
 
 
+def _cell_size(lo: np.ndarray, hi: np.ndarray, vertices: np.ndarray) -> float:
+    """The broad phase's grid cell for faces with boxes ``lo``, ``hi`` ``(F, 3)``: their median
+    longest side (measured best of 0.75-3x on 82k and 291k faces), or a hundredth of the
+    vertices' extent where most faces have no size."""
+    cell = float(np.median((hi - lo).max(axis=1)))
+    if not cell > 0:
+        cell = float(np.ptp(vertices, axis=0).max()) / 100.0 or 1.0
+    return cell
+
+
 def self_intersections(vertices: np.ndarray, faces: np.ndarray, *, max_pairs: int = 50_000_000) -> np.ndarray:
     """Pairs of faces that cross each other: ``(K, 2) int64``, each row sorted.
 
@@ -185,11 +195,7 @@ def self_intersections(vertices: np.ndarray, faces: np.ndarray, *, max_pairs: in
     f = np.asarray(faces, dtype=np.int64)
     tri = v[f]
     lo, hi = tri.min(axis=1), tri.max(axis=1)
-    ext = hi - lo
-    cell = float(np.median(ext.max(axis=1)))  # measured best of 0.75-3x on 82k and 291k faces
-    if not cell > 0:
-        cell = float(np.ptp(v, axis=0).max()) / 100.0 or 1.0
-    pairs = _candidate_pairs(lo, hi, f, cell, max_pairs)
+    pairs = _candidate_pairs(lo, hi, f, _cell_size(lo, hi, v), max_pairs)
     if len(pairs) == 0:
         return pairs
     out = []
@@ -277,10 +283,7 @@ def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarra
     is_hot[hot] = True
     reach_lo, reach_hi = lo[hot].min(axis=0), hi[hot].max(axis=0)
     sub = np.flatnonzero(np.all(lo <= reach_hi, axis=1) & np.all(hi >= reach_lo, axis=1))
-    ext = (hi[sub] - lo[sub]).max(axis=1)
-    cell = float(np.median(ext))
-    if not cell > 0:
-        cell = float(np.ptp(v, axis=0).max()) / 100.0 or 1.0
+    cell = _cell_size(lo[sub], hi[sub], v)
     origin = lo[sub].min(axis=0)
     span = np.floor((hi[sub] - origin) / cell) - np.floor((lo[sub] - origin) / cell) + 1
     large = span.prod(axis=1) > LARGE_FACE_CELLS
