@@ -243,6 +243,32 @@ def test_banded_distances_are_exact_where_the_level_set_reads_them():
     np.testing.assert_array_equal(got > 0, inside)
 
 
+def test_a_small_open_mesh_on_a_large_grid_is_queried_only_near_its_surface():
+    """A low-poly mesh on a fine grid (VTK's 2,452-face airplane: 2.2 million grid points, 4 of
+    its 10.9 s in exact distance queries) takes the banded path too: exact values within the
+    band, and every point's sign the winding number's (an open mesh: no far-sign shortcut)."""
+    import point_cloud_utils as pcu
+
+    from sculpt_cli.printable.repair import _signed_distance, winding_number
+
+    s = trimesh.creation.icosphere(subdivisions=3)  # 1,280 faces
+    keep = s.vertices[s.faces].mean(axis=1)[:, 2] < 0.9  # a hole at the top: not closed
+    v, f = s.vertices * 50, s.faces[keep]
+    assert len(f) < 5000
+    edge = 1.7
+    axis = np.arange(-60.0, 60.0 + 1e-9, edge)
+    pts = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+    assert len(pts) > 250_000
+    got, exact = _signed_distance(v, f, pts, band=2.0 * edge, spacing=edge)
+    assert 0.01 < exact.mean() < 0.5  # only the band was queried exactly
+    d = np.asarray(pcu.closest_points_on_mesh(pts, v, f)[0]).reshape(-1)
+    inside = winding_number(v, f, pts) > 0.5
+    read = d <= edge
+    assert exact[read].all()
+    np.testing.assert_allclose(got[read], np.where(inside, d, -d)[read], atol=1e-9)
+    np.testing.assert_array_equal(got > 0, inside)
+
+
 def test_widening_the_band_reuses_distances_without_changing_them():
     """The repair ladder rebuilds at growing thickening on one grid; the second distance
     pass reuses the first's exact values and signs and must equal a fresh computation."""

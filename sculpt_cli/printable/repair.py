@@ -179,7 +179,9 @@ def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: flo
     v = np.ascontiguousarray(v, dtype=np.float64)
     f = np.ascontiguousarray(f, dtype=np.int64)
     out = np.empty(len(points))
-    if np.isfinite(band) and len(f) > 5000:
+    # exact everywhere only where that is cheap: few faces and few points (a 2,452-face mesh
+    # on 2.2 million grid points spent 4 s in exact queries)
+    if np.isfinite(band) and (len(f) > 5000 or len(points) > 250_000):
         sampler = SurfaceSampler(v, f)
         area = float(face_areas(v, f).sum())
         # spacing ~ band / 6: a surface point farther than band / 2 from every sample is
