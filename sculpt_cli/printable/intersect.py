@@ -19,13 +19,14 @@ import numpy as np
 EPS = 1e-9
 
 
-def _segment_hits_triangle(s0, s1, a, b, c) -> np.ndarray:
-    """``(K,) bool``: segment ``s0 -> s1`` crosses the interior of triangle ``abc``; all ``(K, 3)``."""
+def _segment_hits_triangle(s0, s1, a, e1, e2, e12) -> np.ndarray:
+    """``(K,) bool``: segment ``s0 -> s1`` crosses the interior of the triangle with corner
+    ``a`` and edges ``e1 = b - a``, ``e2 = c - a`` (all ``(K, 3)``; ``e12 (K,)``: ``|e1| |e2|``,
+    which the three segment tests against one triangle share)."""
     d = s1 - s0
-    e1, e2 = b - a, c - a
     p = np.cross(d, e2)
     det = np.einsum("ij,ij->i", e1, p)
-    scale = np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1) * np.linalg.norm(d, axis=1)
+    scale = e12 * np.linalg.norm(d, axis=1)
     ok = np.abs(det) > 1e-12 * np.maximum(scale, 1e-300)
     inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
     tv = s0 - a
@@ -43,7 +44,8 @@ def triangles_intersect(tri_a: np.ndarray, tri_b: np.ndarray) -> np.ndarray:
     skip the six segment tests (on a clean mesh that is nearly every candidate pair).
     """
     hit = np.zeros(len(tri_a), dtype=bool)
-    todo = np.flatnonzero(~(_separated(tri_a, tri_b) | _separated(tri_b, tri_a)))
+    todo = np.flatnonzero(~_separated(tri_a, tri_b))
+    todo = todo[~_separated(tri_b[todo], tri_a[todo])]
     if len(todo) == 0:
         return hit
     hit[todo] = _edges_cross(tri_a[todo], tri_b[todo])
@@ -54,8 +56,11 @@ def _edges_cross(tri_a: np.ndarray, tri_b: np.ndarray) -> np.ndarray:
     """``(K,) bool``: an edge of one triangle crosses the other (the six exact tests)."""
     found = np.zeros(len(tri_a), dtype=bool)
     for s, t in ((tri_a, tri_b), (tri_b, tri_a)):
+        a = t[:, 0]
+        e1, e2 = t[:, 1] - a, t[:, 2] - a
+        e12 = np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
         for i, j in ((0, 1), (1, 2), (2, 0)):
-            found |= _segment_hits_triangle(s[:, i], s[:, j], t[:, 0], t[:, 1], t[:, 2])
+            found |= _segment_hits_triangle(s[:, i], s[:, j], a, e1, e2, e12)
     return found
 
 
