@@ -18,6 +18,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from .metrics import corner_set_keys
+from .sampling import face_areas
 
 #: Vertices closer than this fraction of the bounding-box diagonal are merged.
 MERGE_TOLERANCE = 1e-6
@@ -284,7 +285,8 @@ def repeated_corners(faces: np.ndarray) -> np.ndarray:
 
 
 def _doubled_areas(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    return np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    """``(F,)`` twice each face's area (its corners' cross product): what :data:`ZERO_AREA` bounds."""
+    return 2.0 * face_areas(v, f)
 
 
 def flip_caps(vertices: np.ndarray, faces: np.ndarray, tolerance: float = ZERO_AREA) -> tuple[np.ndarray, int]:

@@ -1039,11 +1039,11 @@ def place_repaired(vertices: np.ndarray, record: RepairRecord, size_mm: float) -
 def weld_fins(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     """Weld coincident vertices, then remove collapsed faces and both faces of every
     duplicated pair (back-to-back "fins"), and let manifold3d rebuild the solid."""
-    from ..geometry.clean import weld
+    from ..geometry.clean import repeated_corners, weld
     from ..geometry.metrics import corner_set_keys
 
     v, f = weld(vertices, faces)
-    ok = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
+    ok = ~repeated_corners(f)
     _, inverse, counts = np.unique(corner_set_keys(f, len(v)), return_inverse=True, return_counts=True)
     ok &= counts[inverse.ravel()] == 1
     removed = int((~ok).sum())
