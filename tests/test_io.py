@@ -516,13 +516,42 @@ def test_truncated_binary_stl_says_so(tmp_path, sphere):
     _expect(p, f"binary STL declaring {len(sphere.faces):,} triangles holds {len(sphere.faces) - 10:,}")
 
 
-def test_truncated_ascii_stl_says_it_is_truncated(tmp_path, sphere):
+def _ascii_stl(mesh) -> str:
     import trimesh
 
-    text = trimesh.Trimesh(sphere.vertices, sphere.faces).export(file_type="stl_ascii")
+    return trimesh.Trimesh(mesh.vertices, mesh.faces).export(file_type="stl_ascii")
+
+
+@pytest.mark.parametrize("cut", ["endloop", "vertex", "outer loop", "facet normal"])
+def test_truncated_ascii_stl_says_it_is_truncated(tmp_path, sphere, cut):
+    # a download cut inside a facet: the whole facets before it are not the whole part
+    text = _ascii_stl(sphere)
     p = tmp_path / "cut.stl"
+    p.write_text(text[:text.rindex(cut, 0, len(text) // 2) + len(cut) + 3])
+    _expect(p, "stops inside a facet, before its 'endsolid'")
+
+
+def test_ascii_stl_cut_inside_its_second_solid_says_so(tmp_path, sphere):
+    import trimesh
+
+    # the first solid is whole and closed; trimesh alone would read it as all there is
+    second = _ascii_stl(sphere)
+    p = tmp_path / "cut.stl"
+    p.write_text(_ascii_stl(trimesh.creation.box()) + second[:second.rindex("vertex", 0, len(second) // 2) + 10])
+    _expect(p, "stops inside a facet")
+
+
+def test_ascii_stl_with_whole_facets_and_no_endsolid_is_read(tmp_path, sphere):
+    # some exporters never write the closing line (OpenMesh's own test cube has none)
+    text = _ascii_stl(sphere)
+    p = tmp_path / "open.stl"
     p.write_text(text.rsplit("endsolid", 1)[0])
-    _expect(p, "stops before its 'endsolid'")
+    loaded = load_mesh(p)
+    assert len(loaded.mesh.faces) == len(sphere.faces)
+    assert loaded.mesh.is_watertight
+    with pytest.raises(InputError, match="stops before its 'endsolid'"):
+        (tmp_path / "bare.stl").write_text("solid part\n")
+        load_mesh(tmp_path / "bare.stl")
 
 
 def test_gltf_reads_the_buffers_beside_it_and_names_a_missing_one(tmp_path, sphere):

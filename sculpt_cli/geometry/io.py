@@ -266,6 +266,24 @@ def _stl_is_ascii(data: bytes) -> bool:
     return not _stl_is_binary(data) and data.lstrip()[:5].lower() == b"solid" and b"\0" not in data[84:4096]
 
 
+def _ascii_stl_ended(name: str, data: bytes) -> bytes:
+    """An ASCII STL whose last solid lacks its closing ``endsolid`` line, closed when it ends
+    after a whole facet (some exporters never write the line, and slicers read such files:
+    OpenMesh's test cube of 15,048 facets is one), refused naming the cut when it stops
+    inside a facet (a truncated download), whose facets before the cut trimesh would read
+    as if they were all of it, or nothing where no solid was closed at all."""
+    if not _stl_is_ascii(data):
+        return data
+    lower = data.lower()
+    last_end, last_vertex = lower.rfind(b"endsolid"), lower.rfind(b"vertex")
+    if last_end > last_vertex or last_vertex < 0:
+        return data  # every corner is followed by an endsolid, or there are none
+    last_facet = lower.rfind(b"endfacet")
+    if last_facet > last_vertex and not lower[last_facet + len(b"endfacet"):].strip():
+        return data + b"\nendsolid\n"
+    raise InputError(f"{name}: ASCII STL that stops inside a facet, before its 'endsolid' (a truncated file?)")
+
+
 def _binary_stl_counted(name: str, data: bytes) -> bytes:
     """A binary STL whose header's triangle count disagrees with its size, made to agree: a
     count of 0 (some exporters never fill it in) becomes the number of whole triangles the
@@ -546,7 +564,7 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Tr
                              "(pip install DracoPy), or re-export the file without Draco compression")
     data = _text_safe(ext, data)
     if ext == ".stl":
-        data = _binary_stl_counted(path, data)
+        data = _ascii_stl_ended(path, _binary_stl_counted(path, data))
     kwargs: dict = {"skip_materials": True} if ext == ".obj" else {}
     if ext == ".gltf":  # its buffers are usually separate .bin files beside it
         kwargs["resolver"] = resolver
