@@ -147,8 +147,8 @@ def blend(
     device: str = typer.Option("cpu", help="Torch device: cpu, cuda, cuda:N or auto."),
     threads: int = typer.Option(
         FitConfig.threads, "--threads", min=0,
-        help="CPU threads for the fit (0: OMP_NUM_THREADS if set, else one per core, at most 4). "
-             "Use 1 when several sculpt commands share the cores."),
+        help="CPU threads for the fit (0: OMP_NUM_THREADS if set, else 1). More rarely pays on "
+             "small fits and slows them badly when other work shares the cores."),
     size: float = typer.Option(ExportConfig.size_mm, "--size", help="Longest extent of each part in mm."),
     same_scale: bool = typer.Option(
         False, "--same-scale",

@@ -249,12 +249,12 @@ class FitConfig:
     """Torch device: ``cpu``, ``cuda``, ``cuda:1``, ... or ``auto`` (CUDA when available)."""
 
     threads: int = 0
-    """CPU threads torch may use; 0 = ``OMP_NUM_THREADS`` where set, otherwise as many as
-    the machine has, at most 4. Measured on 2 cores: the README pair's fit alone took
-    5.5-6.7 s with 2 threads and 5.8-7.6 s with 1 (four runs each), but two 2-thread fits
-    sharing the 2 cores took 93-97 ms an iteration each against 13 ms alone (the threads spin
-    waiting for each other), two 1-thread fits 15-20 ms: use 1 for jobs run side by side
-    (``sculpt batch`` does)."""
+    """CPU threads torch may use; 0 = ``OMP_NUM_THREADS`` where set, otherwise 1. Measured on
+    2 cores (torch 2.13): alone, one thread's fits took 3-4 % longer than two threads', but
+    while other work kept the cores busy two threads spun waiting for each other, 138-218 ms
+    an iteration against 22-33 ms on one (12 ms idle); before the twenty-first session the
+    default was one per core, at most 4. Results are reproducible for one thread count, which
+    ``blend.json`` records."""
 
     @property
     def encoder_point_count(self) -> int:

@@ -133,13 +133,13 @@ def test_default_threads_follow_omp_num_threads(monkeypatch):
     from sculpt_cli.pipeline.device import default_threads, usable_cores
 
     monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
-    assert default_threads() == min(4, usable_cores())
-    monkeypatch.setenv("OMP_NUM_THREADS", "1")  # a shell pipeline limiting every job
-    assert default_threads() == 1
+    assert default_threads() == 1  # whatever the cores: the same files on every machine
+    monkeypatch.setenv("OMP_NUM_THREADS", "2")  # asked for
+    assert default_threads() == min(2, usable_cores())
     monkeypatch.setenv("OMP_NUM_THREADS", "64")  # never more than the cores
     assert default_threads() == usable_cores()
     monkeypatch.setenv("OMP_NUM_THREADS", "lots")  # unreadable: as if unset
-    assert default_threads() == min(4, usable_cores())
+    assert default_threads() == 1
 
 
 def test_all_pairs_names_are_unique_when_two_files_share_a_stem(tmp_path, sphere, box_obj):
@@ -174,7 +174,7 @@ def test_batch_all_pairs_in_two_processes(tmp_path, sphere, box_obj):
     from sculpt_cli.pipeline.device import usable_cores
 
     threads = [json.loads(Path(row["report"]).read_text())["fit"]["threads"] for row in report["rows"]]
-    assert all(t == max(1, min(4, usable_cores() // 2)) for t in threads)
+    assert all(t == 1 <= usable_cores() for t in threads)
 
 
 def test_sigterm_stops_a_batch_and_its_workers(meshes):

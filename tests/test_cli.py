@@ -170,13 +170,15 @@ def test_non_finite_or_negative_numbers_are_refused_before_any_work(tmp_path, sp
     assert not out.exists() or not any(out.iterdir())
 
 
-def test_blend_cli_writes_frames_and_json(tmp_path, sphere_obj, box_obj):
+def test_blend_cli_writes_frames_and_json(tmp_path, sphere_obj, box_obj, monkeypatch):
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
     out = tmp_path / "out"
     r = runner.invoke(app, ["blend", str(sphere_obj), str(box_obj), "--steps", "3", "--iterations", "60",
                             "--out", str(out), "--json"])
     assert r.exit_code == 0, r.output
     report = json.loads(r.stdout)
     assert [f["file"] for f in report["frames"]] == ["frame_01.stl", "frame_02.stl", "frame_03.stl"]
+    assert report["fit"]["threads"] == 1  # one thread unless asked: other work on the cores costs it little
     assert (out / "blend.json").exists()
     # a second run refuses to overwrite, --force allows it
     r2 = runner.invoke(app, ["blend", str(sphere_obj), str(box_obj), "--steps", "3", "--iterations", "5",

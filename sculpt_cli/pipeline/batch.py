@@ -20,7 +20,7 @@ from typing import Callable
 from ..config import BlendConfig, ExportConfig, FitConfig
 from ..errors import InputError, UsageError, user_error
 from ..geometry.io import check_writable_dir, folder_meshes, mesh_stem, write_atomic
-from .device import usable_cores
+from .device import default_threads, usable_cores
 
 OPTIONAL = {"steps": int, "size": float, "faces": int, "seed": int, "name": str, "format": str}
 
@@ -241,10 +241,10 @@ _GB_PER_WORKER = 2.0
 def default_workers() -> int:
     """One single-threaded worker per usable core, at most 8 and one per 2 GB of memory.
 
-    A fit is a chain of small matrix products that two torch threads speed up by only about
-    15 %, so two one-thread blends side by side finish a batch about 1.6x sooner than one
-    two-thread blend at a time (benchmarks/RESULTS.md, "batch throughput").
-    """
+    A fit is a chain of small matrix products that a second torch thread speeds up by 15 %
+    at most (and slows badly when the cores are busy), so two one-thread blends side by side
+    finish a batch about 1.6x sooner than one two-thread blend at a time
+    (benchmarks/RESULTS.md, "batch throughput")."""
     return max(1, min(usable_cores(), 8, int(_memory_gb() // _GB_PER_WORKER)))
 
 
@@ -270,7 +270,7 @@ def run_batch(
     workers = workers or default_workers()
     if workers < 1:
         raise UsageError(f"--workers must be at least 1, got {workers}")
-    threads = max(1, min(4, usable_cores() // workers))
+    threads = max(1, min(default_threads(), usable_cores() // workers))
     results: dict[str, dict] = {}
     todo = []
     for row in rows:

@@ -26,15 +26,23 @@ def usable_cores() -> int:
         return os.cpu_count() or 1
 
 
-def default_threads() -> int:
+def default_threads(unset: int = 1) -> int:
     """torch threads for a fit when none are asked for: ``OMP_NUM_THREADS`` where it is set
-    to a positive number (the usual way to limit every job of a shell pipeline), otherwise
-    one per usable core, at most 4; never more than the usable cores."""
+    to a positive number, otherwise ``unset`` (``sculpt train``'s long runs pass 4, as
+    before), never more than the usable cores.
+
+    A fit is a chain of small matrix products: on the project's 2-core machines, alone, the
+    benchmark's 12 fits took 3-4 % longer on one thread than on two (two interleaved runs),
+    but while other work kept the cores busy two threads spun waiting for each other
+    (libgomp's default wait policy): 138-218 ms an iteration against 22-33 ms on one thread
+    (12 ms on an idle machine). One thread also gives the same files on machines with
+    different core counts.
+    """
     try:
         asked = int(os.environ.get("OMP_NUM_THREADS", "").split(",")[0])
     except ValueError:
         asked = 0
-    return max(1, min(asked if asked > 0 else 4, usable_cores()))
+    return max(1, min(asked if asked > 0 else unset, usable_cores()))
 
 
 def resolve_device(name: str) -> "torch.device":

@@ -193,7 +193,7 @@ def train(
     device = resolve_device(config.fit.device)
     if device.type == "cuda" and world > 1:
         device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
-    torch.set_num_threads(config.fit.threads or default_threads())
+    torch.set_num_threads(config.fit.threads or default_threads(unset=4))
     shapes, skipped = _load_shapes(Path(data_dir), config.max_shapes)
 
     start_it, history, state = 0, {"iteration": [], "loss": [], "chamfer": [], "val": []}, None
