@@ -63,13 +63,19 @@ def test_blend_json_records_config_inputs_and_frames(sphere_to_box):
     assert report["versions"]["torch"]
 
 
-def test_same_seed_gives_identical_files(sphere_to_box, tmp_path):
+def test_same_seed_gives_identical_files(sphere_to_box, tmp_path, monkeypatch):
+    from sculpt_cli.pipeline import blend as blend_module
+
     src, tgt, d, first = sphere_to_box
-    # and one frame at a time gives the same files as the default thread pool
+    # and one frame at a time gives the same files as the default thread pool, with the
+    # target's metrics computed after the fit instead of during it (as beside a fit that
+    # takes every core)
+    monkeypatch.setattr(blend_module, "_fit_leaves_a_core", lambda config: False)
     again = blend(src, tgt, tmp_path / "again", BlendConfig(fit=FitConfig(steps=6, seed=1),
                                                             export=ExportConfig(workers=1)))
     for a, b in zip(first.files, again.files):
         assert hashlib.sha256(a.read_bytes()).digest() == hashlib.sha256(b.read_bytes()).digest()
+    assert again.report["metrics"] == first.report["metrics"]
 
 
 def test_refuses_to_overwrite_without_force(sphere_to_box):

@@ -37,7 +37,7 @@ from ..geometry.metrics import SurfaceReference, unique_edges
 from ..printable import check_solid, make_printable, place_on_bed
 from ..printable.export import mesh_bytes
 from ..printable.repair import place_repaired
-from .device import resolve_device, usable_cores
+from .device import default_threads, resolve_device, usable_cores
 from .fit import FitResult, empty_history, fit_flow, unstretch_factors
 from .naive import naive_frames, naive_pairing
 
@@ -299,6 +299,25 @@ def blend(
         raise
 
 
+def _target_jobs(pool: ThreadPoolExecutor, sv, faces, tv, target_faces, config: BlendConfig) -> tuple:
+    """Submit the target's side of the report: its Chamfer reference (which the baseline's
+    job waits for), its check and the naive baseline's metrics (``None`` without
+    ``config.baseline``); their futures."""
+    target = pool.submit(SurfaceReference, tv, target_faces, seed=config.fit.seed + 1)
+    check = pool.submit(check_solid, tv, target_faces, intersections=False)
+    baseline = pool.submit(_timed, _naive_metrics, sv, faces, tv, target_faces, config, target) \
+        if config.baseline else None
+    return target, check, baseline
+
+
+def _fit_leaves_a_core(config: BlendConfig) -> bool:
+    """Whether the fit leaves a CPU core to other work: a CUDA fit, or a CPU fit on fewer
+    torch threads than there are usable cores."""
+    if config.fit.device != "cpu" and resolve_device(config.fit.device).type != "cpu":
+        return True
+    return (config.fit.threads or default_threads()) < usable_cores()
+
+
 def export_workers(requested: int = 0) -> int:
     """Threads for writing frames: ``requested``, or one per usable CPU core (at most 8)."""
     return requested or max(1, min(8, usable_cores()))
@@ -454,30 +473,38 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress, staging
     sv = normalize_frame(src_vertices).to_normalized(src_vertices)
     tv = normalize_frame(tgt.mesh.vertices).to_normalized(tgt.mesh.vertices)
 
-    t1 = time.perf_counter()
-    frames, fit, stretch = learned_frames(
-        sv, faces, tv, tgt.mesh.faces, config,
-        progress=lambda i, n, loss: notify("fit", i, n, {"loss": loss}))
-    timings["fit"] = time.perf_counter() - t1 - fit.apply_seconds
+    pool = ThreadPoolExecutor(max_workers=export_workers(config.export.workers))
+    early = _fit_leaves_a_core(config)
+    try:
+        if early:
+            target_job, target_check_job, baseline_job = _target_jobs(pool, sv, faces, tv, tgt.mesh.faces, config)
+        t1 = time.perf_counter()
+        frames, fit, stretch = learned_frames(
+            sv, faces, tv, tgt.mesh.faces, config,
+            progress=lambda i, n, loss: notify("fit", i, n, {"loss": loss}))
+        timings["fit"] = time.perf_counter() - t1 - fit.apply_seconds
+    except BaseException:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
 
     # Frames are repaired and written on a thread pool alongside the report's metrics, the
     # longest jobs first so that no long one is left running alone at the end: the last
     # frame (the most deformed, most often rebuilt), the target's Chamfer reference (shared
     # by both metrics jobs; submitted before them, so a worker is already building it when
     # they wait for it), the baseline, the learned metrics, then frames T-1 .. 1. On the
-    # README's pair this took the export from 1.6 s to 0.8-1.1 s. Running the baseline during the
-    # fit instead was measured to slow the fit by more than the baseline takes.
+    # README's pair this took the export from 1.6 s to 0.8-1.1 s. Where the fit leaves a core
+    # free (one torch thread, the default), the target's jobs (reference, check, baseline:
+    # 0.31 s on the README pair) run during the fit instead: they slow a one-thread fit by
+    # 12-17 % while they run (the GIL), and took the export's median from 0.90 to 0.73 s
+    # over six runs; beside a two-thread fit on two cores they slowed it by more than they take.
     t4 = time.perf_counter()
-    pool = ThreadPoolExecutor(max_workers=export_workers(config.export.workers))
     try:
         last = steps - 1
         sizes = _frame_sizes(frames, config.export.size_mm, config.export.same_scale)
         jobs = {last: pool.submit(_export_frame, frames[last], faces, out_dir / names[last], steps, config,
                                   sizes[last], staging, unsimplified)}
-        target_job = pool.submit(SurfaceReference, tv, tgt.mesh.faces, seed=config.fit.seed + 1)
-        target_check_job = pool.submit(check_solid, tv, tgt.mesh.faces, intersections=False)
-        baseline_job = pool.submit(_timed, _naive_metrics, sv, faces, tv, tgt.mesh.faces, config, target_job) \
-            if config.baseline else None
+        if not early:
+            target_job, target_check_job, baseline_job = _target_jobs(pool, sv, faces, tv, tgt.mesh.faces, config)
         learned_job = pool.submit(_timed, _learned_metrics, sv, frames, faces, tv, tgt.mesh.faces, config,
                                   target_job)
         for t in reversed(range(last)):
