@@ -541,6 +541,20 @@ def test_ascii_stl_cut_inside_its_second_solid_says_so(tmp_path, sphere):
     _expect(p, "stops inside a facet")
 
 
+@pytest.mark.parametrize("body, pattern", [
+    (b"\0" * 80, r"80 bytes, shorter than a binary STL's 80-byte header and triangle count"),  # robosuite's
+    (b"exported by CAD".ljust(40), "40 bytes, shorter than a binary STL's"),
+    (b"\0" * 80 + (0).to_bytes(4, "little"), "binary STL of 0 triangles"),
+    (b"solid empty\nendsolid empty\n", "ASCII STL with no facets"),
+])
+def test_stl_with_no_triangles_says_which_kind(tmp_path, body, pattern):
+    # an 80-byte header alone was called "an ASCII STL that stops before its 'endsolid'", and a
+    # binary file of 0 triangles "a point cloud?"
+    p = tmp_path / "empty.stl"
+    p.write_bytes(body)
+    _expect(p, pattern)
+
+
 def test_ascii_stl_with_whole_facets_and_no_endsolid_is_read(tmp_path, sphere):
     # some exporters never write the closing line (OpenMesh's own test cube has none)
     text = _ascii_stl(sphere)

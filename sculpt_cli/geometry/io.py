@@ -802,8 +802,8 @@ def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> Loade
     vertices = np.asarray(raw.vertices) * (_mm_per(units) if units else 1.0)
     faces = np.asarray(raw.faces)
     if len(faces) == 0:
-        if ext == ".stl" and not _stl_is_binary(body) and b"endsolid" not in body[-4096:].lower():
-            raise InputError(f"{name}: ASCII STL that stops before its 'endsolid' (a truncated file?)")
+        if ext == ".stl":
+            raise InputError(f"{name}: {_faceless_stl(body)}")
         raise InputError(f"{name}: no faces ({_faceless_kind(ext, body)}); sculpt needs triangles")
     if len(faces) > limit:
         raise InputError(
@@ -826,6 +826,21 @@ def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> Loade
 
 _LINE_ELEMENTS = {".obj": re.compile(rb"^[ \t]*(l|curv|curv2|cstype)[ \t]", re.M),
                   ".ply": re.compile(rb"^element[ \t]+edge[ \t]+[1-9]", re.M)}
+
+
+def _faceless_stl(body: bytes) -> str:
+    """Why an STL file read with no triangles has none, for its error message: an ASCII file
+    cut before any whole facet, or a binary one that is only a header (robosuite's Kinova
+    end-effector link is 80 NUL bytes, which was called an ASCII STL missing its
+    ``endsolid``) or declares 0 triangles."""
+    if _stl_is_ascii(body):
+        if b"endsolid" not in body[-4096:].lower():
+            return "ASCII STL that stops before its 'endsolid' (a truncated file?)"
+        return "ASCII STL with no facets (an empty export?); sculpt needs triangles"
+    if len(body) < 84:
+        return (f"{len(body)} bytes, shorter than a binary STL's 80-byte header and triangle count "
+                "(an empty or truncated file?)")
+    return "binary STL of 0 triangles (an empty export?); sculpt needs triangles"
 
 
 def _faceless_kind(ext: str, body: bytes) -> str:
