@@ -899,6 +899,36 @@ def test_a_thin_plate_with_a_hole_rebuilds_as_a_solid_plate(tmp_path, thickness_
         assert "thickened" in actions and thickness_mm < size[2] < 1.2
 
 
+def test_a_thin_part_whose_refined_rebuild_fails_is_rebuilt_thickened_on_the_budget_s_grid(monkeypatch):
+    """Where every rung of the refined grid still crosses itself (robosuite's GR1 waist, thin CAD
+    shells, was refused: "could not be made a printable solid"), the budget's coarser grid
+    rebuilds it thickened by half its cell: a solid a little thicker than the file, not an
+    error (nor the budget grid's unthickened fragments of the shells)."""
+    import math
+
+    from sculpt_cli.printable import repair
+
+    real = repair._rebuild
+
+    def refined_fails(v0, f0, target_faces, grid_faces, thicken, thicken_cells, oversize=None,
+                      feature=math.inf):
+        v, f, actions, after, simplify = real(v0, f0, target_faces, grid_faces, thicken, thicken_cells,
+                                              oversize=oversize, feature=feature)
+        if math.isfinite(feature):  # as if its crossings had not been undone
+            after = repair.SolidCheck("NoError", True, after.volume, 1, after.volume, 0, len(f), 31)
+        return v, f, actions, after, simplify
+
+    monkeypatch.setattr(repair, "_rebuild", refined_fails)
+    box = trimesh.creation.box((100, 100, 1.0)).subdivide().subdivide().subdivide()
+    v, f, rec = make_printable(box.vertices, box.faces[3:], 20000)  # three triangles missing
+    actions = " ".join(rec.actions)
+    assert "grid refined" in actions and "rebuilt on the face budget's grid" in actions
+    check = check_solid(v, f)
+    assert rec.after.printable and check.printable and check.bodies == 1 and check.genus == 0
+    edge = repair.grid_edge(box.vertices, box.faces, 20000)
+    assert np.ptp(v, axis=0)[2] == pytest.approx(1.0 + edge, rel=0.15)  # half a cell on each side
+
+
 def test_the_level_set_s_seed_ball_never_reaches_the_result():
     """Every level set starts with a seed ball below the grid (so manifold3d moves a vertex
     before it meets a thin sheet); it is dropped, leaving exactly the mesh's own bodies."""

@@ -851,6 +851,7 @@ def make_printable(
         if growth > PILOT_TOLERANCE:  # (a level set under the budget is left as it comes)
             grid_faces = max(100, int(target_faces / growth))
     why = ""
+    asked_thicken = thicken
     if fine:
         cell = grid_edge(v0, f0, target_faces, feature=feature)
         why = (f"grid refined for walls or gaps {feature:.3g} thin (under one cell of the face budget's "
@@ -867,6 +868,18 @@ def make_printable(
         oversize=None if fine else OVERSIZE * target_faces, feature=feature)
     if why:
         rec.actions.insert(0, why)
+    if fine and not rec.after.printable:
+        # every rung of the refined grid still crossed itself (a humanoid's waist of thin CAD
+        # shells: 31 and 6 pairs left on its last two rungs, the mend undoing neither): the
+        # budget's coarser grid, thickened by half its cell, so the thin walls come out as one
+        # thicker solid (unthickened, that waist's outer shell fell apart into fragments)
+        v2, f2, actions2, after2, simplify2 = _rebuild(v0, f0, target_faces, target_faces,
+                                                       max(asked_thicken, 0.5 * grid_edge(v0, f0, target_faces)),
+                                                       thicken_cells, oversize=OVERSIZE * target_faces)
+        if after2.printable:
+            actions2.insert(0, f"{why}; its level sets crossed themselves at every thickening, so rebuilt on "
+                               f"the face budget's grid instead, thickened by half its cell")
+            return v2, f2, replace(rec, actions=actions2, after=after2, simplify=simplify2)
     abandoned = rec.after.status == "OverBudget"
     if not fine and (rec.after.printable or abandoned) and len(f) > BUDGET_SLACK * target_faces:
         # The level set came out over budget (more area than the grid was sized for) and either
