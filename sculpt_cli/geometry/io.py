@@ -274,6 +274,9 @@ def _ascii_stl_ended(name: str, data: bytes) -> bytes:
     as if they were all of it, or nothing where no solid was closed at all."""
     if not _stl_is_ascii(data):
         return data
+    tail = data[-4096:].lower()
+    if tail.rfind(b"endsolid") > tail.rfind(b"vertex"):
+        return data  # closed after its last corner, as nearly every file is: no need to scan it all
     lower = data.lower()
     last_end, last_vertex = lower.rfind(b"endsolid"), lower.rfind(b"vertex")
     if last_end > last_vertex or last_vertex < 0:
