@@ -929,6 +929,27 @@ def test_a_thin_part_whose_refined_rebuild_fails_is_rebuilt_thickened_on_the_bud
     assert np.ptp(v, axis=0)[2] == pytest.approx(1.0 + edge, rel=0.15)  # half a cell on each side
 
 
+def test_placing_a_repaired_mesh_undoes_crossings_its_stored_coordinates_have():
+    """`repair` checked a rebuild in 64-bit coordinates before scaling it to --size, and
+    `check` of the written file (32-bit) found crossing pairs: a tiago gripper finger's rebuild,
+    scaled 98.98 -> 100 mm, wrote 4. Placing now checks the coordinates as stored and undoes
+    such crossings in place (two balls just pushed into each other stand in for them here)."""
+    from sculpt_cli.printable.repair import RepairRecord, place_repaired
+
+    a = trimesh.creation.icosphere(3, radius=30)
+    b = trimesh.creation.icosphere(3, radius=20)
+    b.apply_translation((0, 0, 50 - 0.3))
+    v = np.vstack([a.vertices, b.vertices]) * 0.99
+    f = np.vstack([a.faces, b.faces + len(a.vertices)])
+    stored = lambda x: x.astype(np.float32).astype(np.float64)  # noqa: E731
+    rec = RepairRecord(after=check_solid(v, f, intersections=False))
+    assert len(self_intersections(stored(place_repaired(v, RepairRecord(after=rec.after), 100.0)), f)) > 0
+    placed = place_repaired(v, rec, 100.0, f)
+    assert rec.after.printable and "32-bit coordinates" in " ".join(rec.actions)
+    assert len(self_intersections(stored(placed), f)) == 0
+    assert np.ptp(placed, axis=0).max() == pytest.approx(100.0, abs=0.01)
+
+
 def test_the_level_set_s_seed_ball_never_reaches_the_result():
     """Every level set starts with a seed ball below the grid (so manifold3d moves a vertex
     before it meets a thin sheet); it is dropped, leaving exactly the mesh's own bodies."""

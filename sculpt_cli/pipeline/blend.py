@@ -396,7 +396,7 @@ def _export_frame(frame: np.ndarray, faces: np.ndarray, path: Path, step: int, c
     budget = min(config.export.faces, max(2 * len(faces), 10_000))
     v_out, f_out, rec = make_printable(v_mm, faces, budget, thicken=config.export.min_wall_mm / 2,
                                        thicken_cells=0.5, keep_up_to=keep_up_to)
-    v_out = place_repaired(v_out, rec, size_mm)  # a thickened rebuild grew by its wall
+    v_out = place_repaired(v_out, rec, size_mm, f_out)  # a thickened rebuild grew by its wall
     path = staging.write_bytes(path, mesh_bytes(v_out, f_out, config.export.format))
     return path, {
         "file": path.name,

@@ -192,14 +192,14 @@ def repair_file(
     if size_mm is not None:
         v = place_on_bed(v, size_mm)  # scale first, so tolerances are in mm
     v2, f2, rec = make_printable(v, f, faces, thicken=min_wall_mm / 2)
+    if size_mm is not None and rec.after.printable:
+        v2 = place_repaired(v2, rec, size_mm, f2)
     if not rec.after.printable:
         if rec.after.status == "NoVolume":
             raise InputError(f"{loaded.label}: encloses no volume (a flat sheet or open surface "
                              "with nothing inside); pass --min-wall MM to print it as a wall that thick")
         raise InputError(f"{loaded.label}: could not be made a printable solid "
                          f"(status {rec.after.status}, volume {rec.after.volume:.3g})")
-    if size_mm is not None:
-        v2 = place_repaired(v2, rec, size_mm)
     if stream is None:
         write_mesh(out, v2, f2, fmt, force=True)
     else:

@@ -1033,9 +1033,16 @@ def _rebuild(v0: np.ndarray, f0: np.ndarray, target_faces: int, grid_faces: int,
             return v, f, actions, after, simplify
 
 
-def place_repaired(vertices: np.ndarray, record: RepairRecord, size_mm: float) -> np.ndarray:
+def place_repaired(vertices: np.ndarray, record: RepairRecord, size_mm: float,
+                   faces: np.ndarray | None = None) -> np.ndarray:
     """Place a repaired mesh ``(V, 3)`` on the bed with its longest extent ``size_mm`` (a
-    rebuild thickened by a wall grew past it) and scale ``record.after``'s volumes with it."""
+    rebuild thickened by a wall grew past it) and scale ``record.after``'s volumes with it.
+
+    With ``faces`` ``(F, 3)``, a printable mesh that placing moved is checked as its file
+    will hold it (32-bit coordinates): sheets a rounding step apart can cross there (a
+    gripper finger's rebuild, scaled from 98.98 to 100 mm: 4 pairs that `check` found in the
+    written file), and such crossings are undone in place (``record`` says so) or, where
+    they cannot be, make ``record.after`` unprintable."""
     from .export import place_on_bed
 
     v = np.asarray(vertices, dtype=np.float64)
@@ -1046,7 +1053,27 @@ def place_repaired(vertices: np.ndarray, record: RepairRecord, size_mm: float) -
     if record.after is not None:
         record.after = replace(record.after, volume=record.after.volume * s ** 3,
                                min_body_volume=record.after.min_body_volume * s ** 3)
-    return place_on_bed(v, size_mm)
+    placed = place_on_bed(v, size_mm)
+    if faces is None or record.after is None or not record.after.printable or np.array_equal(placed, v):
+        return placed
+    return _settled_as_written(placed, np.asarray(faces), record)
+
+
+def _settled_as_written(v: np.ndarray, f: np.ndarray, record: RepairRecord) -> np.ndarray:
+    """``v`` ``(V, 3)`` rounded to 32 bits as written, with the crossings rounding made undone."""
+    from .intersect import self_intersections
+
+    stored = v.astype(np.float32).astype(np.float64)
+    pairs = self_intersections(stored, f)
+    if len(pairs) == 0:
+        return v
+    mended, left, _ = _untangle_in_place(stored, f, pairs)
+    if len(left) == 0 and len(self_intersections(mended.astype(np.float32).astype(np.float64), f)) == 0:
+        record.actions.append(f"untangled {len(pairs)} crossing triangle pair(s) that rounding to the "
+                              f"file's 32-bit coordinates made")
+        return mended
+    record.after = replace(record.after, self_intersections=int(len(pairs)), crossing_pairs=pairs)
+    return v
 
 
 def weld_fins(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
