@@ -37,7 +37,7 @@ from ..geometry.metrics import SurfaceReference, unique_edges
 from ..printable import check_solid, make_printable, place_on_bed
 from ..printable.export import mesh_bytes
 from ..printable.repair import place_repaired
-from .device import default_threads, resolve_device, usable_cores
+from .device import fit_threads, resolve_device, usable_cores
 from .fit import FitResult, empty_history, fit_flow, unstretch_factors
 from .naive import naive_frames, naive_pairing
 
@@ -315,7 +315,7 @@ def _fit_leaves_a_core(config: BlendConfig) -> bool:
     torch threads than there are usable cores."""
     if config.fit.device != "cpu" and resolve_device(config.fit.device).type != "cpu":
         return True
-    return (config.fit.threads or default_threads()) < usable_cores()
+    return fit_threads(config.fit.threads) < usable_cores()
 
 
 def export_workers(requested: int = 0) -> int:

@@ -45,6 +45,12 @@ def default_threads(unset: int = 1) -> int:
     return max(1, min(asked if asked > 0 else unset, usable_cores()))
 
 
+def fit_threads(requested: int) -> int:
+    """The torch threads a fit runs on: ``requested`` (``FitConfig.threads``), or for 0
+    :func:`default_threads`."""
+    return requested or default_threads()
+
+
 def resolve_device(name: str) -> "torch.device":
     """``cpu``, ``cuda``, ``cuda:N``, ``mps`` or ``auto`` to a usable :class:`torch.device`."""
     import torch

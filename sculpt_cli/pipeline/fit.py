@@ -23,7 +23,7 @@ from ..geometry.sampling import (SurfaceSampler, draw_by_cdf, face_areas, surfac
 from ..losses import chamfer_distance, fold_area_loss, neighbourhood_loss, pace_loss
 from ..model import InterpolationFlow
 from ..model.optim import Adam
-from .device import default_threads, resolve_device, seed_everything
+from .device import fit_threads, resolve_device, seed_everything
 
 #: ``progress(iteration, max_iterations, loss)`` callback type.
 ProgressFn = Callable[[int, int, float], None]
@@ -107,7 +107,7 @@ def fit_flow(
     config.validate()
     device = resolve_device(config.device)
     previous_threads = torch.get_num_threads()
-    threads = config.threads or default_threads()
+    threads = fit_threads(config.threads)
     torch.set_num_threads(threads)
     try:
         result = _fit(source_vertices, source_faces, target_vertices, target_faces, config, device, progress, init,

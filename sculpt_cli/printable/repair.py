@@ -1054,21 +1054,31 @@ def place_repaired(vertices: np.ndarray, record: RepairRecord, size_mm: float,
         record.after = replace(record.after, volume=record.after.volume * s ** 3,
                                min_body_volume=record.after.min_body_volume * s ** 3)
     placed = place_on_bed(v, size_mm)
-    if faces is None or record.after is None or not record.after.printable or np.array_equal(placed, v):
+    # moved: by more than the rounding of placing an already placed mesh again (which changes
+    # about half of the frames that keep the source's triangles by a few ulps, and must not
+    # cost each of them a crossing search)
+    moved = len(v) and float(np.abs(placed - v).max()) > PLACED_TOLERANCE * size_mm
+    if faces is None or record.after is None or not record.after.printable or not moved:
         return placed
     return _settled_as_written(placed, np.asarray(faces), record)
+
+
+#: :func:`place_repaired`: moves under this fraction of ``size_mm`` are rounding, not placing.
+PLACED_TOLERANCE = 1e-6
 
 
 def _settled_as_written(v: np.ndarray, f: np.ndarray, record: RepairRecord) -> np.ndarray:
     """``v`` ``(V, 3)`` rounded to 32 bits as written, with the crossings rounding made undone."""
     from .intersect import self_intersections
 
-    stored = v.astype(np.float32).astype(np.float64)
-    pairs = self_intersections(stored, f)
+    def stored(x: np.ndarray) -> np.ndarray:
+        return x.astype(np.float32).astype(np.float64)
+
+    pairs = self_intersections(stored(v), f)
     if len(pairs) == 0:
         return v
-    mended, left, _ = _untangle_in_place(stored, f, pairs)
-    if len(left) == 0 and len(self_intersections(mended.astype(np.float32).astype(np.float64), f)) == 0:
+    mended, left, _ = _untangle_in_place(stored(v), f, pairs)
+    if len(left) == 0 and len(self_intersections(stored(mended), f)) == 0:
         record.actions.append(f"untangled {len(pairs)} crossing triangle pair(s) that rounding to the "
                               f"file's 32-bit coordinates made")
         return mended
