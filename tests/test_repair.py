@@ -718,18 +718,25 @@ def test_an_assembly_of_overlapping_boxes_becomes_their_exact_union():
     assert len(f) < 200
 
 
-def test_overlapping_bodies_with_a_cavity_are_rebuilt_not_unioned():
-    """A hollow body (an inner wall wound inward) overlapped by another: which body the
-    cavity belongs to is not the union's to guess, so the rebuild decides, as before."""
+def test_overlapping_bodies_with_a_cavity_are_joined_keeping_the_cavity():
+    """A hollow body (an inner wall wound inward) overlapped by another: the cavity belongs to
+    the body enclosing it, so the exact union keeps it, filled only where the other body
+    reaches into it (it was rebuilt as a level set while manifold3d's bodies left the cavity
+    a body of its own)."""
     outer, inner = _box((0, 0, 0), (10, 10, 10)), _box((3, 3, 3), (7, 7, 7))
     inner.invert()
-    other = _box((8, 2, 2), (14, 8, 8))
-    mesh = _cat(outer, inner, other)
-    before = check_solid(mesh.vertices, mesh.faces)
-    assert before.closed_outward and before.self_intersections > 0
-    v, f, rec = make_printable(mesh.vertices, mesh.faces, 20_000)
-    assert rec.after.printable
-    assert not any(a.startswith("joined") for a in rec.actions), rec.actions
+    for other, volume in ((_box((8, 2, 2), (14, 8, 8)), 1000 - 64 + 4 * 6 * 6),  # beside the cavity
+                          (_box((5, 4, 4), (14, 6, 6)), 1000 - 64 + 4 * 2 * 2 + 2 * 2 * 2)):  # into it
+        mesh = _cat(outer, inner, other)
+        before = check_solid(mesh.vertices, mesh.faces)
+        assert before.closed_outward and before.self_intersections > 0
+        v, f, rec = make_printable(mesh.vertices, mesh.faces, 20_000)
+        assert rec.after.printable and check_solid(v, f).printable
+        assert rec.actions[0].startswith("joined 2 overlapping bodies"), rec.actions
+        assert "(1 body left" in rec.actions[0], rec.actions
+        assert rec.after.volume == pytest.approx(volume, rel=1e-9) and rec.after.bodies == 1
+        assert np.isclose(v, 3.0).all(axis=1).any()  # the cavity's own corner is still there
+        assert len(f) < 100
 
 
 def test_repair_searches_crossings_only_where_they_decide_the_repair():
@@ -989,10 +996,13 @@ def test_a_decimation_s_few_crossings_are_smoothed_not_given_up():
     top = folded[:, 2] > 15
     folded[top, 2] -= 80
     folded[top, 0] += 1.5
-    out_v, out_f, rec = make_printable(folded, s.faces, 50_000, thicken=0.5, thicken_cells=0.5)
+    # a budget under its level set's faces (63k with manifold3d 4, 82k with 3.5; 45k with 4
+    # at the 50k budget's grid, which left nothing to decimate)
+    out_v, out_f, rec = make_printable(folded, s.faces, 40_000, thicken=0.5, thicken_cells=0.5)
+    assert rec.simplify["simplified"] and rec.simplify["from_faces"] > 40_000
     assert rec.after.printable and check_solid(out_v, out_f).printable
     assert rec.simplify.get("crossings_smoothed", 0) > 0
-    assert not any("coarser grid" in a for a in rec.actions) and len(out_f) <= 50_000 * 1.05
+    assert not any("coarser grid" in a for a in rec.actions) and len(out_f) <= 40_000 * 1.05
 
 
 def _hollow_ball(outer_r: float, inner_r: float, drop_faces: int = 0) -> trimesh.Trimesh:

@@ -67,9 +67,17 @@ class BlendResult:
         return [f["file"] for f in self.report["frames"] if not f["check"]["printable"]]
 
 
+def _installed(name: str) -> str:
+    """The installed distribution's version (manifold3d has no ``__version__``)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return "unknown"
+
+
 def _versions() -> dict:
-    import fast_simplification
-    import manifold3d
     import scipy
     import torch
     import trimesh
@@ -83,8 +91,8 @@ def _versions() -> dict:
         "numpy": np.__version__,
         "scipy": scipy.__version__,
         "trimesh": trimesh.__version__,
-        "manifold3d": getattr(manifold3d, "__version__", "unknown"),
-        "fast_simplification": getattr(fast_simplification, "__version__", "unknown"),
+        "manifold3d": _installed("manifold3d"),
+        "fast_simplification": _installed("fast-simplification"),
     }
 
 

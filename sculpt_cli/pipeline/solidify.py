@@ -17,7 +17,7 @@ from ..geometry.sampling import mostly_flat_sheet, mostly_sheet, sheet_windings
 from ..printable import check_solid, make_printable, place_on_bed, write_mesh
 from ..printable.export import mesh_bytes
 from ..printable.repair import place_repaired
-from ..printable.solid import shared_edges, surface_ray_distances, to_manifold
+from ..printable.solid import shared_edges, solid_of, surface_ray_distances
 
 
 def thinnest_wall(vertices: np.ndarray, faces: np.ndarray, samples: int = 2048, seed: int = 0,
@@ -31,10 +31,10 @@ def thinnest_wall(vertices: np.ndarray, faces: np.ndarray, samples: int = 2048, 
     of the README pair read 0.08-0.27 mm over five seeds).
 
     ``None`` when the mesh is not a valid solid. ``manifold`` is the mesh's
-    :func:`~sculpt_cli.printable.solid.to_manifold`, when the caller already has it.
+    :func:`~sculpt_cli.printable.solid.solid_of`, when the caller already has it.
     """
-    m = manifold if manifold is not None else to_manifold(vertices, faces)
-    if m.status().name != "NoError" or m.is_empty():
+    m = manifold if manifold is not None else solid_of(vertices, faces)
+    if m is None:
         return None
     t = surface_ray_distances(vertices, faces, samples, seed)
     t = t[np.isfinite(t)]
@@ -52,8 +52,8 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
     c = check_solid(v, f)
     lo, hi = v.min(axis=0), v.max(axis=0)
     body_volumes = []
-    m = to_manifold(v, f)
-    if c.watertight:
+    m = solid_of(v, f) if c.watertight else None
+    if m is not None:
         body_volumes = sorted((_sig(p.volume()) for p in m.decompose()), reverse=True)
     longest = float((hi - lo).max()) if len(v) else 0.0
     notes = []

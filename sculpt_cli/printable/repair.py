@@ -16,7 +16,8 @@ import manifold3d
 import numpy as np
 
 from ..geometry.sampling import SHEET_WINDING, face_areas, mostly_flat_sheet, sheet_windings
-from .solid import MEND_MAX_MOVE, MEND_PAIRS, SolidCheck, check_solid, simplify_checked, with_crossings
+from .solid import (MEND_MAX_MOVE, MEND_PAIRS, SolidCheck, check_solid, compose, simplify_checked, solid_of,
+                    with_crossings)
 from .union import may_overlap, union_bodies
 
 #: Triangles per (area / edge^2) that manifold3d's level set produces (measured on spheres).
@@ -739,10 +740,8 @@ def drop_specks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np
     """Remove bodies under :data:`SPECK_FRACTION` of the total volume; return the count. A
     cavity (a part of negative volume: a hollow's inner wall) counts by its size, so it is kept
     unless it is a speck of void (it was dropped whatever its size, filling the hollow)."""
-    m = manifold3d.Manifold(manifold3d.Mesh(
-        vert_properties=np.ascontiguousarray(vertices, dtype=np.float32),
-        tri_verts=np.ascontiguousarray(faces, dtype=np.uint32)))
-    if m.status().name != "NoError" or m.is_empty():
+    m = solid_of(vertices, faces)
+    if m is None:
         return vertices, faces, 0
     parts = m.decompose()
     if len(parts) < 2:
@@ -751,9 +750,8 @@ def drop_specks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np
     keep = [p for p in parts if abs(p.volume()) >= SPECK_FRACTION * total]
     if len(keep) == len(parts) or not keep:
         return vertices, faces, 0
-    out = manifold3d.Manifold.compose(keep).to_mesh()
-    return (np.asarray(out.vert_properties[:, :3], np.float64), np.asarray(out.tri_verts, np.int64),
-            len(parts) - len(keep))
+    v, f = compose(keep)
+    return v, f, len(parts) - len(keep)
 
 
 def make_printable(
@@ -1099,9 +1097,8 @@ def weld_fins(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.n
     removed = int((~ok).sum())
     if removed == 0 and len(v) == len(vertices):
         return vertices, faces, 0
-    m = manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.ascontiguousarray(v, np.float32),
-                                            tri_verts=np.ascontiguousarray(f[ok], np.uint32)))
-    if m.status().name != "NoError" or m.is_empty():
+    m = solid_of(v, f[ok])
+    if m is None:
         return vertices, faces, 0
     out = m.to_mesh()
     return (np.asarray(out.vert_properties[:, :3], np.float64), np.asarray(out.tri_verts, np.int64), removed)

@@ -64,13 +64,54 @@ class SolidCheck:
         return d
 
 
-def to_manifold(vertices: np.ndarray, faces: np.ndarray) -> manifold3d.Manifold:
-    """A manifold3d solid from ``vertices (V, 3)`` and ``faces (F, 3)`` (may be errored)."""
+# manifold3d 4 raises ManifoldError where 3.x returned a solid with an error status
+_REFUSED = getattr(manifold3d, "ManifoldError", ())
+
+
+def to_manifold(vertices: np.ndarray, faces: np.ndarray) -> tuple[manifold3d.Manifold | None, str]:
+    """manifold3d's solid of ``vertices (V, 3)`` and ``faces (F, 3)``, and its status name.
+
+    Returns ``(solid, "NoError")``, or ``(None, name)`` when manifold3d refuses the mesh
+    (``"NotManifold"``, ``"NonFiniteVertex"``, ...), the same on manifold3d 3.x (which returns
+    a solid with an error status) and 4.x (whose constructor raises). The solid may be empty.
+    """
     mesh = manifold3d.Mesh(
         vert_properties=np.ascontiguousarray(vertices, dtype=np.float32),
         tri_verts=np.ascontiguousarray(faces, dtype=np.uint32),
     )
-    return manifold3d.Manifold(mesh)
+    try:
+        m = manifold3d.Manifold(mesh)
+    except _REFUSED as e:
+        return None, getattr(getattr(e, "code", None), "name", None) or "NotManifold"
+    status = m.status().name
+    return (m, status) if status == "NoError" else (None, status)
+
+
+def solid_of(vertices: np.ndarray, faces: np.ndarray) -> manifold3d.Manifold | None:
+    """:func:`to_manifold`'s solid when manifold3d accepts the mesh and it is not empty, else
+    ``None``."""
+    m, _ = to_manifold(vertices, faces)
+    return None if m is None or m.is_empty() else m
+
+
+def is_valid(m: manifold3d.Manifold) -> bool:
+    """Whether a manifold3d result (a Boolean's, say) has no error status and is not empty;
+    4.x raises from ``is_empty`` on an errored one, so the status is read first."""
+    return m.status().name == "NoError" and not m.is_empty()
+
+
+def compose(parts: list[manifold3d.Manifold]) -> tuple[np.ndarray, np.ndarray]:
+    """The meshes of disjoint solids ``parts`` as one: ``(vertices (V, 3) float64,
+    faces (F, 3) int64)``, no Boolean (manifold3d 4 has no ``Manifold.compose``)."""
+    vs, fs, n = [], [], 0
+    for p in parts:
+        out = p.to_mesh()
+        vs.append(np.asarray(out.vert_properties[:, :3], dtype=np.float64))
+        fs.append(np.asarray(out.tri_verts, dtype=np.int64) + n)
+        n += len(vs[-1])
+    if not vs:
+        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
+    return np.concatenate(vs), np.concatenate(fs)
 
 
 def _signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
@@ -122,8 +163,7 @@ def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool 
     if len(faces) == 0:
         return SolidCheck("Empty", False, 0.0, 0, 0.0, 0, 0, 0)
     wv, wf = weld(vertices, faces)
-    m = to_manifold(wv, wf)
-    status = m.status().name
+    m, status = to_manifold(wv, wf)
     collapsed = repeated_corners(wf)
     if status == "NoError" and collapsed.any():
         status = "CollapsedFaces"
@@ -209,8 +249,8 @@ def refine_to_faces(vertices: np.ndarray, faces: np.ndarray, target_faces: int
         ``L = 0``) when manifold3d does not accept it as a solid.
     """
     centre = np.asarray(vertices, dtype=np.float64).mean(axis=0)  # float32 inside manifold3d:
-    m = to_manifold(vertices - centre, faces)  # centred, a part far from the origin keeps its detail
-    if m.status().name != "NoError" or m.is_empty():
+    m = solid_of(vertices - centre, faces)  # centred, a part far from the origin keeps its detail
+    if m is None:
         return vertices, faces, 0.0
     length = float(np.sqrt(m.surface_area() / (target_faces * np.sqrt(3) / 4)))
     out = m.refine_to_length(length).to_mesh()
@@ -293,8 +333,8 @@ def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4, mend
             np.asarray(vertices, dtype=np.float32), np.asarray(faces, dtype=np.int32),
             target_reduction=reduction,
         )
-        m = to_manifold(v2, f2)
-        if m.status().name == "NoError" and not m.is_empty():
+        m = solid_of(v2, f2)
+        if m is not None:
             from .repair import separate_pinches
 
             out = m.to_mesh()

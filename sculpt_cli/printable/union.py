@@ -14,7 +14,7 @@ import manifold3d
 import numpy as np
 
 from ..geometry.sampling import face_bodies
-from .solid import SolidCheck, to_manifold
+from .solid import SolidCheck, is_valid, solid_of
 
 
 def may_overlap(check: SolidCheck) -> bool:
@@ -36,22 +36,23 @@ def union_bodies(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
     (vertices moved apart where two bodies meet along an edge or at a point, see
     :func:`~sculpt_cli.printable.repair.separate_pinches`) and ``dropped`` (bodies left out:
     specks whose triangles a reader of the file would collapse). ``None`` where the union
-    does not apply: the mesh is not a closed manifold, has one body, or has a cavity (an inner
-    wall wound inward: which body it hollows is not the union's to decide, so the rebuild
-    does it). The result is not checked: the caller checks it, crossings included (a body
+    does not apply: the mesh is not a closed manifold, has one body, or has an inner wall
+    wound inward that no body encloses (an inside-out body: the rebuild decides). A cavity
+    enclosed by a body stays with it (manifold3d 4's ``decompose``) and is kept by the union,
+    filled only where another body overlaps it. The result is not checked: the caller checks it, crossings included (a body
     that crosses itself stays crossed).
     """
     from ..geometry.clean import repeated_corners, weld
     from .repair import SPECK_FRACTION, separate_pinches
 
-    m = to_manifold(vertices, faces)
-    if m.status().name != "NoError" or m.is_empty():
+    m = solid_of(vertices, faces)
+    if m is None:
         return None
     parts = m.decompose()
     if len(parts) < 2 or any(p.volume() <= 0 for p in parts):
         return None
     u = manifold3d.Manifold.batch_boolean(parts, manifold3d.OpType.Add)
-    if u.status().name != "NoError" or u.is_empty():
+    if not is_valid(u):
         return None
     out = u.to_mesh()
     v = np.asarray(out.vert_properties[:, :3], dtype=np.float64)
@@ -62,9 +63,9 @@ def union_bodies(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
     collapsed = repeated_corners(weld(v, f)[1])
     body = face_bodies(len(v), f)
     dropped = 0
+    tri = v[f]
+    volume = np.bincount(body, np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0)
     if collapsed.any():  # copies separate_pinches could not move without crossing: speck bodies go
-        tri = v[f]
-        volume = np.bincount(body, np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0)
         bad = np.unique(body[collapsed])
         if np.any(volume[bad] >= SPECK_FRACTION * volume.sum()):
             return None  # a real part would go: the rebuild decides instead
@@ -73,6 +74,7 @@ def union_bodies(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
         index = np.full(len(v), -1, dtype=np.int64)
         index[used] = np.arange(len(used))
         v, f, body, dropped = v[used], index[f[keep]], body[keep], len(bad)
-    info = {"bodies_in": len(parts), "bodies_out": int(len(np.unique(body))), "separated": int(separated),
+    # a cavity's wall (manifold3d 4 keeps it with the body enclosing it) is no body of its own
+    info = {"bodies_in": len(parts), "bodies_out": int((volume[np.unique(body)] > 0).sum()), "separated": int(separated),
             "dropped": int(dropped)}
     return v, f, info
