@@ -996,13 +996,14 @@ def test_a_decimation_s_few_crossings_are_smoothed_not_given_up():
     top = folded[:, 2] > 15
     folded[top, 2] -= 80
     folded[top, 0] += 1.5
-    # a budget under its level set's faces (63k with manifold3d 4, 82k with 3.5; 45k with 4
-    # at the 50k budget's grid, which left nothing to decimate)
-    out_v, out_f, rec = make_printable(folded, s.faces, 40_000, thicken=0.5, thicken_cells=0.5)
-    assert rec.simplify["simplified"] and rec.simplify["from_faces"] > 40_000
+    # its level set (81k faces) decimated to the budget, not rebuilt on a coarser grid: with
+    # manifold3d 4 it was, until the decimations were freed of their degenerate triangles
+    # (:func:`without_degenerates`) and the specks of void inside the fold were dropped
+    out_v, out_f, rec = make_printable(folded, s.faces, 50_000, thicken=0.5, thicken_cells=0.5)
+    assert rec.simplify["simplified"] and rec.simplify["from_faces"] > 50_000
     assert rec.after.printable and check_solid(out_v, out_f).printable
     assert rec.simplify.get("crossings_smoothed", 0) > 0
-    assert not any("coarser grid" in a for a in rec.actions) and len(out_f) <= 40_000 * 1.05
+    assert not any("coarser grid" in a for a in rec.actions) and len(out_f) <= 50_000 * 1.05
 
 
 def _hollow_ball(outer_r: float, inner_r: float, drop_faces: int = 0) -> trimesh.Trimesh:
@@ -1036,6 +1037,31 @@ def test_a_hollow_part_keeps_its_cavity():
     after = check_solid(out_v, out_f)
     assert rec.after.printable and after.printable
     assert after.volume == pytest.approx(expect, rel=0.1)  # a solid ball would be 4.3x that
+
+
+def test_specks_of_void_inside_a_body_are_filled_and_loose_specks_dropped():
+    """A thickened level set leaves tiny voids inside a fold. manifold3d 4's ``decompose``
+    keeps a cavity with the body around it, so they were no longer bodies of their own: none
+    was dropped, no decimation of the rebuild stayed a solid, and the benchmark's folded frame
+    was rebuilt again on a coarser grid (13.7 s against 4.0 s). A real cavity stays."""
+    from sculpt_cli.printable.repair import SPECK_FRACTION, drop_specks
+
+    ball = _sphere(4, 50.0)
+    void = _sphere(1, 1.0, (10.0, 0, 0))  # 4 mm3 against the ball's 523,000: a speck of void
+    loose = _sphere(1, 1.0, (80.0, 0, 0))  # a speck outside
+    cavity = _sphere(3, 30.0, (-5.0, 0, 0))  # a real hollow: 21 % of the ball
+    assert void.volume < SPECK_FRACTION * ball.volume < cavity.volume
+    mesh = _cat(ball, trimesh.Trimesh(void.vertices, void.faces[:, ::-1], process=False), loose,
+                trimesh.Trimesh(cavity.vertices, cavity.faces[:, ::-1], process=False))
+    v, f, dropped = drop_specks(mesh.vertices, mesh.faces)
+    assert dropped == 2
+    assert len(f) == len(ball.faces) + len(cavity.faces)
+    after = check_solid(v, f)
+    assert after.printable and after.volume == pytest.approx(ball.volume - cavity.volume, rel=1e-9)
+    assert np.abs(v).max() <= 50.0 + 1e-9  # the loose speck's vertices went with it
+    # nothing to drop: the mesh comes back as it was
+    v2, f2, none = drop_specks(v, f)
+    assert none == 0 and v2 is v and f2 is f
 
 
 def _relief(n: int = 40) -> trimesh.Trimesh:

@@ -16,8 +16,8 @@ import manifold3d
 import numpy as np
 
 from ..geometry.sampling import SHEET_WINDING, face_areas, mostly_flat_sheet, sheet_windings
-from .solid import (MEND_MAX_MOVE, MEND_PAIRS, SolidCheck, check_solid, compose, simplify_checked, solid_of,
-                    with_crossings)
+from .solid import (MEND_MAX_MOVE, MEND_PAIRS, SolidCheck, check_solid, simplify_checked, solid_of,
+                    with_crossings, without_degenerates)
 from .union import may_overlap, union_bodies
 
 #: Triangles per (area / edge^2) that manifold3d's level set produces (measured on spheres).
@@ -739,19 +739,34 @@ def separate_pinches(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
 def drop_specks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     """Remove bodies under :data:`SPECK_FRACTION` of the total volume; return the count. A
     cavity (a part of negative volume: a hollow's inner wall) counts by its size, so it is kept
-    unless it is a speck of void (it was dropped whatever its size, filling the hollow)."""
-    m = solid_of(vertices, faces)
-    if m is None:
+    unless it is a speck of void (it was dropped whatever its size, filling the hollow).
+
+    Bodies are the closed solid's vertex-connected surfaces, each with its own signed volume,
+    not manifold3d's ``decompose``, which from 4.0 keeps a cavity with the body around it: the
+    specks of void a thickened level set leaves inside a fold (11 in the benchmark's folded
+    frame) were then kept, no decimation of the rebuild stayed a solid, and it was redone on
+    a coarser grid (13.7 s against 4.0 s with 3.5).
+    """
+    from ..geometry.sampling import face_bodies
+
+    if len(faces) == 0 or solid_of(vertices, faces) is None:
         return vertices, faces, 0
-    parts = m.decompose()
-    if len(parts) < 2:
+    v, f = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
+    body = face_bodies(len(v), f)
+    tri = v[f] - v.mean(axis=0)  # centred: each closed body's volume sum cancels less
+    volume = np.bincount(body, np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0)
+    present = np.unique(body)
+    if len(present) < 2:
         return vertices, faces, 0
-    total = sum(p.volume() for p in parts)
-    keep = [p for p in parts if abs(p.volume()) >= SPECK_FRACTION * total]
-    if len(keep) == len(parts) or not keep:
+    small = np.abs(volume) < SPECK_FRACTION * volume.sum()
+    dropped = int(small[present].sum())
+    if dropped == 0 or dropped == len(present):
         return vertices, faces, 0
-    v, f = compose(keep)
-    return v, f, len(parts) - len(keep)
+    keep = ~small[body]
+    used = np.unique(f[keep])
+    index = np.full(len(v), -1, dtype=np.int64)
+    index[used] = np.arange(len(used))
+    return v[used], index[f[keep]], dropped
 
 
 def make_printable(
@@ -1100,5 +1115,5 @@ def weld_fins(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.n
     m = solid_of(v, f[ok])
     if m is None:
         return vertices, faces, 0
-    out = m.to_mesh()
+    out = without_degenerates(m).to_mesh()
     return (np.asarray(out.vert_properties[:, :3], np.float64), np.asarray(out.tri_verts, np.int64), removed)

@@ -100,18 +100,14 @@ def is_valid(m: manifold3d.Manifold) -> bool:
     return m.status().name == "NoError" and not m.is_empty()
 
 
-def compose(parts: list[manifold3d.Manifold]) -> tuple[np.ndarray, np.ndarray]:
-    """The meshes of disjoint solids ``parts`` as one: ``(vertices (V, 3) float64,
-    faces (F, 3) int64)``, no Boolean (manifold3d 4 has no ``Manifold.compose``)."""
-    vs, fs, n = [], [], 0
-    for p in parts:
-        out = p.to_mesh()
-        vs.append(np.asarray(out.vert_properties[:, :3], dtype=np.float64))
-        fs.append(np.asarray(out.tri_verts, dtype=np.int64) + n)
-        n += len(vs[-1])
-    if not vs:
-        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
-    return np.concatenate(vs), np.concatenate(fs)
+def without_degenerates(m: manifold3d.Manifold) -> manifold3d.Manifold:
+    """``m`` without degenerate triangles (zero-length edges, slivers of no area), which
+    manifold3d's constructor removed before 4.0 and now leaves to ``remove_degenerates``: a
+    decimation's collapses that put two vertices on one point came through as faces a reader
+    welds into nothing, and no decimation of a rebuilt fold stayed a solid (the benchmark's
+    folded frame, 13.7 s on a coarser grid against 4.0 s)."""
+    remove = getattr(m, "remove_degenerates", None)
+    return remove() if remove is not None else m
 
 
 def _signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
@@ -337,7 +333,7 @@ def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4, mend
         if m is not None:
             from .repair import separate_pinches
 
-            out = m.to_mesh()
+            out = without_degenerates(m).to_mesh()
             f3 = np.asarray(out.tri_verts, dtype=np.int64)
             # collapses place the copies of a separated pinch back on one point (both quadrics'
             # best point is where the sheets meet): a reader would weld them into a 4-face edge
