@@ -317,6 +317,15 @@ def test_genus_is_summed_over_bodies():
     if torus is not None:
         two = trimesh.util.concatenate([torus, _sphere(2, at=(4, 0, 0))])
         assert check_solid(two.vertices, two.faces).genus == 1
+    # and over a hollow part's surfaces: manifold3d 4 keeps a cavity with its body, whose
+    # genus then read -1 for a hollowed ball; a torus hollowed by a ball is still 1
+    hollow = _cat(_sphere(3, 2.0), trimesh.Trimesh(a.vertices, a.faces[:, ::-1], process=False))
+    c = check_solid(hollow.vertices, hollow.faces)
+    assert c.printable and c.bodies == 1 and c.genus == 0
+    fat = trimesh.creation.torus(3.0, 1.2)
+    holed = _cat(fat, trimesh.Trimesh(a.vertices * 0.5 + [3.0, 0, 0], a.faces[:, ::-1], process=False))
+    c = check_solid(holed.vertices, holed.faces)
+    assert c.printable and c.bodies == 1 and c.genus == 1
 
 
 def test_cubes_touching_along_an_edge_get_a_note(tmp_path):

@@ -173,7 +173,7 @@ def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool 
         body_volumes = [p.volume() for p in parts]
         solids = _without_cavities(parts, body_volumes)
         bodies = len(solids) or len(parts)
-        genus = int(sum(p.genus() for p in parts))
+        genus = _surface_genus(m)
         min_body = float(min(solids or body_volumes)) if volume > 0 else -abs(volume)
     else:
         bodies, genus, min_body = 0, 0, 0.0
@@ -183,6 +183,22 @@ def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool 
     if intersections:
         return with_crossings(check, vertices, faces, always=True)
     return check
+
+
+def _surface_genus(m: manifold3d.Manifold) -> int:
+    """The genus of every closed surface of the solid ``m``, summed (a ball 0, a torus 1, a
+    hollow ball 0): from the Euler characteristic of each vertex-connected surface, ``g = 1 -
+    chi / 2``. manifold3d's ``genus`` is ``1 - chi / 2`` of a whole part, and from 4.0 a part
+    keeps its cavities, so a hollow ball read -1 (two spheres' chi, 4)."""
+    from ..geometry.sampling import face_bodies
+
+    out = m.to_mesh()
+    f = np.asarray(out.tri_verts, dtype=np.int64)
+    if len(f) == 0:
+        return 0
+    surfaces = len(np.unique(face_bodies(len(out.vert_properties), f)))
+    chi = len(np.unique(f)) - len(f) / 2  # V - E + F, with E = 3F / 2 on a closed surface
+    return int(round(surfaces - chi / 2))
 
 
 def _without_cavities(parts: list, volumes: list[float]) -> list[float]:
