@@ -745,7 +745,7 @@ def drop_specks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np
     not manifold3d's ``decompose``, which from 4.0 keeps a cavity with the body around it: the
     specks of void a thickened level set leaves inside a fold (11 in the benchmark's folded
     frame) were then kept, no decimation of the rebuild stayed a solid, and it was redone on
-    a coarser grid (13.7 s against 4.0 s with 3.5).
+    a coarser grid (13.7 s, where manifold3d 3.5.5 on the same machine took 4.8 s).
     """
     from ..geometry.sampling import face_bodies
 

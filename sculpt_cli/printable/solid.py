@@ -105,7 +105,9 @@ def without_degenerates(m: manifold3d.Manifold) -> manifold3d.Manifold:
     manifold3d's constructor removed before 4.0 and now leaves to ``remove_degenerates``: a
     decimation's collapses that put two vertices on one point came through as faces a reader
     welds into nothing, and no decimation of a rebuilt fold stayed a solid (the benchmark's
-    folded frame, 13.7 s on a coarser grid against 4.0 s)."""
+    folded frame: rebuilt on a coarser grid, 13.7 s, where 3.5.5 took 4.8 s). It also merges
+    coplanar triangles, so flat faces come out with fewer (a 100 x 100 x 1 mm plate's rebuild:
+    6,496 faces against 49,998, the same volume)."""
     remove = getattr(m, "remove_degenerates", None)
     return remove() if remove is not None else m
 
