@@ -268,6 +268,17 @@ def test_sheet_notes_say_how_an_open_target_is_covered():
     assert note.startswith("25 % of the target is an open sheet") and "both sides" in note
 
 
+def test_closeness_notes_flag_a_fit_no_closer_than_the_baseline():
+    from sculpt_cli.pipeline.blend import closeness_notes
+
+    assert closeness_notes({"chamfer": 0.0069}, {"chamfer": 0.0637}, 1) == []
+    assert closeness_notes({"chamfer": 0.0069}, None, 1) == []  # --no-baseline: nothing to compare
+    [note] = closeness_notes({"chamfer": 0.0137}, {"chamfer": 0.0127}, 1)
+    assert "(Chamfer 0.0137 against 0.0127)" in note and "--tries 4" in note and "--seed" in note
+    [note] = closeness_notes({"chamfer": 0.02}, {"chamfer": 0.02}, 4)
+    assert "--tries 8" in note
+
+
 def test_blend_json_carries_the_topology_notes(sphere_to_box, tmp_path):
     """The ball -> rounded box pair agrees (no note); a ball -> torus blend says why its last
     frame cannot follow the hole, in blend.json."""
@@ -282,6 +293,12 @@ def test_blend_json_carries_the_topology_notes(sphere_to_box, tmp_path):
     r = blend(src, tgt, tmp_path / "out", cfg)
     report = json.loads(r.report_path.read_text())
     assert len(report["notes"]) == 1 and "hole(s) through it" in report["notes"][0]
+    # one iteration leaves the flow near the identity: the last frame is still the ball, and
+    # the baseline's straight lines end on the torus, so the report says the fit fell short
+    cfg = BlendConfig(fit=FitConfig(steps=2, seed=0, iterations=1))
+    r = blend(src, tgt, tmp_path / "short", cfg)
+    notes = json.loads(r.report_path.read_text())["notes"]
+    assert len(notes) == 2 and "no closer to the target than straight-line interpolation" in notes[1], notes
 
 
 def test_tries_keeps_the_closest_of_several_fits_and_its_files_are_that_seeds(sphere_to_box, tmp_path):

@@ -386,6 +386,22 @@ def sheet_notes(share: float | None) -> list[str]:
             "from both sides as a thin double layer"]
 
 
+def closeness_notes(learned: dict | None, naive: dict | None, tries: int) -> list[str]:
+    """A note where the learned blend's last frame is no closer to the target than the naive
+    baseline's (``metrics`` ``final_chamfer`` dicts; empty otherwise or without a baseline): a
+    fit that settled badly, which another seed may not repeat (Sponza's 154 crossing pieces ->
+    Suzanne read 0.0137 against the baseline's 0.0127 at seed 0, and 0.0090 at seed 1)."""
+    if not learned or not naive:
+        return []
+    ours, theirs = learned["chamfer"], naive["chamfer"]
+    if ours < theirs:
+        return []
+    more = f"--tries {max(4, 2 * tries)}" if tries > 1 else "--tries 4"
+    return [f"the last frame is no closer to the target than straight-line interpolation's (Chamfer {ours:.4f} "
+            f"against {theirs:.4f}): this fit settled badly; {more} fits that many seeds and keeps the closest, "
+            f"or try another --seed"]
+
+
 def _frame_sizes(frames: np.ndarray, size_mm: float, same_scale: bool) -> list[float]:
     """Each frame's longest extent in mm, frames ``(T, V, 3)``: ``size_mm`` for every one, or
     with ``same_scale`` the sizes one common factor gives (the largest frame ``size_mm``)."""
@@ -531,6 +547,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress, staging
         if baseline_job is not None:
             baseline, timings["baseline"] = baseline_job.result()
         notes = topology_notes(fitted_check, target_check_job.result()) + sheet_notes(fit.target_sheets)
+        notes += closeness_notes(learned.get("final_chamfer"), (baseline or {}).get("final_chamfer"), config.tries)
         if fit.facing_fallback:
             notes.append(f"facing-aware coverage (--coverage-facing) pulled this fit apart, as it can where a "
                          f"target's inside is reached only through a narrow opening, so the fit went back to "
