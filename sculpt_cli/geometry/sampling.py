@@ -128,6 +128,24 @@ def face_bodies(n_vertices: int, faces: np.ndarray) -> np.ndarray:
     return connected_components(graph, directed=False)[1][f[:, 0]]
 
 
+def body_volumes(vertices: np.ndarray, faces: np.ndarray, body: np.ndarray) -> np.ndarray:
+    """``(B,) float64`` the signed volume enclosed by each body's faces (``body (F,)``, from
+    :func:`face_bodies`; a cavity's inward wall is negative), taken about the vertices' mean."""
+    v = np.asarray(vertices, dtype=np.float64)
+    tri = v[np.asarray(faces, dtype=np.int64)] - v.mean(axis=0)
+    return np.bincount(body, np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0)
+
+
+def keep_faces(vertices: np.ndarray, faces: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The faces where ``keep (F,) bool`` with just the vertices they use, re-indexed:
+    ``(vertices (V', 3), faces (F', 3) int64)``."""
+    f = np.asarray(faces, dtype=np.int64)[keep]
+    used = np.unique(f)
+    index = np.full(len(vertices), -1, dtype=np.int64)
+    index[used] = np.arange(len(used))
+    return np.asarray(vertices)[used], index[f]
+
+
 #: :func:`mostly_flat_sheet`: a body that the surface winds around by less than this (median
 #: ``|w|`` at its points) is a sheet with nothing on either side to fill: a relief, a terrain.
 FLAT_SHEET_WINDING = 0.1

@@ -15,7 +15,8 @@ from dataclasses import dataclass, field, replace
 import manifold3d
 import numpy as np
 
-from ..geometry.sampling import SHEET_WINDING, face_areas, mostly_flat_sheet, sheet_windings
+from ..geometry.sampling import (SHEET_WINDING, body_volumes, face_areas, face_bodies, keep_faces,
+                                 mostly_flat_sheet, sheet_windings)
 from .solid import (MEND_MAX_MOVE, MEND_PAIRS, SolidCheck, check_solid, simplify_checked, solid_of,
                     with_crossings, without_degenerates)
 from .union import may_overlap, union_bodies
@@ -255,13 +256,7 @@ _SEED_RADIUS = 0.9
 def _without_seed(v: np.ndarray, f: np.ndarray, x0: float) -> tuple[np.ndarray, np.ndarray]:
     """A level set without the seed ball's body: the faces below ``x0`` and their vertices."""
     keep = ~(v[f, 0] < x0).any(axis=1)
-    if keep.all():
-        return v, f
-    f = f[keep]
-    used = np.zeros(len(v), dtype=bool)
-    used[f] = True
-    remap = np.cumsum(used) - 1
-    return v[used], remap[f]
+    return (v, f) if keep.all() else keep_faces(v, f, keep)
 
 
 def winding_remesh(
@@ -747,14 +742,11 @@ def drop_specks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np
     frame) were then kept, no decimation of the rebuild stayed a solid, and it was redone on
     a coarser grid (13.7 s, where manifold3d 3.5.5 on the same machine took 4.8 s).
     """
-    from ..geometry.sampling import face_bodies
-
     if len(faces) == 0 or solid_of(vertices, faces) is None:
         return vertices, faces, 0
     v, f = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
     body = face_bodies(len(v), f)
-    tri = v[f] - v.mean(axis=0)  # centred: each closed body's volume sum cancels less
-    volume = np.bincount(body, np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0)
+    volume = body_volumes(v, f, body)
     present = np.unique(body)
     if len(present) < 2:
         return vertices, faces, 0
@@ -762,11 +754,7 @@ def drop_specks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np
     dropped = int(small[present].sum())
     if dropped == 0 or dropped == len(present):
         return vertices, faces, 0
-    keep = ~small[body]
-    used = np.unique(f[keep])
-    index = np.full(len(v), -1, dtype=np.int64)
-    index[used] = np.arange(len(used))
-    return v[used], index[f[keep]], dropped
+    return (*keep_faces(v, f, ~small[body]), dropped)
 
 
 def make_printable(

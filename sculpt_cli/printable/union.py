@@ -13,7 +13,7 @@ from __future__ import annotations
 import manifold3d
 import numpy as np
 
-from ..geometry.sampling import face_bodies
+from ..geometry.sampling import body_volumes, face_bodies, keep_faces
 from .solid import SolidCheck, is_valid, solid_of
 
 
@@ -63,17 +63,13 @@ def union_bodies(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
     collapsed = repeated_corners(weld(v, f)[1])
     body = face_bodies(len(v), f)
     dropped = 0
-    tri = v[f]
-    volume = np.bincount(body, np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0)
+    volume = body_volumes(v, f, body)
     if collapsed.any():  # copies separate_pinches could not move without crossing: speck bodies go
         bad = np.unique(body[collapsed])
         if np.any(volume[bad] >= SPECK_FRACTION * volume.sum()):
             return None  # a real part would go: the rebuild decides instead
         keep = ~np.isin(body, bad)
-        used = np.unique(f[keep])
-        index = np.full(len(v), -1, dtype=np.int64)
-        index[used] = np.arange(len(used))
-        v, f, body, dropped = v[used], index[f[keep]], body[keep], len(bad)
+        (v, f), body, dropped = keep_faces(v, f, keep), body[keep], len(bad)
     # a cavity's wall (manifold3d 4 keeps it with the body enclosing it) is no body of its own
     info = {"bodies_in": len(parts), "bodies_out": int((volume[np.unique(body)] > 0).sum()), "separated": int(separated),
             "dropped": int(dropped)}
