@@ -273,6 +273,8 @@ def test_closeness_notes_flag_a_fit_no_closer_than_the_baseline():
 
     assert closeness_notes({"chamfer": 0.0069}, {"chamfer": 0.0637}, 1) == []
     assert closeness_notes({"chamfer": 0.0069}, None, 1) == []  # --no-baseline: nothing to compare
+    # close to the target either way (a pair of near-identical shapes): nothing to say
+    assert closeness_notes({"chamfer": 0.0081}, {"chamfer": 0.0070}, 1) == []
     [note] = closeness_notes({"chamfer": 0.0137}, {"chamfer": 0.0127}, 1)
     assert "(Chamfer 0.0137 against 0.0127)" in note and "--tries 4" in note and "--seed" in note
     [note] = closeness_notes({"chamfer": 0.02}, {"chamfer": 0.02}, 4)

@@ -386,15 +386,21 @@ def sheet_notes(share: float | None) -> list[str]:
             "from both sides as a thin double layer"]
 
 
+#: :func:`closeness_notes`: a last frame under this Chamfer (over the target's diagonal, the
+#: blend issue's bound) is close to the target whatever the baseline reads.
+CLOSE_ENOUGH = 0.01
+
+
 def closeness_notes(learned: dict | None, naive: dict | None, tries: int) -> list[str]:
     """A note where the learned blend's last frame is no closer to the target than the naive
-    baseline's (``metrics`` ``final_chamfer`` dicts; empty otherwise or without a baseline): a
-    fit that settled badly, which another seed may not repeat (Sponza's 154 crossing pieces ->
-    Suzanne read 0.0137 against the baseline's 0.0127 at seed 0, and 0.0090 at seed 1)."""
+    baseline's and not within :data:`CLOSE_ENOUGH` of it (``metrics`` ``final_chamfer`` dicts;
+    empty otherwise or without a baseline): a fit that settled badly, which another seed may
+    not repeat (Sponza's 154 crossing pieces -> Suzanne read 0.0137 against the baseline's
+    0.0127 at seed 0, and 0.0090 at seed 1)."""
     if not learned or not naive:
         return []
     ours, theirs = learned["chamfer"], naive["chamfer"]
-    if ours < theirs:
+    if ours < theirs or ours <= CLOSE_ENOUGH:
         return []
     more = f"--tries {max(4, 2 * tries)}" if tries > 1 else "--tries 4"
     return [f"the last frame is no closer to the target than straight-line interpolation's (Chamfer {ours:.4f} "
