@@ -1273,3 +1273,31 @@ def test_untangle_goes_on_past_one_round_that_multiplies_the_crossings(monkeypat
     monkeypatch.setattr(intersect, "crossings_near", spike)
     v, left = repair.untangle(ball.vertices, ball.faces, rounds=40, patience=8, pairs=start)
     assert len(left) == 0 and not np.array_equal(v, ball.vertices)
+
+
+def test_a_sliver_body_a_decimation_pinches_off_is_dropped_and_the_input_s_small_parts_kept(monkeypatch):
+    """Decimating the 140k-face rebuild of Crytek's Sponza collapsed thin necks to points, and
+    parting the points left tetrahedra of 1.7e-8 mm3 as bodies of their own, kept in the
+    repaired source and in every frame blended from it. Such a sliver (here a 0.01 mm
+    tetrahedron the stand-in decimation adds) is dropped; a small part of the input's own
+    (a 3 mm ball beside a 50 mm one, 0.02 % of the volume) stays."""
+    import fast_simplification
+
+    from sculpt_cli.geometry.sampling import face_bodies
+    from sculpt_cli.printable import repair, solid
+
+    big, small = _sphere(sub=4, r=50.0), _sphere(sub=2, r=3.0, at=(60, 0, 0))
+    both = _cat(big, small)
+    tetra = trimesh.Trimesh(0.01 * np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]) + [0, 0, 70],
+                            [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    assert tetra.volume > 0  # wound outward: a valid body of its own
+    decimated = _cat(both, tetra)
+    assert check_solid(decimated.vertices, decimated.faces).printable  # nothing else would notice it
+    monkeypatch.setattr(fast_simplification, "simplify",
+                        lambda v, f, **k: (np.asarray(decimated.vertices), np.asarray(decimated.faces)))
+    v, f, record, checked = solid.simplify_checked(both.vertices, both.faces, len(both.faces) - 100)
+    assert record["simplified"] and record["pinched_off_bodies_dropped"] == 1, record
+    assert checked.printable and checked.bodies == 2
+    assert len(np.unique(face_bodies(len(v), f))) == 2 and len(f) == len(both.faces)
+    assert checked.min_body_volume == pytest.approx(small.volume, rel=1e-6)
+    assert "dropped 1 sliver body it pinched off" in repair.simplified_action(len(f), record)

@@ -731,6 +731,13 @@ def separate_pinches(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
     return v, int(keep.sum())
 
 
+def simplified_action(faces: int, record: dict) -> str:
+    """The action line of a simplification that kept a solid of ``faces`` triangles."""
+    dropped = record.get("pinched_off_bodies_dropped", 0)
+    return f"simplified to {faces} faces" + (
+        f" (and dropped {dropped} sliver bod{'y' if dropped == 1 else 'ies'} it pinched off)" if dropped else "")
+
+
 def drop_specks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     """Remove bodies under :data:`SPECK_FRACTION` of the total volume; return the count. A
     cavity (a part of negative volume: a hollow's inner wall) counts by its size, so it is kept
@@ -797,7 +804,7 @@ def make_printable(
             v, f, simplify, checked = simplify_checked(v0, f0, kept_faces, attempts=1, mend_up_to=MEND_PAIRS)
             if checked is not None and checked.printable:
                 rec.before = replace(before, self_intersections=None)  # not searched
-                rec.actions.append(f"simplified to {len(f)} faces")
+                rec.actions.append(simplified_action(len(f), simplify))
                 rec.simplify, rec.after = simplify, checked
                 return v, f, rec
         before = with_crossings(before, v0, f0)
@@ -805,7 +812,7 @@ def make_printable(
     if keep_if_valid and rec.before.printable:
         v, f, rec.simplify, checked = simplify_checked(v0, f0, kept_faces)
         if rec.simplify.get("simplified"):
-            rec.actions.append(f"simplified to {len(f)} faces")
+            rec.actions.append(simplified_action(len(f), rec.simplify))
         rec.after = checked or rec.before  # a failed simplification returns the input unchanged
         return v, f, rec
     if keep_if_valid and _only_crossings(rec.before, f0):
@@ -822,7 +829,7 @@ def make_printable(
                                f"in place ({how}): {int((moved > 0).sum())} vertices moved, at most "
                                f"{moved.max():.3g} (the mesh's own triangles kept)")
             if rec.simplify.get("simplified"):
-                rec.actions.append(f"simplified to {len(f)} faces")
+                rec.actions.append(simplified_action(len(f), rec.simplify))
             rec.after = checked or after
             return v, f, rec
     if keep_if_valid and may_overlap(rec.before):
@@ -833,7 +840,7 @@ def make_printable(
             v, f, rec.simplify, checked = simplify_checked(v, f, kept_faces)
             rec.actions.extend(_union_actions(info))
             if rec.simplify.get("simplified"):
-                rec.actions.append(f"simplified to {len(f)} faces")
+                rec.actions.append(simplified_action(len(f), rec.simplify))
             rec.after = checked or after
             return v, f, rec
     windings = None if rec.before.watertight else sheet_windings(v0, f0)
@@ -1027,7 +1034,7 @@ def _rebuild(v0: np.ndarray, f0: np.ndarray, target_faces: int, grid_faces: int,
         if after.printable:
             v, f, simplify, checked = simplify_checked(v, f, target_faces)
             if simplify.get("simplified"):
-                actions.append(f"simplified to {len(f)} faces")
+                actions.append(simplified_action(len(f), simplify))
             after = checked or after
         attempt += 1
         if after.printable or attempt == len(ladder):

@@ -13,6 +13,7 @@ import fast_simplification
 import manifold3d
 import numpy as np
 
+from ..geometry.sampling import body_volumes, face_bodies, keep_faces
 from .intersect import self_intersections
 
 
@@ -331,6 +332,39 @@ def _mend_crossings(v: np.ndarray, f: np.ndarray, check: SolidCheck) -> tuple[np
     return v2, replace(after, self_intersections=0), int(check.self_intersections)
 
 
+#: A body that a decimation leaves under this fraction of the input's smallest body (by
+#: volume) is a sliver it pinched off, not a part: it is dropped from the result.
+PINCHED_OFF_FRACTION = 1e-3
+
+
+def _smallest_body(vertices, faces) -> float:
+    """The smallest ``|volume|`` among the bodies (vertex-connected surfaces) of a mesh."""
+    f = np.asarray(faces, dtype=np.int64)
+    body = face_bodies(len(vertices), f)
+    return float(np.abs(body_volumes(vertices, f, body)[np.unique(body)]).min())
+
+
+def _drop_pinched_off(v: np.ndarray, f: np.ndarray, smallest: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """Remove the bodies of a decimated solid under :data:`PINCHED_OFF_FRACTION` of
+    ``smallest`` (the input's smallest body): ``(vertices, faces, removed)``.
+
+    Quadric decimation collapses a thin neck to a point, and :func:`~.repair.separate_pinches`
+    then parts the point, so what lay beyond the neck becomes a body of its own, often a
+    tetrahedron of almost no volume. The 50k-face rebuild of Crytek's Sponza kept two of
+    1.7e-8 and 2.9e-8 mm3 (its smallest part otherwise 9.3 mm3), which every frame of a blend
+    from it carried; a print service counts each as a shell. The input's own small parts are
+    kept: the bound is relative to the smallest of them, not to the whole.
+    """
+    body = face_bodies(len(v), f)
+    volume = np.abs(body_volumes(v, f, body))
+    tiny = volume < PINCHED_OFF_FRACTION * smallest
+    removed = int(tiny[np.unique(body)].sum())
+    if removed == 0 or tiny[body].all():
+        return v, f, 0
+    v2, f2 = keep_faces(v, f, ~tiny[body])
+    return v2, f2, removed
+
+
 def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4, mend_up_to: int | None = None):
     """:func:`simplify_solid`, also returning the :class:`SolidCheck` of a simplified
     result (``None`` when nothing was simplified), so callers need not check it again.
@@ -342,6 +376,7 @@ def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4, mend
     if n <= target_faces:
         return vertices, faces, {"simplified": False}, None
     reduction = 1.0 - target_faces / n
+    smallest = _smallest_body(vertices, faces)
     for attempt in range(attempts):
         v2, f2 = fast_simplification.simplify(
             np.asarray(vertices, dtype=np.float32), np.asarray(faces, dtype=np.int32),
@@ -356,6 +391,7 @@ def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4, mend
             # collapses place the copies of a separated pinch back on one point (both quadrics'
             # best point is where the sheets meet): a reader would weld them into a 4-face edge
             v3, _ = separate_pinches(np.asarray(out.vert_properties[:, :3], dtype=np.float64), f3)
+            v3, f3, pinched_off = _drop_pinched_off(v3, f3, smallest)
             check = check_solid(v3, f3)
             mended = 0
             limit = mend_limit(len(f3)) if mend_up_to is None else mend_up_to
@@ -366,6 +402,8 @@ def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4, mend
                           "reduction": round(reduction, 4), "attempts": attempt + 1}
                 if mended:
                     record["crossings_smoothed"] = mended
+                if pinched_off:
+                    record["pinched_off_bodies_dropped"] = pinched_off
                 return v3, f3, record, check
         reduction *= 0.5
     return vertices, faces, {"simplified": False, "reason": "every simplification broke the solid"}, None
