@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 
 
@@ -144,6 +146,21 @@ def keep_faces(vertices: np.ndarray, faces: np.ndarray, keep: np.ndarray) -> tup
     index = np.full(len(vertices), -1, dtype=np.int64)
     index[used] = np.arange(len(used))
     return np.asarray(vertices)[used], index[f]
+
+
+def drop_small_bodies(vertices: np.ndarray, faces: np.ndarray,
+                      bound: Callable[[np.ndarray], float]) -> tuple[np.ndarray, np.ndarray, int]:
+    """Remove the bodies (:func:`face_bodies`) whose ``|volume|`` is under ``bound(volumes)``,
+    ``volumes`` being every body's signed volume ``(B,)``: ``(vertices, faces, removed)``, or
+    the input with 0 when none or every body is that small."""
+    v, f = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
+    body = face_bodies(len(v), f)
+    volume = body_volumes(v, f, body)
+    small = np.abs(volume) < bound(volume)
+    removed = int(small[np.unique(body)].sum())
+    if removed == 0 or small[body].all():
+        return vertices, faces, 0
+    return (*keep_faces(v, f, ~small[body]), removed)
 
 
 #: :func:`mostly_flat_sheet`: a body that the surface winds around by less than this (median

@@ -15,8 +15,8 @@ from dataclasses import dataclass, field, replace
 import manifold3d
 import numpy as np
 
-from ..geometry.sampling import (SHEET_WINDING, body_volumes, face_areas, face_bodies, keep_faces,
-                                 mostly_flat_sheet, sheet_windings)
+from ..geometry.sampling import (SHEET_WINDING, drop_small_bodies, face_areas, keep_faces, mostly_flat_sheet,
+                                 sheet_windings)
 from .solid import (MEND_MAX_MOVE, MEND_PAIRS, SolidCheck, check_solid, simplify_checked, solid_of,
                     with_crossings, without_degenerates)
 from .union import may_overlap, union_bodies
@@ -751,17 +751,7 @@ def drop_specks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np
     """
     if len(faces) == 0 or solid_of(vertices, faces) is None:
         return vertices, faces, 0
-    v, f = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
-    body = face_bodies(len(v), f)
-    volume = body_volumes(v, f, body)
-    present = np.unique(body)
-    if len(present) < 2:
-        return vertices, faces, 0
-    small = np.abs(volume) < SPECK_FRACTION * volume.sum()
-    dropped = int(small[present].sum())
-    if dropped == 0 or dropped == len(present):
-        return vertices, faces, 0
-    return (*keep_faces(v, f, ~small[body]), dropped)
+    return drop_small_bodies(vertices, faces, lambda volume: SPECK_FRACTION * volume.sum())
 
 
 def make_printable(

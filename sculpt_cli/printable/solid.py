@@ -13,7 +13,7 @@ import fast_simplification
 import manifold3d
 import numpy as np
 
-from ..geometry.sampling import body_volumes, face_bodies, keep_faces
+from ..geometry.sampling import body_volumes, drop_small_bodies, face_bodies
 from .intersect import self_intersections
 
 
@@ -355,14 +355,7 @@ def _drop_pinched_off(v: np.ndarray, f: np.ndarray, smallest: float) -> tuple[np
     from it carried; a print service counts each as a shell. The input's own small parts are
     kept: the bound is relative to the smallest of them, not to the whole.
     """
-    body = face_bodies(len(v), f)
-    volume = np.abs(body_volumes(v, f, body))
-    tiny = volume < PINCHED_OFF_FRACTION * smallest
-    removed = int(tiny[np.unique(body)].sum())
-    if removed == 0 or tiny[body].all():
-        return v, f, 0
-    v2, f2 = keep_faces(v, f, ~tiny[body])
-    return v2, f2, removed
+    return drop_small_bodies(v, f, lambda _: PINCHED_OFF_FRACTION * smallest)
 
 
 def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4, mend_up_to: int | None = None):
