@@ -1301,3 +1301,43 @@ def test_a_sliver_body_a_decimation_pinches_off_is_dropped_and_the_input_s_small
     assert len(np.unique(face_bodies(len(v), f))) == 2 and len(f) == len(both.faces)
     assert checked.min_body_volume == pytest.approx(small.volume, rel=1e-6)
     assert "dropped 1 sliver body it pinched off" in repair.simplified_action(len(f), record)
+
+
+def _twisted(mesh, angle, bulge=0.0):
+    """``mesh``'s vertices turned about z by up to ``angle`` (radians) above z = 20, smoothly,
+    and pushed outward by up to the fraction ``bulge`` there: the surface slid along itself
+    (``bulge`` 0) or moved off it."""
+    v = np.array(mesh.vertices, dtype=np.float64)
+    s = np.clip((v[:, 2] - 20.0) / 30.0, 0.0, 1.0)
+    s = s * s * (3 - 2 * s)
+    a = angle * s
+    x, y = v[:, 0].copy(), v[:, 1].copy()
+    v[:, 0], v[:, 1] = np.cos(a) * x - np.sin(a) * y, np.sin(a) * x + np.cos(a) * y
+    return v * (1.0 + bulge * s)[:, None]
+
+
+@pytest.mark.parametrize("bulge, kept", [(0.0, True), (0.08, False)])
+def test_a_mend_that_slides_vertices_far_along_the_surface_is_kept(monkeypatch, bulge, kept):
+    """Sponza's 94,742-face decimation had its 180 crossing pairs smoothed away by moving one
+    vertex 2.28 % of the diagonal, over the 2 % a mend may move one, so the rebuild stayed at
+    116k faces; yet no moved vertex ended more than 0.26 % from the surface it was decimated
+    from. A mend is now judged by how far the moved vertices end from the undecimated surface
+    where their moves are longer: a twist of the top of a ball (vertices moved 3 % of the
+    diagonal, along the ball) is kept, the same twist pushed 4 mm outward is not."""
+    from sculpt_cli.printable import repair, solid
+
+    ball = _sphere(sub=6, r=50.0)
+    pleated = _pleated(ball)
+    check = check_solid(pleated, ball.faces)
+    assert check.self_intersections > 0
+    mended = _twisted(ball, 0.25, bulge)
+    diag = float(np.linalg.norm(np.ptp(pleated, axis=0)))
+    assert np.linalg.norm(mended - ball.vertices, axis=1).max() > 1.5 * solid.MEND_MAX_MOVE * diag
+    assert check_solid(mended, ball.faces).printable  # the mend itself is a clean solid
+    monkeypatch.setattr(repair, "untangle", lambda v, f, pairs=None, **k: (mended, np.zeros((0, 2), int)))
+    v, after, pairs = solid._mend_crossings(pleated, np.asarray(ball.faces), check,
+                                            surface=(ball.vertices, ball.faces))
+    assert (pairs == check.self_intersections and after.printable) if kept else pairs == 0
+    assert np.array_equal(v, mended if kept else pleated)
+    # without the undecimated surface, the move alone decides, as before
+    assert solid._mend_crossings(pleated, np.asarray(ball.faces), check)[2] == 0

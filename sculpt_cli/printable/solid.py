@@ -297,7 +297,8 @@ def simplify_solid(
 MEND_PAIRS = 40
 #: ... moving no vertex further than this fraction of the bounding-box diagonal (about an edge
 #: of a 50k-face decimation of a 100 mm part, which is what decimation itself moves the surface
-#: by; the folded frame's 10 pairs: 1.7 mm of 166).
+#: by; the folded frame's 10 pairs: 1.7 mm of 166), or, where a move is longer, leaving no moved
+#: vertex further than this from the surface before the decimation (see :func:`_mend_crossings`).
 MEND_MAX_MOVE = 0.02
 #: A decimation is also mended with up to this fraction of its faces crossing, if that is more
 #: than :data:`MEND_PAIRS`: a warehouse shelf of 172 thin parts
@@ -306,7 +307,8 @@ MEND_MAX_MOVE = 0.02
 #: (94-209 pairs), so it came out at 270,228 faces; mended, 49,426. (Scaled to 100 mm first, as
 #: ``repair`` does, its decimation to 50k crosses at 403 pairs, over this limit, and the next
 #: try's 233 pairs in 195,624 faces mend only by moving a vertex 2.5 mm, 2.2 % of the diagonal,
-#: over :data:`MEND_MAX_MOVE`: still 270,228 there.)
+#: over :data:`MEND_MAX_MOVE`: still 270,228 there, and 245,780 under manifold3d 4, until a
+#: mend was judged by how far its moved vertices end from the undecimated surface: 145,356.)
 MEND_FRACTION = 0.005
 
 
@@ -316,20 +318,42 @@ def mend_limit(faces: int) -> int:
     return max(MEND_PAIRS, int(MEND_FRACTION * faces))
 
 
-def _mend_crossings(v: np.ndarray, f: np.ndarray, check: SolidCheck) -> tuple[np.ndarray, SolidCheck, int]:
-    """Smooth a decimated solid's few crossing pairs in place (vertices only), moving no vertex
-    more than :data:`MEND_MAX_MOVE` of the diagonal: ``(vertices, check, pairs mended)``, or the
-    input's with 0."""
+def _mend_crossings(v: np.ndarray, f: np.ndarray, check: SolidCheck,
+                    surface: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, SolidCheck, int]:
+    """Smooth a decimated solid's few crossing pairs in place (vertices only), changing its
+    shape by no more than :data:`MEND_MAX_MOVE` of the diagonal: ``(vertices, check, pairs
+    mended)``, or the input's with 0.
+
+    The change is each vertex's move, or, where a move is longer and ``surface`` (the
+    undecimated ``(vertices, faces)``) is given, how far the moved vertices end from that
+    surface: smoothing mostly slides vertices along it. Sponza's 94,742-face decimation mended
+    its 180 pairs by moving a vertex 2.28 % of the diagonal, yet no moved vertex ended more
+    than 0.26 % from the surface it was decimated from (the decimation's own vertices lie up
+    to 0.05 % from it)."""
     from .repair import untangle
 
     v2, left = untangle(v, f, pairs=check.crossing_pairs)
-    moved = float(np.linalg.norm(v2 - v, axis=1).max()) if len(v) else 0.0
-    if len(left) or moved > MEND_MAX_MOVE * float(np.linalg.norm(np.ptp(v, axis=0))):
+    if len(left):
+        return v, check, 0
+    moved = np.linalg.norm(v2 - v, axis=1) if len(v) else np.zeros(0)
+    bound = MEND_MAX_MOVE * float(np.linalg.norm(np.ptp(v, axis=0)))
+    if len(moved) and moved.max() > bound and (surface is None or _farthest(surface, v2[moved > 0]) > bound):
         return v, check, 0
     after = check_solid(v2, f, intersections=False)  # untangle's search ended exact: none cross
     if not after.printable:
         return v, check, 0
     return v2, replace(after, self_intersections=0), int(check.self_intersections)
+
+
+def _farthest(surface: tuple[np.ndarray, np.ndarray], points: np.ndarray) -> float:
+    """The largest distance from ``points (N, 3)`` to the triangles of ``surface``."""
+    import point_cloud_utils as pcu
+
+    v, f = surface
+    d, _, _ = pcu.closest_points_on_mesh(np.ascontiguousarray(points, dtype=np.float64),
+                                         np.ascontiguousarray(v, dtype=np.float64),
+                                         np.ascontiguousarray(f, dtype=np.int64))
+    return float(np.max(d))
 
 
 #: A body that a decimation leaves under this fraction of the input's smallest body (by
@@ -389,7 +413,7 @@ def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4, mend
             mended = 0
             limit = mend_limit(len(f3)) if mend_up_to is None else mend_up_to
             if not check.printable and check.closed_outward and 0 < (check.self_intersections or 0) <= limit:
-                v3, check, mended = _mend_crossings(v3, f3, check)
+                v3, check, mended = _mend_crossings(v3, f3, check, surface=(vertices, faces))
             if check.printable:
                 record = {"simplified": True, "from_faces": n, "to_faces": int(len(f3)),
                           "reduction": round(reduction, 4), "attempts": attempt + 1}
