@@ -373,6 +373,37 @@ def test_pinched_vertices_are_separated_so_no_edge_has_four_faces():
     assert rec.after.printable and shared_edges(rv, rf) == 0
 
 
+def test_a_pinch_undone_for_a_neighbour_s_crossing_is_parted_alone(monkeypatch):
+    """In a frame of the benchmark's Sponza -> Suzanne blend, the level set touched itself at
+    a triple point next to a pair of copies; moving the triple's copies apart made triangles
+    cross, and undoing the groups around that crossing left the pair on one point too, so the
+    file had an edge of four faces. Such a group is now tried again on its own, each copy
+    towards its own neighbours' mean. Here the first search (stood in for) blames the two
+    cubes' shared edge for a crossing elsewhere."""
+    from sculpt_cli.printable import intersect
+    from sculpt_cli.printable.repair import separate_pinches
+    from sculpt_cli.printable.solid import shared_edges
+
+    a = trimesh.creation.box((10, 10, 10))
+    b = trimesh.creation.box((10, 10, 10))
+    b.apply_translation((10, 10, 0))
+    pair = trimesh.util.concatenate([a, b])
+    v, f = np.asarray(pair.vertices), np.asarray(pair.faces)
+    real, calls = intersect.crossings_near, []
+
+    def blamed_first(vertices, faces, hot, boxes=None, **k):
+        calls.append(len(hot))
+        if len(calls) <= 2:  # the first pass's two searches: a crossing at the shared edge
+            return np.array([[hot[0], hot[-1]]])
+        return real(vertices, faces, hot, boxes, **k)
+
+    monkeypatch.setattr(intersect, "crossings_near", blamed_first)
+    v2, moved = separate_pinches(v, f)
+    assert moved == 4  # both groups, each on its own retry
+    assert shared_edges(v2, f) == 0
+    assert len(real(v2, f, np.arange(len(f)))) == 0 and check_solid(v2, f).printable
+
+
 def test_refinement_keeps_shape_and_volume_far_from_the_origin():
     from sculpt_cli.printable import refine_to_faces
 

@@ -680,6 +680,10 @@ OVERSIZE = 2.0
 PINCH_SEPARATION = 1e-5
 
 
+#: The most groups :func:`separate_pinches` retries one at a time.
+PINCH_RETRIES = 64
+
+
 def separate_pinches(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, int]:
     """Move apart distinct vertices that lie at one position: ``(vertices, moved)``.
 
@@ -689,10 +693,13 @@ def separate_pinches(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
     that print services refuse). Each copy is moved :data:`PINCH_SEPARATION` of the diagonal
     away from the others, along the line from their neighbours' mean to its own neighbours'
     mean (into its own sheet), so the copies stay apart in float32 and every edge keeps two
-    faces. A group whose move would make triangles cross is left as it was.
+    faces. A group whose move would make triangles cross is moved instead towards each copy's
+    own neighbours' mean, and left as it was if that crosses too. (In a frame of the benchmark's
+    Sponza -> Suzanne blend a pair of copies next to a triple parted only that way; left on one
+    point, the two groups gave the file an edge of four faces.)
     """
     from ..geometry.clean import MERGE_TOLERANCE, _merge_close
-    from .intersect import crossings_near
+    from .intersect import FaceBoxes, crossings_near
 
     v0 = np.array(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
@@ -728,6 +735,22 @@ def separate_pinches(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
     else:
         if len(crossings_near(v, f, np.flatnonzero(np.isin(f, pinched).any(axis=1)))):
             return v0, 0
+    # a group left on its point is tried alone, each copy towards its own neighbours' mean
+    # (a neighbour's crossing undid it above, whichever group made that crossing)
+    retry = np.unique(group[~keep])[:PINCH_RETRIES]
+    boxes = FaceBoxes(v, f) if len(retry) else None
+    for g in retry:
+        members = np.flatnonzero(group == g)
+        near = np.flatnonzero(np.isin(f, pinched[members]).any(axis=1))
+        inward = ring[members] - v0[pinched[members]]
+        inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-300)
+        v[pinched[members]] = v0[pinched[members]] + PINCH_SEPARATION * diag * inward
+        boxes.update(v, near)
+        if len(crossings_near(v, f, near, boxes)):
+            v[pinched[members]] = v0[pinched[members]]
+            boxes.update(v, near)
+        else:
+            keep[members] = True
     return v, int(keep.sum())
 
 
