@@ -1334,6 +1334,32 @@ def test_a_sliver_body_a_decimation_pinches_off_is_dropped_and_the_input_s_small
     assert "dropped 1 sliver body it pinched off" in repair.simplified_action(len(f), record)
 
 
+def test_a_speck_body_gets_a_note_from_check_and_repair_drops_it(tmp_path):
+    """A tetrahedron of 1.7e-7 mm3 beside a 50 mm ball (a decimation's leftover, a stray
+    shell of a CAD export) passed `check` with nothing said, and `repair` kept it, the mesh
+    being a printable solid; a print service counts it as a shell and no printer makes it.
+    `check` now notes it, and `repair` drops it and keeps a 3 mm ball of the file's own."""
+    big, small = _sphere(sub=4, r=50.0), _sphere(sub=2, r=3.0, at=(60, 0, 0))
+    tetra = trimesh.Trimesh(0.01 * np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]) + [0, 0, 70],
+                            [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    specked = _cat(big, small, tetra)
+    path = write_obj(tmp_path / "specked.obj", specked.vertices, specked.faces)
+    report = check_file(path)
+    assert report["printable"] and report["tiny_bodies"] == 1, report
+    assert any("specks no printer makes" in n and "`sculpt repair` drops them" in n for n in report["notes"])
+    r = runner.invoke(app, ["repair", str(path), "--out", str(tmp_path / "fixed.stl"), "--json"])
+    assert r.exit_code == 0, r.output
+    actions = json.loads(r.stdout)["repair"]["actions"]
+    assert any(a.startswith("dropped 1 speck body") for a in actions), actions
+    fixed = check_file(tmp_path / "fixed.stl")
+    assert fixed["printable"] and fixed["tiny_bodies"] == 0 and len(fixed["body_volumes_mm3"]) == 2, fixed
+    assert fixed["faces"] == len(big.faces) + len(small.faces)
+    assert not any("specks" in n for n in fixed["notes"])
+    both = _cat(big, small)
+    plain = check_file(write_obj(tmp_path / "plain.obj", both.vertices, both.faces))
+    assert plain["tiny_bodies"] == 0  # the 3 mm ball is a part, not a speck
+
+
 def _twisted(mesh, angle, bulge=0.0):
     """``mesh``'s vertices turned about z by up to ``angle`` (radians) above z = 20, smoothly,
     and pushed outward by up to the fraction ``bulge`` there: the surface slid along itself

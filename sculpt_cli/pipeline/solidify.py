@@ -17,7 +17,8 @@ from ..geometry.sampling import mostly_flat_sheet, mostly_sheet, sheet_windings
 from ..printable import check_solid, make_printable, place_on_bed, write_mesh
 from ..printable.export import mesh_bytes
 from ..printable.repair import place_repaired
-from ..printable.solid import shared_edges, solid_of, surface_ray_distances
+from ..printable.solid import (TINY_BODY_SIDE, shared_edges, solid_of, surface_ray_distances, tiny_bodies,
+                               tiny_body_volume)
 
 
 def thinnest_wall(vertices: np.ndarray, faces: np.ndarray, samples: int = 2048, seed: int = 0,
@@ -73,6 +74,11 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
     if joints:
         notes.append(f"{joints} edge(s) shared by more than two faces: parts touch along an edge "
                      "with zero width there (most slicers accept it; the joint may print fused or apart)")
+    tiny = tiny_bodies(v, f) if c.closed_outward else 0
+    if tiny:
+        notes.append(f"{tiny} bod{'y' if tiny == 1 else 'ies'} smaller than {_sig(tiny_body_volume(v), 2):g} mm3 "
+                     f"(a cube {TINY_BODY_SIDE:g} of the diagonal on a side): specks no printer makes, which "
+                     "slicers leave out and a print service counts as shells; `sculpt repair` drops them")
     wall = thinnest_wall(v, f, manifold=m)
     if wall is not None and longest >= MIN_PLAUSIBLE_MM and wall < MIN_WALL_NOTE_MM:
         notes.append(f"thinnest wall about {wall:.3g} mm: under {MIN_WALL_NOTE_MM} mm most printers "
@@ -89,6 +95,7 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
         "genus": c.genus if c.watertight else None,
         "self_intersections": c.self_intersections,
         "shared_edges": joints,
+        "tiny_bodies": tiny,
         "faces": int(len(f)),
         "bbox_mm": [_sig(x) for x in (hi - lo)],
         "units": loaded.units,  # declared by the file and converted to mm (None: mm, or none declared)

@@ -17,8 +17,8 @@ import numpy as np
 
 from ..geometry.sampling import (SHEET_WINDING, drop_small_bodies, face_areas, keep_faces, mostly_flat_sheet,
                                  sheet_windings)
-from .solid import (MEND_MAX_MOVE, MEND_PAIRS, SolidCheck, check_solid, simplify_checked, solid_of,
-                    with_crossings, without_degenerates)
+from .solid import (MEND_MAX_MOVE, MEND_PAIRS, TINY_BODY_SIDE, SolidCheck, check_solid, drop_tiny_bodies,
+                    simplify_checked, solid_of, with_crossings, without_degenerates)
 from .union import may_overlap, union_bodies
 
 #: Triangles per (area / edge^2) that manifold3d's level set produces (measured on spheres).
@@ -754,6 +754,15 @@ def separate_pinches(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
     return v, int(keep.sum())
 
 
+def _tiny_actions(removed: int) -> list[str]:
+    """The repair action of :func:`~.solid.drop_tiny_bodies` having removed ``removed`` bodies."""
+    if not removed:
+        return []
+    return [f"dropped {removed} speck bod{'y' if removed == 1 else 'ies'} (each smaller than a cube "
+            f"{TINY_BODY_SIDE:g} of the diagonal on a side: no printer makes them, a print service counts "
+            f"each as a shell)"]
+
+
 def simplified_action(faces: int, record: dict) -> str:
     """The action line of a simplification that kept a solid of ``faces`` triangles."""
     dropped = record.get("pinched_off_bodies_dropped", 0)
@@ -814,18 +823,23 @@ def make_printable(
         # check: 0.9 of 1.3 s on a 327k-face frame) runs only if that does not give a solid.
         before = check_solid(v0, f0, intersections=False)
         if before.closed_outward:
-            v, f, simplify, checked = simplify_checked(v0, f0, kept_faces, attempts=1, mend_up_to=MEND_PAIRS)
+            v1, f1, tiny = drop_tiny_bodies(v0, f0)
+            v, f, simplify, checked = simplify_checked(v1, f1, kept_faces, attempts=1, mend_up_to=MEND_PAIRS)
             if checked is not None and checked.printable:
                 rec.before = replace(before, self_intersections=None)  # not searched
-                rec.actions.append(simplified_action(len(f), simplify))
+                rec.actions.extend(_tiny_actions(tiny) + [simplified_action(len(f), simplify)])
                 rec.simplify, rec.after = simplify, checked
                 return v, f, rec
         before = with_crossings(before, v0, f0)
     rec.before = before or check_solid(v0, f0, intersections="if_closed")
     if keep_if_valid and rec.before.printable:
-        v, f, rec.simplify, checked = simplify_checked(v0, f0, kept_faces)
+        v1, f1, tiny = drop_tiny_bodies(v0, f0)
+        v, f, rec.simplify, checked = simplify_checked(v1, f1, kept_faces)
+        rec.actions.extend(_tiny_actions(tiny))
         if rec.simplify.get("simplified"):
             rec.actions.append(simplified_action(len(f), rec.simplify))
+        if checked is None and tiny:  # whole bodies taken from a crossing-free solid: none cross now
+            checked = replace(check_solid(v, f, intersections=False), self_intersections=0)
         rec.after = checked or rec.before  # a failed simplification returns the input unchanged
         return v, f, rec
     if keep_if_valid and _only_crossings(rec.before, f0):

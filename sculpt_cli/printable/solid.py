@@ -382,6 +382,41 @@ def _drop_pinched_off(v: np.ndarray, f: np.ndarray, smallest: float) -> tuple[np
     return drop_small_bodies(v, f, lambda _: PINCHED_OFF_FRACTION * smallest)
 
 
+#: A body of a closed solid smaller than a cube this fraction of the whole mesh's
+#: bounding-box diagonal on a side is a speck: about 0.17 mm on a side (0.005 mm3) on a part
+#: printed 100 mm across, under any printer's detail, where a print service counts it as a
+#: shell of its own and slicers leave it out.
+TINY_BODY_SIDE = 1e-3
+
+
+def tiny_body_volume(vertices: np.ndarray) -> float:
+    """The volume under which a body of a mesh with ``vertices (V, 3)`` is a speck
+    (:data:`TINY_BODY_SIDE`), in the mesh's units cubed."""
+    v = np.asarray(vertices, dtype=np.float64)
+    diag = float(np.linalg.norm(np.ptp(v, axis=0))) if len(v) else 0.0
+    return (TINY_BODY_SIDE * diag) ** 3
+
+
+def tiny_bodies(vertices: np.ndarray, faces: np.ndarray) -> int:
+    """How many bodies (vertex-connected surfaces) of a closed mesh are specks
+    (:func:`tiny_body_volume`); 0 when every body is one (a part that small is the part)."""
+    f = np.asarray(faces, dtype=np.int64)
+    if len(f) == 0:
+        return 0
+    body = face_bodies(len(vertices), f)
+    volume = np.abs(body_volumes(vertices, f, body)[np.unique(body)])
+    tiny = volume < tiny_body_volume(vertices)
+    return 0 if tiny.all() else int(tiny.sum())
+
+
+def drop_tiny_bodies(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """A closed mesh without its speck bodies (:func:`tiny_bodies`): ``(vertices, faces,
+    removed)``, the input itself when there are none. A speck of void (a cavity's wall) goes
+    too, filling it."""
+    bound = tiny_body_volume(vertices)
+    return drop_small_bodies(vertices, faces, lambda _: bound)
+
+
 def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4, mend_up_to: int | None = None):
     """:func:`simplify_solid`, also returning the :class:`SolidCheck` of a simplified
     result (``None`` when nothing was simplified), so callers need not check it again.
