@@ -14,11 +14,11 @@ from ..errors import InputError, OutputError, UsageError
 from ..geometry import load_mesh
 from ..geometry.io import check_format, check_input_path, mesh_stem
 from ..geometry.sampling import mostly_flat_sheet, mostly_sheet, sheet_windings
-from ..printable import check_solid, make_printable, place_on_bed, write_mesh
+from ..printable import make_printable, place_on_bed, write_mesh
 from ..printable.export import mesh_bytes
 from ..printable.repair import place_repaired
-from ..printable.solid import (TINY_BODY_SIDE, shared_edges, solid_of, surface_ray_distances, tiny_bodies,
-                               tiny_body_volume)
+from ..printable.solid import (TINY_BODY_SIDE, inspect_solid, shared_edges, solid_of, surface_ray_distances,
+                               tiny_bodies, tiny_body_volume)
 
 
 def thinnest_wall(vertices: np.ndarray, faces: np.ndarray, samples: int = 2048, seed: int = 0,
@@ -50,12 +50,10 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
     """
     loaded = load_mesh(path, max_faces=max_faces)
     v, f = np.asarray(loaded.mesh.vertices), np.asarray(loaded.mesh.faces)
-    c = check_solid(v, f)
+    seen = inspect_solid(v, f)  # welded and built once, for every line of the report
+    c, m = seen.check, seen.manifold
     lo, hi = v.min(axis=0), v.max(axis=0)
-    body_volumes = []
-    m = solid_of(v, f) if c.watertight else None
-    if m is not None:
-        body_volumes = sorted((_sig(p.volume()) for p in m.decompose()), reverse=True)
+    body_volumes = sorted((_sig(x) for x in seen.part_volumes), reverse=True)
     longest = float((hi - lo).max()) if len(v) else 0.0
     notes = []
     declared = f" (read in {loaded.units}, as the file declares)" if loaded.units else ""
@@ -70,11 +68,11 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
                      "`sculpt repair` rebuilds it as one solid")
     elif not c.printable:
         notes.append(_what_repair_does(c, v, f))
-    joints = shared_edges(v, f)
+    joints = shared_edges(seen.welded_vertices, seen.welded_faces, welded=True)
     if joints:
         notes.append(f"{joints} edge(s) shared by more than two faces: parts touch along an edge "
                      "with zero width there (most slicers accept it; the joint may print fused or apart)")
-    tiny = tiny_bodies(v, f) if c.closed_outward else 0
+    tiny = tiny_bodies(seen.welded_vertices, seen.welded_faces) if c.closed_outward else 0
     if tiny:
         notes.append(f"{tiny} bod{'y' if tiny == 1 else 'ies'} smaller than {_sig(tiny_body_volume(v), 2):g} mm3 "
                      f"(a cube {TINY_BODY_SIDE:g} of the diagonal on a side): specks no printer makes, which "

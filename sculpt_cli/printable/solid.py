@@ -8,6 +8,7 @@ as well.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, replace
+from typing import NamedTuple
 
 import fast_simplification
 import manifold3d
@@ -127,23 +128,39 @@ def _has_duplicate_faces(faces: np.ndarray, n_vertices: int) -> bool:
     return bool((key[1:] == key[:-1]).any())
 
 
-def shared_edges(vertices: np.ndarray, faces: np.ndarray) -> int:
+def shared_edges(vertices: np.ndarray, faces: np.ndarray, *, welded: bool = False) -> int:
     """Edges used by more than two faces once coincident vertices are welded: places where
     parts of the surface touch along an edge, with zero width there.
 
     manifold3d pairs such an edge's half-edges two by two and accepts the mesh (so does
     :func:`check_solid`); most slicers do too, but other mesh checkers call these
-    non-manifold edges, and a joint of zero width may print fused or apart.
+    non-manifold edges, and a joint of zero width may print fused or apart. ``welded``: the
+    mesh is already welded (:attr:`SolidInspection.welded_faces`), so it is not welded again.
     """
     from ..geometry.clean import weld
 
     if len(faces) == 0:
         return 0
-    wv, wf = weld(vertices, faces)
+    wv, wf = (vertices, faces) if welded else weld(vertices, faces)
     u, w = wf.ravel().astype(np.int64), wf[:, [1, 2, 0]].ravel().astype(np.int64)
     key = np.minimum(u, w) * len(wv) + np.maximum(u, w)
     _, count = np.unique(key, return_counts=True)
     return int((count > 2).sum())
+
+
+class SolidInspection(NamedTuple):
+    """:func:`inspect_solid`'s result: the check and what it was made from, for callers that
+    report more (``sculpt check``) without welding and building the solid again."""
+
+    check: SolidCheck
+    welded_vertices: np.ndarray
+    """``(V', 3)`` the mesh's vertices as a reader welds them"""
+    welded_faces: np.ndarray
+    """``(F, 3)`` its faces on those vertices"""
+    manifold: manifold3d.Manifold | None
+    """manifold3d's solid of the welded mesh, ``None`` when it refused it or it is empty"""
+    part_volumes: list[float]
+    """every part's volume as manifold3d decomposes the solid (a part with its cavities)"""
 
 
 def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool | str = True) -> SolidCheck:
@@ -157,10 +174,17 @@ def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool 
     coincident vertices welded (:func:`~sculpt_cli.geometry.clean.weld`), so two sheets that
     touch only through distinct but coincident vertices do not pass as a manifold.
     """
+    return inspect_solid(vertices, faces, intersections=intersections).check
+
+
+def inspect_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool | str = True) -> SolidInspection:
+    """:func:`check_solid`, with the welded mesh and manifold3d's solid it was judged on."""
     from ..geometry.clean import repeated_corners, weld
 
     if len(faces) == 0:
-        return SolidCheck("Empty", False, 0.0, 0, 0.0, 0, 0, 0)
+        empty = np.zeros((0, 3))
+        return SolidInspection(SolidCheck("Empty", False, 0.0, 0, 0.0, 0, 0, 0), empty,
+                               np.zeros((0, 3), dtype=np.int64), None, [])
     wv, wf = weld(vertices, faces)
     m, status = to_manifold(wv, wf)
     collapsed = repeated_corners(wf)
@@ -170,6 +194,7 @@ def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool 
         status = "DuplicateFaces"
     ok = status == "NoError" and not m.is_empty()
     volume = _signed_volume(vertices, faces)
+    body_volumes: list[float] = []
     if ok:
         parts = m.decompose()
         # manifold3d normalises orientation; the mesh's own signed volume says if it was inside-out
@@ -182,10 +207,10 @@ def check_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: bool 
         bodies, genus, min_body = 0, 0, 0.0
     check = SolidCheck(status, ok, volume, bodies, min_body, genus, int(len(faces)), 0)
     if intersections == "if_closed":
-        return with_crossings(check, vertices, faces)
-    if intersections:
-        return with_crossings(check, vertices, faces, always=True)
-    return check
+        check = with_crossings(check, vertices, faces)
+    elif intersections:
+        check = with_crossings(check, vertices, faces, always=True)
+    return SolidInspection(check, wv, wf, m if ok else None, body_volumes)
 
 
 def _surface_genus(m: manifold3d.Manifold) -> int:
