@@ -1265,6 +1265,34 @@ def test_a_decimation_with_more_than_forty_crossings_but_few_for_its_size_is_men
     assert len(self_intersections(v, f)) == 0
 
 
+def test_a_decimation_kept_only_gentler_than_asked_is_decimated_again_from_its_result(monkeypatch):
+    """The kiva shelf's 274,082-face level set (repair at 100 mm, 50k budget) crossed itself at
+    403 pairs when decimated to 50k at once, so only the gentler 145,356-face decimation was
+    kept; from that result, 50k crossed far less, and three stages reached 44,904 faces. Here
+    a decimation asked to remove more than half of a sphere's faces at once fails (stood in
+    for by an open result), a gentler one works: one stage ends at 45k of an 80k sphere, the
+    stages reach the 10k budget, close to the sphere."""
+    import fast_simplification
+
+    from sculpt_cli.printable import repair, solid
+
+    real = fast_simplification.simplify
+
+    def decimate(v, f, target_reduction, **k):
+        if target_reduction > 0.5:  # too much at once: a broken result, as crossings make one
+            return np.asarray(v), np.asarray(f)[1:]
+        return real(v, f, target_reduction=target_reduction, **k)
+
+    monkeypatch.setattr(fast_simplification, "simplify", decimate)
+    sphere = _sphere(sub=6, r=50.0)
+    v, f, record, checked = solid.simplify_checked(sphere.vertices, sphere.faces, 10_000)
+    assert checked is not None and checked.printable and checked.bodies == 1 and checked.genus == 0
+    assert len(f) <= 10_000 * 1.02 and record["stages"] > 1, record
+    assert record["to_faces"] == len(f) and record["from_faces"] == len(sphere.faces)
+    assert np.abs(np.linalg.norm(v, axis=1) - 50.0).max() < 0.5
+    assert "in %d stages" % record["stages"] in repair.simplified_action(len(f), record)
+
+
 def test_untangle_stops_where_its_moves_multiply_the_crossings(monkeypatch):
     """Smoothing a CAD gear ring of long slivers (348 pairs) raised its crossings to 1,374 and
     then 2,489, each search slower than the last (4-5 s), through every round its patience

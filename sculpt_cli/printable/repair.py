@@ -766,7 +766,8 @@ def _tiny_actions(removed: int) -> list[str]:
 def simplified_action(faces: int, record: dict) -> str:
     """The action line of a simplification that kept a solid of ``faces`` triangles."""
     dropped = record.get("pinched_off_bodies_dropped", 0)
-    return f"simplified to {faces} faces" + (
+    stages = record.get("stages", 1)
+    return f"simplified to {faces} faces" + (f" in {stages} stages" if stages > 1 else "") + (
         f" (and dropped {dropped} sliver bod{'y' if dropped == 1 else 'ies'} it pinched off)" if dropped else "")
 
 

@@ -442,18 +442,59 @@ def drop_tiny_bodies(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
     return drop_small_bodies(vertices, faces, lambda _: bound)
 
 
+#: A decimation that kept a solid only gentler than asked (so over budget) is decimated again
+#: from its result, at most this many stages in all, ...
+SIMPLIFY_STAGES = 4
+#: ... while each stage removes at least this share of its input's faces. The kiva shelf's
+#: 274,082-face level set (at 100 mm): 50k crossed at 403 pairs, so 145,356 faces, then 96,836,
+#: then 44,904 (its surface within 0.57 % of the diagonal of the level set's, 0.02 % on average).
+SIMPLIFY_STAGE_GAIN = 0.15
+
+
 def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4, mend_up_to: int | None = None):
     """:func:`simplify_solid`, also returning the :class:`SolidCheck` of a simplified
     result (``None`` when nothing was simplified), so callers need not check it again.
     ``attempts``: how many ever gentler reductions are tried before giving up.
     ``mend_up_to``: the most crossing pairs of a decimation mended in place (default
     :func:`mend_limit`; a caller whose input may cross already passes :data:`MEND_PAIRS`, as
-    those crossings are the input's, not the decimation's)."""
+    those crossings are the input's, not the decimation's).
+
+    A decimation that kept a solid only at a gentler reduction (over ``target_faces``) is
+    decimated again from its own result (:data:`SIMPLIFY_STAGES`, :data:`SIMPLIFY_STAGE_GAIN`):
+    a decimation crosses where it collapses edges across a thin wall, and from an already
+    coarser solid the same reduction collapses fewer of them at once. Every stage's mend is
+    judged against the input's surface, and its slivers against the input's smallest body."""
     n = len(faces)
     if n <= target_faces:
         return vertices, faces, {"simplified": False}, None
-    reduction = 1.0 - target_faces / n
+    surface = (vertices, faces)
     smallest = _smallest_body(vertices, faces)
+    v, f, record, check = _decimate_checked(vertices, faces, target_faces, attempts, mend_up_to, surface, smallest)
+    if check is None:
+        return vertices, faces, {"simplified": False, "reason": "every simplification broke the solid"}, None
+    stages = 1
+    while stages < SIMPLIFY_STAGES and len(f) > target_faces:
+        v2, f2, more, check2 = _decimate_checked(v, f, target_faces, attempts, None, surface, smallest)
+        if check2 is None or len(f2) >= len(f):
+            break
+        small_gain = len(f2) > (1.0 - SIMPLIFY_STAGE_GAIN) * len(f)
+        v, f, check, stages = v2, f2, check2, stages + 1
+        for key in ("crossings_smoothed", "pinched_off_bodies_dropped"):
+            if more.get(key):
+                record[key] = record.get(key, 0) + more[key]
+        if small_gain:  # kept, but the next stage would gain as little for as much time
+            break
+    if stages > 1:
+        record.update(to_faces=int(len(f)), stages=stages)
+    return v, f, record, check
+
+
+def _decimate_checked(vertices, faces, target_faces: int, attempts: int, mend_up_to: int | None,
+                      surface: tuple[np.ndarray, np.ndarray], smallest: float):
+    """One stage of :func:`simplify_checked`: decimations ever gentler until one keeps a
+    printable solid, ``(vertices, faces, record, check)``, or the input with ``check`` ``None``."""
+    n = len(faces)
+    reduction = 1.0 - target_faces / n
     for attempt in range(attempts):
         v2, f2 = fast_simplification.simplify(
             np.asarray(vertices, dtype=np.float32), np.asarray(faces, dtype=np.int32),
@@ -473,7 +514,7 @@ def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4, mend
             mended = 0
             limit = mend_limit(len(f3)) if mend_up_to is None else mend_up_to
             if not check.printable and check.closed_outward and 0 < (check.self_intersections or 0) <= limit:
-                v3, check, mended = _mend_crossings(v3, f3, check, surface=(vertices, faces))
+                v3, check, mended = _mend_crossings(v3, f3, check, surface=surface)
             if check.printable:
                 record = {"simplified": True, "from_faces": n, "to_faces": int(len(f3)),
                           "reduction": round(reduction, 4), "attempts": attempt + 1}
@@ -483,7 +524,7 @@ def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4, mend
                     record["pinched_off_bodies_dropped"] = pinched_off
                 return v3, f3, record, check
         reduction *= 0.5
-    return vertices, faces, {"simplified": False, "reason": "every simplification broke the solid"}, None
+    return vertices, faces, {}, None
 
 
 def surface_ray_distances(vertices: np.ndarray, faces: np.ndarray, samples: int = 2048, seed: int = 0,
