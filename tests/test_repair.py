@@ -404,6 +404,30 @@ def test_a_pinch_undone_for_a_neighbour_s_crossing_is_parted_alone(monkeypatch):
     assert len(real(v2, f, np.arange(len(f)))) == 0 and check_solid(v2, f).printable
 
 
+def test_a_triple_pinch_whose_copies_all_cross_is_parted_with_one_copy_left():
+    """A patch of a rebuilt Sponza -> Suzanne frame (tests/data, 110 faces, 100 mm part): two
+    cone tips (4 faces each) touch a sheet's vertex (10 faces) at one point, each with its own
+    copy there. Moving all three copies, apart or each into its own sheet, makes triangles
+    cross, so they stayed on one point and the written file had an edge of four faces. The
+    main sheet's copy is now left where it is and the other two are moved: parted, nothing
+    crossing."""
+    from pathlib import Path
+
+    from sculpt_cli.printable.intersect import crossings_near
+    from sculpt_cli.printable.repair import PINCH_SEPARATION, separate_pinches
+    from sculpt_cli.printable.solid import shared_edges
+
+    d = np.load(Path(__file__).parent / "data" / "triple_pinch_patch.npz")
+    v, f = d["vertices"], d["faces"].astype(np.int64)
+    assert shared_edges(v, f) == 1
+    v2, moved = separate_pinches(v, f)
+    assert moved == 5  # a pair and the triple
+    assert shared_edges(v2, f) == 0
+    assert len(crossings_near(v2, f, np.arange(len(f)))) == 0
+    diag = np.linalg.norm(np.ptp(v, axis=0))
+    assert np.linalg.norm(v2 - v, axis=1).max() <= 1.01 * PINCH_SEPARATION * diag  # parted, not reshaped
+
+
 def test_refinement_keeps_shape_and_volume_far_from_the_origin():
     from sculpt_cli.printable import refine_to_faces
 

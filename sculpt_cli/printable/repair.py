@@ -739,18 +739,26 @@ def separate_pinches(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
     # (a neighbour's crossing undid it above, whichever group made that crossing)
     retry = np.unique(group[~keep])[:PINCH_RETRIES]
     boxes = FaceBoxes(v, f) if len(retry) else None
+    degree = np.bincount(f.ravel(), minlength=len(v0)) if len(retry) else None
     for g in retry:
         members = np.flatnonzero(group == g)
         near = np.flatnonzero(np.isin(f, pinched[members]).any(axis=1))
         inward = ring[members] - v0[pinched[members]]
         inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-300)
-        v[pinched[members]] = v0[pinched[members]] + PINCH_SEPARATION * diag * inward
-        boxes.update(v, near)
-        if len(crossings_near(v, f, near, boxes)):
+        # every copy moved; else every copy but one, the copies with most faces left first
+        # (at a triple point of a Sponza -> Suzanne frame, moving all three crossed, and so
+        # did leaving either small sheet's copy; leaving the main sheet's copy did not)
+        order = members[np.argsort(-degree[pinched[members]], kind="stable")] if len(members) > 2 else []
+        for fixed in [None, *order]:
+            moving = members if fixed is None else members[members != fixed]
+            step = inward[np.isin(members, moving)]
+            v[pinched[moving]] = v0[pinched[moving]] + PINCH_SEPARATION * diag * step
+            boxes.update(v, near)
+            if not len(crossings_near(v, f, near, boxes)):
+                keep[members] = True
+                break
             v[pinched[members]] = v0[pinched[members]]
             boxes.update(v, near)
-        else:
-            keep[members] = True
     return v, int(keep.sum())
 
 
