@@ -422,24 +422,20 @@ def tiny_body_volume(vertices: np.ndarray) -> float:
     return (TINY_BODY_SIDE * diag) ** 3
 
 
-def tiny_bodies(vertices: np.ndarray, faces: np.ndarray) -> int:
-    """How many bodies (vertex-connected surfaces) of a closed mesh are specks
-    (:func:`tiny_body_volume`); 0 when every body is one (a part that small is the part)."""
-    f = np.asarray(faces, dtype=np.int64)
-    if len(f) == 0:
-        return 0
-    body = face_bodies(len(vertices), f)
-    volume = np.abs(body_volumes(vertices, f, body)[np.unique(body)])
-    tiny = volume < tiny_body_volume(vertices)
-    return 0 if tiny.all() else int(tiny.sum())
-
-
 def drop_tiny_bodies(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-    """A closed mesh without its speck bodies (:func:`tiny_bodies`): ``(vertices, faces,
-    removed)``, the input itself when there are none. A speck of void (a cavity's wall) goes
-    too, filling it."""
+    """A closed mesh without its speck bodies (vertex-connected surfaces under
+    :func:`tiny_body_volume`): ``(vertices, faces, removed)``, the input itself when there are
+    none or every body is one (a part that small is the part). A speck of void (a cavity's
+    wall) goes too, filling it."""
+    if len(faces) == 0:
+        return vertices, faces, 0
     bound = tiny_body_volume(vertices)
     return drop_small_bodies(vertices, faces, lambda _: bound)
+
+
+def tiny_bodies(vertices: np.ndarray, faces: np.ndarray) -> int:
+    """How many bodies of a closed mesh :func:`drop_tiny_bodies` would remove."""
+    return drop_tiny_bodies(vertices, faces)[2]
 
 
 #: A decimation that kept a solid only gentler than asked (so over budget) is decimated again
