@@ -750,9 +750,8 @@ def separate_pinches(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
         # did leaving either small sheet's copy; leaving the main sheet's copy did not)
         order = members[np.argsort(-degree[pinched[members]], kind="stable")] if len(members) > 2 else []
         for fixed in [None, *order]:
-            moving = members if fixed is None else members[members != fixed]
-            step = inward[np.isin(members, moving)]
-            v[pinched[moving]] = v0[pinched[moving]] + PINCH_SEPARATION * diag * step
+            moves = members != fixed  # all True for None
+            v[pinched[members[moves]]] = v0[pinched[members[moves]]] + PINCH_SEPARATION * diag * inward[moves]
             boxes.update(v, near)
             if not len(crossings_near(v, f, near, boxes)):
                 keep[members] = True
@@ -832,7 +831,7 @@ def make_printable(
         # check: 0.9 of 1.3 s on a 327k-face frame) runs only if that does not give a solid.
         before = check_solid(v0, f0, intersections=False)
         if before.closed_outward:
-            v1, f1, tiny = drop_tiny_bodies(v0, f0)
+            v1, f1, tiny = drop_tiny_bodies(v0, f0, before)
             v, f, simplify, checked = simplify_checked(v1, f1, kept_faces, attempts=1, mend_up_to=MEND_PAIRS)
             if checked is not None and checked.printable:
                 rec.before = replace(before, self_intersections=None)  # not searched
@@ -842,7 +841,7 @@ def make_printable(
         before = with_crossings(before, v0, f0)
     rec.before = before or check_solid(v0, f0, intersections="if_closed")
     if keep_if_valid and rec.before.printable:
-        v1, f1, tiny = drop_tiny_bodies(v0, f0)
+        v1, f1, tiny = drop_tiny_bodies(v0, f0, rec.before)
         v, f, rec.simplify, checked = simplify_checked(v1, f1, kept_faces)
         rec.actions.extend(_tiny_actions(tiny))
         if rec.simplify.get("simplified"):

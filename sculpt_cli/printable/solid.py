@@ -36,6 +36,8 @@ class SolidCheck:
             so a repair can start from them instead of searching again; not in ``as_dict``).
         crossings_uncounted: the search gave up (``self_intersections`` ``None``): more
             overlapping triangles than it holds in memory, so surely crossings; not printable.
+        surfaces: vertex-connected closed surfaces of a watertight mesh (a hollow ball's two
+            count; 0 when not watertight or not known); not in ``as_dict``.
     """
 
     status: str
@@ -48,6 +50,7 @@ class SolidCheck:
     self_intersections: int | None = 0
     crossing_pairs: np.ndarray | None = field(default=None, repr=False, compare=False)
     crossings_uncounted: bool = False
+    surfaces: int = field(default=0, repr=False, compare=False)
 
     @property
     def closed_outward(self) -> bool:
@@ -62,6 +65,7 @@ class SolidCheck:
     def as_dict(self) -> dict:
         d = asdict(self)
         d.pop("crossing_pairs")
+        d.pop("surfaces")
         d["printable"] = self.printable
         return d
 
@@ -201,11 +205,11 @@ def inspect_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: boo
         body_volumes = [p.volume() for p in parts]
         solids = _without_cavities(parts, body_volumes)
         bodies = len(solids) or len(parts)
-        genus = _surface_genus(m)
+        genus, surfaces = _surface_genus(m)
         min_body = float(min(solids or body_volumes)) if volume > 0 else -abs(volume)
     else:
-        bodies, genus, min_body = 0, 0, 0.0
-    check = SolidCheck(status, ok, volume, bodies, min_body, genus, int(len(faces)), 0)
+        bodies, genus, min_body, surfaces = 0, 0, 0.0, 0
+    check = SolidCheck(status, ok, volume, bodies, min_body, genus, int(len(faces)), 0, surfaces=surfaces)
     if intersections == "if_closed":
         check = with_crossings(check, vertices, faces)
     elif intersections:
@@ -213,20 +217,21 @@ def inspect_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: boo
     return SolidInspection(check, wv, wf, m if ok else None, body_volumes)
 
 
-def _surface_genus(m: manifold3d.Manifold) -> int:
-    """The genus of every closed surface of the solid ``m``, summed (a ball 0, a torus 1, a
-    hollow ball 0): from the Euler characteristic of each vertex-connected surface, ``g = 1 -
-    chi / 2``. manifold3d's ``genus`` is ``1 - chi / 2`` of a whole part, and from 4.0 a part
-    keeps its cavities, so a hollow ball read -1 (two spheres' chi, 4)."""
+def _surface_genus(m: manifold3d.Manifold) -> tuple[int, int]:
+    """``(genus, surfaces)``: the genus of every closed surface of the solid ``m``, summed (a
+    ball 0, a torus 1, a hollow ball 0), from the Euler characteristic of each of its
+    ``surfaces`` (vertex-connected), ``g = 1 - chi / 2``. manifold3d's ``genus`` is ``1 - chi /
+    2`` of a whole part, and from 4.0 a part keeps its cavities, so a hollow ball read -1 (two
+    spheres' chi, 4)."""
     from ..geometry.sampling import face_bodies
 
     out = m.to_mesh()
     f = np.asarray(out.tri_verts, dtype=np.int64)
     if len(f) == 0:
-        return 0
+        return 0, 0
     surfaces = len(np.unique(face_bodies(len(out.vert_properties), f)))
     chi = len(np.unique(f)) - len(f) / 2  # V - E + F, with E = 3F / 2 on a closed surface
-    return int(round(surfaces - chi / 2))
+    return int(round(surfaces - chi / 2)), surfaces
 
 
 def _without_cavities(parts: list, volumes: list[float]) -> list[float]:
@@ -422,12 +427,14 @@ def tiny_body_volume(vertices: np.ndarray) -> float:
     return (TINY_BODY_SIDE * diag) ** 3
 
 
-def drop_tiny_bodies(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+def drop_tiny_bodies(vertices: np.ndarray, faces: np.ndarray,
+                     check: SolidCheck | None = None) -> tuple[np.ndarray, np.ndarray, int]:
     """A closed mesh without its speck bodies (vertex-connected surfaces under
     :func:`tiny_body_volume`): ``(vertices, faces, removed)``, the input itself when there are
     none or every body is one (a part that small is the part). A speck of void (a cavity's
-    wall) goes too, filling it."""
-    if len(faces) == 0:
+    wall) goes too, filling it. ``check``: the mesh's :func:`check_solid`, whose count of
+    surfaces spares a mesh of one surface the search (12 ms on a 20k-face frame)."""
+    if len(faces) == 0 or (check is not None and check.surfaces == 1):
         return vertices, faces, 0
     bound = tiny_body_volume(vertices)
     return drop_small_bodies(vertices, faces, lambda _: bound)
