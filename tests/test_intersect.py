@@ -198,3 +198,27 @@ def test_plane_rejection_agrees_with_the_six_segment_tests():
     hit = triangles_intersect(a, b)
     assert np.array_equal(hit, _edges_cross(a, b))
     assert 0.05 < hit.mean() < 0.95  # both outcomes well represented
+
+
+def test_box_pairs_on_a_grid_match_testing_every_pair():
+    """The large faces' box join (a coarse grid, each pair kept in the cell of its overlap's
+    low corner) must give exactly the pairs of testing every box against every other, once
+    each: boxes of mixed sizes, flat and empty ones, boxes that only touch, overlapping sets,
+    and chunks small enough to split a cell's tests."""
+    from sculpt_cli.printable.intersect import _box_pairs, _box_pairs_all
+
+    rng = np.random.default_rng(1)
+    for trial in range(120):
+        n = int(rng.integers(1, 300))
+        lo = rng.random((n, 3)) * rng.choice([1.0, 10.0, 100.0])
+        hi = lo + rng.choice([0.0, 0.01, 0.1, 1.0, 5.0], size=(n, 1)) * rng.random((n, 3))
+        if trial % 4 == 0:  # corners on a lattice: many boxes touch at a face, edge or corner
+            lo, hi = np.round(lo), np.round(hi)
+            hi = np.maximum(lo, hi)
+        a = rng.choice(n, int(rng.integers(0, n + 1)), replace=False)
+        b = np.arange(n) if trial % 3 == 0 else rng.choice(n, int(rng.integers(0, n + 1)), replace=False)
+        got = _box_pairs(a, b, lo, hi, chunk=int(rng.choice([7, 1000, 4_000_000])))
+        ref = _box_pairs_all(a, b, lo, hi)
+        pairs = set(zip(got[0].tolist(), got[1].tolist()))
+        assert pairs == set(zip(ref[0].tolist(), ref[1].tolist()))
+        assert len(pairs) == len(got[0])  # each once

@@ -249,7 +249,75 @@ LARGE_FACE_CELLS = 64
 def _box_pairs(a_faces: np.ndarray, b_faces: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                chunk: int = 4_000_000) -> tuple[np.ndarray, np.ndarray]:
     """Pairs ``(a in a_faces, b in b_faces)``, ``a != b``, whose boxes (``lo``, ``hi``: ``(F,
-    3)``) overlap, in blocks of at most ``chunk`` tests."""
+    3)``) overlap (closed boxes: touching counts), each pair once per ``(a, b)`` order.
+
+    A join on a grid as coarse as the larger of the two sets' median box (so a large face
+    spans a few cells, not thousands): both sets' boxes are entered in the cells they touch,
+    boxes sharing a cell are tested, and a pair is kept only in the cell holding the low
+    corner of the two boxes' overlap, so it is found once. At most ``chunk`` tests at a time.
+    Where that grid would test more pairs than testing every ``a`` against every ``b``, the
+    boxes are tested that way instead (:func:`_box_pairs_all`). Measured on a frame of
+    Sponza -> Suzanne (89k faces, 400 stretched hot faces against the 87k in their reach):
+    1.2-2.8 s a search by testing every pair, which was most of its 45 s of untangling.
+    """
+    a_faces = np.asarray(a_faces, dtype=np.int64)
+    b_faces = np.asarray(b_faces, dtype=np.int64)
+    if len(a_faces) == 0 or len(b_faces) == 0:
+        return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
+    alo, ahi, blo, bhi = lo[a_faces], hi[a_faces], lo[b_faces], hi[b_faces]
+    cell = max(float(np.median((ahi - alo).max(axis=1))), float(np.median((bhi - blo).max(axis=1))))
+    origin = np.minimum(alo.min(axis=0), blo.min(axis=0))
+    top = np.maximum(ahi.max(axis=0), bhi.max(axis=0))
+    if not (cell > 0 and np.isfinite(cell) and np.all(np.isfinite(origin)) and np.all(np.isfinite(top))):
+        return _box_pairs_all(a_faces, b_faces, lo, hi, chunk)
+    dims = np.floor((top - origin) / cell).astype(np.int64) + 1
+    if float(np.prod(dims.astype(np.float64))) > 2.0 ** 62:
+        return _box_pairs_all(a_faces, b_faces, lo, hi, chunk)
+    a_clo = np.floor((alo - origin) / cell).astype(np.int64)
+    a_span = np.floor((ahi - origin) / cell).astype(np.int64) - a_clo + 1
+    b_clo = np.floor((blo - origin) / cell).astype(np.int64)
+    b_span = np.floor((bhi - origin) / cell).astype(np.int64) - b_clo + 1
+    budget = 4 * chunk
+    if a_span.prod(axis=1).sum() > budget or b_span.prod(axis=1).sum() > budget:
+        return _box_pairs_all(a_faces, b_faces, lo, hi, chunk)
+
+    def keys(cells: np.ndarray) -> np.ndarray:
+        return (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
+
+    a_own, a_cells, _ = _grid_entries(a_clo, a_span)
+    b_own, b_cells, _ = _grid_entries(b_clo, b_span)
+    a_key, b_key = keys(a_cells), keys(b_cells)
+    order = np.argsort(b_key, kind="stable")
+    b_key, b_own = b_key[order], b_own[order]
+    first = np.searchsorted(b_key, a_key, side="left")
+    count = np.searchsorted(b_key, a_key, side="right") - first
+    if int(count.sum()) > len(a_faces) * len(b_faces):  # no pruning: every pair costs less
+        return _box_pairs_all(a_faces, b_faces, lo, hi, chunk)
+    cum = np.cumsum(count)
+    out_a, out_b = [np.empty(0, dtype=np.int64)], [np.empty(0, dtype=np.int64)]
+    start = 0
+    while start < len(a_key):
+        base = cum[start - 1] if start else 0
+        stop = max(int(np.searchsorted(cum, base + chunk, side="right")), start + 1)
+        n = count[start:stop]
+        e = np.repeat(np.arange(start, stop), n)  # the a entry of each test
+        j = np.repeat(first[start:stop] - (np.cumsum(n) - n), n) + np.arange(len(e))
+        fa, fb = a_own[e], b_own[j]
+        keep = np.all((blo[fb] <= ahi[fa]) & (bhi[fb] >= alo[fa]), axis=1)
+        # found once: in the cell that holds the overlap's low corner
+        keep &= np.all(np.maximum(a_clo[fa], b_clo[fb]) == a_cells[e], axis=1)
+        fa, fb = a_faces[fa[keep]], b_faces[fb[keep]]
+        distinct = fa != fb
+        out_a.append(fa[distinct])
+        out_b.append(fb[distinct])
+        start = stop
+    return np.concatenate(out_a), np.concatenate(out_b)
+
+
+def _box_pairs_all(a_faces: np.ndarray, b_faces: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                   chunk: int = 4_000_000) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_box_pairs` by testing every ``a`` against every ``b``, in blocks of at most
+    ``chunk`` tests."""
     out_a, out_b = [np.empty(0, dtype=np.int64)], [np.empty(0, dtype=np.int64)]
     step = max(1, chunk // max(len(b_faces), 1))
     blo, bhi = lo[b_faces], hi[b_faces]
