@@ -350,3 +350,40 @@ def test_winding_agreement_turns_the_faces_trimesh_turns(seed):
     ours = _agree_winding(trimesh.Trimesh(mesh.vertices, f.copy(), process=False))
     assert np.array_equal(ours, reference.faces)
     assert trimesh.Trimesh(mesh.vertices, ours, process=False).is_winding_consistent
+
+
+def test_unique_ints_gives_numpys_unique_values():
+    """The sort-based distinct values (numpy 2.3+'s hash table for plain ``np.unique`` of
+    integers is several times slower on mesh index arrays) must be ``np.unique``'s, for every
+    integer width, shape and size, booleans and the empty array included."""
+    from sculpt_cli.geometry._arrays import unique_ints
+
+    rng = np.random.default_rng(3)
+    cases = [np.empty(0, dtype=np.int64), np.array([5]), np.array([[2, 2], [2, 2]], dtype=np.int32),
+             rng.random(50) > 0.5, rng.integers(-1000, 1000, (300, 3)).astype(np.int16),
+             rng.integers(0, 2**40, 10_000), rng.integers(0, 50, (2000, 3)).astype(np.uint32)]
+    for a in cases:
+        got = unique_ints(a)
+        ref = np.unique(a)
+        assert got.dtype == ref.dtype and np.array_equal(got, ref)
+    floats = rng.random(20)
+    assert np.array_equal(unique_ints(np.r_[floats, floats]), np.unique(floats))
+
+
+def test_ring_means_and_vertex_normals_of_a_few_vertices_are_the_whole_meshs_bit_for_bit():
+    """Untangling a few crossings on a large mesh asks for a few vertices' neighbour means and
+    normals; computing only theirs must give exactly the values of the whole-mesh arrays (the
+    same sums in the same order), so an untangle's result does not depend on how it asks."""
+    from sculpt_cli.printable.repair import _Rings, _vertex_normals
+
+    m = trimesh.creation.icosphere(subdivisions=3)
+    rng = np.random.default_rng(0)
+    v = np.asarray(m.vertices) + 0.01 * rng.normal(size=m.vertices.shape)
+    f = np.asarray(m.faces, dtype=np.int64)
+    f = f[rng.permutation(len(f))]
+    v = np.vstack([v, [[5.0, 5.0, 5.0]]])  # a vertex no face uses: its own mean, no normal
+    rings = _Rings(f, len(v))
+    full_means, full_normals = rings.means(v), _vertex_normals(v, f)
+    for idx in (np.arange(len(v)), np.sort(rng.choice(len(v), 37, replace=False)), np.array([len(v) - 1, 0])):
+        assert np.array_equal(rings.means(v, idx), full_means[idx])
+        assert np.array_equal(_vertex_normals(v, f, idx), full_normals[idx])

@@ -17,6 +17,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
+from ._arrays import unique_ints
 from .metrics import corner_set_keys
 from .sampling import face_areas
 
@@ -364,7 +365,7 @@ def clean_mesh(mesh: trimesh.Trimesh, *, name: str = "mesh", tolerance: float = 
     """
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
-    used = np.unique(f)
+    used = unique_ints(f)
     diag = float(np.linalg.norm(np.ptp(v[used], axis=0)))
     if not diag > 0:
         raise InputError(f"{name}: all vertices are at one point; the mesh has no extent")
@@ -403,7 +404,7 @@ def clean_mesh(mesh: trimesh.Trimesh, *, name: str = "mesh", tolerance: float = 
         raise InputError(f"{name}: every face has a twin on the same corners facing the other way (a flat "
                          "shape whose two sides lie on each other: no thickness, nothing to print)")
 
-    used = np.unique(f)
+    used = unique_ints(f)
     report.unreferenced_vertices = int(len(v_new) - len(used))
     compact = np.full(len(v_new), -1, dtype=np.int64)
     compact[used] = np.arange(len(used))
@@ -442,7 +443,7 @@ def _turn_open_bodies_outward(v: np.ndarray, f: np.ndarray, samples: int = 4000)
     point_faces, weights = sampler.barycentric(samples, np.random.default_rng(0))
     median = body_windings(v, f, sampler.points(point_faces, weights), point_faces, unit_normals(v, f)[point_faces])
     body = face_bodies(len(v), f)  # as body_windings groups them
-    inward = np.unique(body[point_faces][median < -FLAT_SHEET_WINDING])
+    inward = unique_ints(body[point_faces][median < -FLAT_SHEET_WINDING])
     if len(inward) == 0:
         return f
     out = f.copy()

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ._arrays import unique_ints
 from .sampling import face_areas, sample_surface
 
 
@@ -34,7 +35,7 @@ class SurfaceReference:
         self.key = (samples, reference_samples, seed)
         self.points = sample_surface(vertices, faces, samples, seed)
         self.tree = _reference_tree(sample_surface(vertices, faces, reference_samples, seed + 2))
-        self.diagonal = float(np.linalg.norm(np.ptp(np.asarray(vertices)[np.unique(faces)], axis=0)))
+        self.diagonal = float(np.linalg.norm(np.ptp(np.asarray(vertices)[unique_ints(faces)], axis=0)))
 
 
 def surface_chamfer(
@@ -134,7 +135,7 @@ def unique_edges(faces: np.ndarray) -> np.ndarray:
     # one int64 key per edge, ordered as the rows are (first index, then second): a 1-D unique
     # instead of numpy's row-wise one, the same array (0.75 -> 0.34 s on 327k faces)
     n = int(f.max()) + 1
-    key = np.unique(e[:, 0] * n + e[:, 1])
+    key = unique_ints(e[:, 0] * n + e[:, 1])
     return np.stack([key // n, key % n], axis=1)
 
 

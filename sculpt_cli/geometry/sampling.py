@@ -6,6 +6,8 @@ from typing import Callable
 
 import numpy as np
 
+from ._arrays import unique_ints
+
 
 def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """``(F,) float64`` triangle areas of ``vertices (V, 3)`` and ``faces (F, 3)``."""
@@ -142,7 +144,7 @@ def keep_faces(vertices: np.ndarray, faces: np.ndarray, keep: np.ndarray) -> tup
     """The faces where ``keep (F,) bool`` with just the vertices they use, re-indexed:
     ``(vertices (V', 3), faces (F', 3) int64)``."""
     f = np.asarray(faces, dtype=np.int64)[keep]
-    used = np.unique(f)
+    used = unique_ints(f)
     index = np.full(len(vertices), -1, dtype=np.int64)
     index[used] = np.arange(len(used))
     return np.asarray(vertices)[used], index[f]
@@ -157,7 +159,7 @@ def drop_small_bodies(vertices: np.ndarray, faces: np.ndarray,
     body = face_bodies(len(v), f)
     volume = body_volumes(v, f, body)
     small = np.abs(volume) < bound(volume)
-    removed = int(small[np.unique(body)].sum())
+    removed = int(small[unique_ints(body)].sum())
     if removed == 0 or small[body].all():
         return vertices, faces, 0
     return (*keep_faces(v, f, ~small[body]), removed)

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry._arrays import unique_ints
+
 #: Relative tolerance: contacts closer than this (in barycentric / segment units) do not count.
 EPS = 1e-9
 
@@ -347,7 +349,7 @@ def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarra
     """
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
-    hot = np.unique(np.asarray(hot_faces, dtype=np.int64))
+    hot = unique_ints(np.asarray(hot_faces, dtype=np.int64))
     if len(hot) == 0:
         return np.empty((0, 2), dtype=np.int64)
     boxes = FaceBoxes(v, f) if boxes is None else boxes

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, replace
 import manifold3d
 import numpy as np
 
+from ..geometry._arrays import unique_ints
 from ..geometry.sampling import (SHEET_WINDING, drop_small_bodies, face_areas, keep_faces, mostly_flat_sheet,
                                  sheet_windings)
 from .solid import (MEND_MAX_MOVE, MEND_PAIRS, TINY_BODY_SIDE, SolidCheck, check_solid, drop_tiny_bodies,
@@ -407,17 +408,36 @@ class _Rings:
         self.dst = np.concatenate([edges[:, 1], edges[:, 0]])
         self.degree = np.bincount(self.src, minlength=n_vertices).astype(np.float64)
 
-    def means(self, v: np.ndarray) -> np.ndarray:
-        """``(V, 3)`` the mean of every vertex's neighbours in ``v`` (itself if it has none)."""
-        total = np.zeros_like(v)
-        np.add.at(total, self.src, v[self.dst])
-        alone = self.degree == 0
-        total[alone] = v[alone]
-        return total / np.maximum(self.degree, 1)[:, None]
+    def means(self, v: np.ndarray, idx: np.ndarray | None = None) -> np.ndarray:
+        """``(V, 3)`` the mean of every vertex's neighbours in ``v`` (itself if it has none);
+        with ``idx`` (``(K,)`` distinct vertex indices) only theirs, ``(K, 3)``, the same values
+        (each sum taken in the same order) at a fraction of the cost on a large mesh."""
+        if idx is None:
+            total = np.zeros_like(v)
+            np.add.at(total, self.src, v[self.dst])
+            alone = self.degree == 0
+            total[alone] = v[alone]
+            return total / np.maximum(self.degree, 1)[:, None]
+        pos = np.full(len(self.degree), -1, dtype=np.int64)
+        pos[idx] = np.arange(len(idx))
+        at = pos[self.src]
+        sel = at >= 0
+        total = np.zeros((len(idx), 3), dtype=v.dtype)
+        np.add.at(total, at[sel], v[self.dst[sel]])
+        degree = self.degree[idx]
+        alone = degree == 0
+        total[alone] = v[idx][alone]
+        return total / np.maximum(degree, 1)[:, None]
 
 
-def _vertex_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """``(V, 3)`` unit area-weighted vertex normals (zero where a vertex has no area)."""
+def _vertex_normals(v: np.ndarray, f: np.ndarray, idx: np.ndarray | None = None) -> np.ndarray:
+    """``(V, 3)`` unit area-weighted vertex normals (zero where a vertex has no area); with
+    ``idx`` (``(K,)`` vertex indices) only theirs, ``(K, 3)``: the same values, from only the
+    faces around them (each sum taken in the same order)."""
+    if idx is not None:
+        near = np.zeros(len(v), dtype=bool)
+        near[idx] = True
+        return _vertex_normals(v, f[near[f].any(axis=1)])[idx]
     n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
     out = np.zeros_like(v)
     for k in range(3):
@@ -435,7 +455,7 @@ def _wrong_side(v: np.ndarray, f: np.ndarray, idx: np.ndarray, probe: float) -> 
     other): the vertex moves out, ``+1``. In front of it inside means another part of the
     solid overlaps it: it moves in, ``-1``. Returns ``(signs (K,), unit normals (K, 3))``.
     """
-    n = _vertex_normals(v, f)[idx]
+    n = _vertex_normals(v, f, idx)
     w = winding_number(v, f, np.concatenate([v[idx] - probe * n, v[idx] + probe * n]))
     behind, front = w[:len(idx)], w[len(idx):]
     return (behind < 0.5).astype(np.float64) - (front > 0.5).astype(np.float64), n
@@ -443,7 +463,8 @@ def _wrong_side(v: np.ndarray, f: np.ndarray, idx: np.ndarray, probe: float) -> 
 
 def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
              patience: int = 8, pairs: np.ndarray | None = None, *, smooth: float = 0.5,
-             push: float = 0.0, probe: float = 0.1, tangential: bool = False) -> tuple[np.ndarray, np.ndarray]:
+             push: float = 0.0, probe: float = 0.1, tangential: bool = False,
+             rings: "_Rings | None" = None) -> tuple[np.ndarray, np.ndarray]:
     """Move the vertices around crossing triangles until none cross.
 
     Every round works on the vertices of the crossing pairs and a ring of neighbours that
@@ -461,13 +482,15 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
     as a fraction of the mean edge length. ``tangential``: smoothing moves each vertex only
     within its tangent plane (towards its neighbours' mean, less the part along its normal),
     which evens out a pleat without pulling a thin part's side into the side behind it.
+    ``rings``: the mesh's :class:`_Rings`, when the caller untangles the same faces repeatedly
+    (finding the edges of an 870k-face scan took 1.1 s a call).
     Returns ``(vertices, crossing pairs left (P', 2))``.
     """
     from .intersect import FaceBoxes, crossings_near, self_intersections
 
     v = np.array(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
-    rings = _Rings(f, len(v))
+    rings = _Rings(f, len(v)) if rings is None else rings
     boxes = None  # the faces' boxes, built at the first round and kept up to date
     src, dst = rings.src, rings.dst
     pairs = self_intersections(v, f) if pairs is None else np.asarray(pairs, dtype=np.int64)
@@ -488,11 +511,11 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
         if push > 0:
             sign, normal = _wrong_side(v, f, idx, probe)  # judged before this round's smoothing
         if smooth > 0 and tangential:  # within the surface: no shrinking into a sheet close behind
-            move = rings.means(v)[idx] - v[idx]
-            n = _vertex_normals(v, f)[idx]
+            move = rings.means(v, idx) - v[idx]
+            n = _vertex_normals(v, f, idx)
             v[idx] += smooth * (move - (move * n).sum(axis=1, keepdims=True) * n)
         elif smooth > 0:
-            v[idx] = (1.0 - smooth) * v[idx] + smooth * rings.means(v)[idx]
+            v[idx] = (1.0 - smooth) * v[idx] + smooth * rings.means(v, idx)
         if push > 0:
             v[idx] += step * sign[:, None] * normal
         moved_faces = np.flatnonzero(hot[f].any(axis=1))
@@ -609,13 +632,15 @@ def _untangle_in_place(v: np.ndarray, f: np.ndarray, pairs: np.ndarray) -> tuple
     """
     how: list[str] = []
     few = max(LOCAL_MIN_PAIRS, LOCAL_FRACTION * len(f))
+    rings = _Rings(f, len(v))  # shared by every try below
 
     def note(step: str) -> None:
         if not how or how[-1] != step:
             how.append(step)
 
     def smooth(v, pairs, tangential=False):
-        v2, left = untangle(v, f, rounds=LOCAL_ROUNDS, patience=LOCAL_PATIENCE, pairs=pairs, tangential=tangential)
+        v2, left = untangle(v, f, rounds=LOCAL_ROUNDS, patience=LOCAL_PATIENCE, pairs=pairs, tangential=tangential,
+                            rings=rings)
         if len(left) < len(pairs):
             note("smoothed along the surface" if tangential else "smoothed")
             return v2, left
@@ -624,7 +649,7 @@ def _untangle_in_place(v: np.ndarray, f: np.ndarray, pairs: np.ndarray) -> tuple
     def push(v, pairs):
         for probe in PUSH_PROBES:  # a deeper probe only where the last could not tell the sides
             v2, left = untangle(v, f, rounds=PUSH_ROUNDS, patience=1, pairs=pairs, smooth=0.0, push=PUSH_STEP,
-                                probe=probe)
+                                probe=probe, rings=rings)
             if len(left) < len(pairs):
                 note("pushed apart along the normals")
                 return v2, left
@@ -712,7 +737,7 @@ def separate_pinches(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
     pinched = np.flatnonzero(sizes[remap] > 1)
     if len(pinched) == 0:
         return v0, 0
-    ring = _Rings(f, len(v0)).means(v0)[pinched]
+    ring = _Rings(f, len(v0)).means(v0, pinched)
     group = remap[pinched]
     total = np.zeros((len(sizes), 3))
     np.add.at(total, group, ring)
@@ -729,7 +754,7 @@ def separate_pinches(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
         crossing = crossings_near(v, f, hot)
         if len(crossing) == 0:
             break
-        bad = np.isin(group, np.unique(remap[f[crossing.ravel()].ravel()]))
+        bad = np.isin(group, unique_ints(remap[f[crossing.ravel()].ravel()]))
         keep &= ~bad
         v[pinched[~keep]] = v0[pinched[~keep]]
     else:
@@ -737,7 +762,7 @@ def separate_pinches(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
             return v0, 0
     # a group left on its point is tried alone, each copy towards its own neighbours' mean
     # (a neighbour's crossing undid it above, whichever group made that crossing)
-    retry = np.unique(group[~keep])[:PINCH_RETRIES]
+    retry = unique_ints(group[~keep])[:PINCH_RETRIES]
     boxes = FaceBoxes(v, f) if len(retry) else None
     degree = np.bincount(f.ravel(), minlength=len(v0)) if len(retry) else None
     for g in retry:

@@ -14,6 +14,7 @@ import fast_simplification
 import manifold3d
 import numpy as np
 
+from ..geometry._arrays import unique_ints
 from ..geometry.sampling import body_volumes, drop_small_bodies, face_bodies
 from .intersect import self_intersections
 
@@ -229,8 +230,8 @@ def _surface_genus(m: manifold3d.Manifold) -> tuple[int, int]:
     f = np.asarray(out.tri_verts, dtype=np.int64)
     if len(f) == 0:
         return 0, 0
-    surfaces = len(np.unique(face_bodies(len(out.vert_properties), f)))
-    chi = len(np.unique(f)) - len(f) / 2  # V - E + F, with E = 3F / 2 on a closed surface
+    surfaces = len(unique_ints(face_bodies(len(out.vert_properties), f)))
+    chi = len(unique_ints(f)) - len(f) / 2  # V - E + F, with E = 3F / 2 on a closed surface
     return int(round(surfaces - chi / 2)), surfaces
 
 
@@ -395,7 +396,7 @@ def _smallest_body(vertices, faces) -> float:
     """The smallest ``|volume|`` among the bodies (vertex-connected surfaces) of a mesh."""
     f = np.asarray(faces, dtype=np.int64)
     body = face_bodies(len(vertices), f)
-    return float(np.abs(body_volumes(vertices, f, body)[np.unique(body)]).min())
+    return float(np.abs(body_volumes(vertices, f, body)[unique_ints(body)]).min())
 
 
 def _drop_pinched_off(v: np.ndarray, f: np.ndarray, smallest: float) -> tuple[np.ndarray, np.ndarray, int]:

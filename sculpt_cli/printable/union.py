@@ -13,6 +13,7 @@ from __future__ import annotations
 import manifold3d
 import numpy as np
 
+from ..geometry._arrays import unique_ints
 from ..geometry.sampling import body_volumes, face_bodies, keep_faces
 from .solid import SolidCheck, is_valid, solid_of
 
@@ -65,12 +66,12 @@ def union_bodies(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
     dropped = 0
     volume = body_volumes(v, f, body)
     if collapsed.any():  # copies separate_pinches could not move without crossing: speck bodies go
-        bad = np.unique(body[collapsed])
+        bad = unique_ints(body[collapsed])
         if np.any(volume[bad] >= SPECK_FRACTION * volume.sum()):
             return None  # a real part would go: the rebuild decides instead
         keep = ~np.isin(body, bad)
         (v, f), body, dropped = keep_faces(v, f, keep), body[keep], len(bad)
     # a cavity's wall (manifold3d 4 keeps it with the body enclosing it) is no body of its own
-    info = {"bodies_in": len(parts), "bodies_out": int((volume[np.unique(body)] > 0).sum()), "separated": int(separated),
+    info = {"bodies_in": len(parts), "bodies_out": int((volume[unique_ints(body)] > 0).sum()), "separated": int(separated),
             "dropped": int(dropped)}
     return v, f, info
