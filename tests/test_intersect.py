@@ -222,3 +222,27 @@ def test_box_pairs_on_a_grid_match_testing_every_pair():
         pairs = set(zip(got[0].tolist(), got[1].tolist()))
         assert pairs == set(zip(ref[0].tolist(), ref[1].tolist()))
         assert len(pairs) == len(got[0])  # each once
+
+
+def test_the_near_hot_filter_keeps_every_box_that_meets_a_hot_one():
+    """The coarse pre-filter of the crossing search may keep boxes far from the hot ones but
+    must never drop one that overlaps a hot box (flat boxes, empty ones and boxes many times
+    the grid's cells included), and it must drop most of a large mesh far from a few hot faces."""
+    from sculpt_cli.printable.intersect import _box_pairs_all, _near_hot
+
+    rng = np.random.default_rng(2)
+    for trial in range(100):
+        n = int(rng.integers(1, 3000))
+        lo = rng.random((n, 3)) * rng.choice([1.0, 100.0])
+        hi = lo + rng.choice([0.0, 0.01, 0.1, 1.0, 30.0], size=(n, 1)) * rng.random((n, 3))
+        if trial % 3 == 0:  # all in one plane
+            lo[:, 2] = hi[:, 2] = 0.0
+        hot = rng.choice(n, int(rng.integers(1, min(n, 50) + 1)), replace=False)
+        keep = _near_hot(lo, hi, lo[hot], hi[hot])
+        a, _ = _box_pairs_all(np.arange(n), hot, lo, hi)
+        assert keep[a].all() and keep[hot].all()
+    # a fine sheet of 250k small boxes, 3 hot ones in a corner: almost all dropped
+    g = np.stack(np.meshgrid(np.arange(500.0), np.arange(500.0), [0.0], indexing="ij"), axis=-1).reshape(-1, 3)
+    lo, hi = g, g + 1.0
+    keep = _near_hot(lo, hi, lo[:3], hi[:3])
+    assert keep[:3].all() and keep.mean() < 0.01

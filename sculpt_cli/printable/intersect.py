@@ -332,6 +332,53 @@ def _box_pairs_all(a_faces: np.ndarray, b_faces: np.ndarray, lo: np.ndarray, hi:
     return np.concatenate(out_a), np.concatenate(out_b)
 
 
+#: :func:`_near_hot`'s coarse grid has at most about this many cells; :func:`crossings_near`
+#: asks it only with more than ``NEAR_FILTER_FACES`` faces in the hot faces' common box.
+NEAR_GRID_CELLS = 1_000_000
+NEAR_FILTER_FACES = 10_000
+
+
+def _near_hot(lo: np.ndarray, hi: np.ndarray, hot_lo: np.ndarray, hot_hi: np.ndarray) -> np.ndarray:
+    """``(B,) bool``: which boxes ``lo``, ``hi`` ``(B, 3)`` may overlap one of the hot boxes
+    ``hot_lo``, ``hot_hi`` ``(H, 3)`` (never False for one that does).
+
+    Hot faces scattered over a large mesh (an 870k-face scan's 700 crossing faces) have a
+    common box holding a quarter of its faces, every one of which the search would enter in its
+    grid. Here the hot boxes mark the cells of a coarse grid (a few times the median box, at
+    most :data:`NEAR_GRID_CELLS` cells) they touch, and a box is kept if its own cells hold a
+    mark, counted with a summed-volume table (eight lookups a box). Where the hot boxes would
+    fill too many cells, every box is kept.
+    """
+    keep = np.ones(len(lo), dtype=bool)
+    if len(lo) == 0 or len(hot_lo) == 0:
+        return keep
+    origin = np.minimum(lo.min(axis=0), hot_lo.min(axis=0))
+    extent = np.maximum(hi.max(axis=0), hot_hi.max(axis=0)) - origin
+    cell = max(4.0 * float(np.median((hi - lo).max(axis=1))),
+               float(np.prod(np.maximum(extent, 1e-300))) ** (1.0 / 3.0) / NEAR_GRID_CELLS ** (1.0 / 3.0))
+    if not (cell > 0 and np.isfinite(cell)) or not np.all(np.isfinite(extent)):
+        return keep
+    dims = np.floor(extent / cell).astype(np.int64) + 1
+    if int(dims.prod()) > 4 * NEAR_GRID_CELLS:  # flat or needle-like: too many cells after all
+        return keep
+    h_lo = np.floor((hot_lo - origin) / cell).astype(np.int64)
+    h_hi = np.floor((hot_hi - origin) / cell).astype(np.int64)
+    span = h_hi - h_lo + 1
+    if int(span.prod(axis=1).sum()) > 4 * NEAR_GRID_CELLS:
+        return keep
+    _, cells, _ = _grid_entries(h_lo, span)
+    marks = np.zeros(dims + 1, dtype=np.int32)  # a zero plane in front along each axis
+    marks[cells[:, 0] + 1, cells[:, 1] + 1, cells[:, 2] + 1] = 1
+    table = marks.cumsum(axis=0, dtype=np.int32).cumsum(axis=1, dtype=np.int32).cumsum(axis=2, dtype=np.int32)
+    b_lo = np.floor((lo - origin) / cell).astype(np.int64)  # cell c sits at c + 1 in the table
+    b_hi = np.floor((hi - origin) / cell).astype(np.int64) + 1
+    x0, y0, z0 = b_lo.T
+    x1, y1, z1 = b_hi.T
+    count = (table[x1, y1, z1] - table[x0, y1, z1] - table[x1, y0, z1] - table[x1, y1, z0]
+             + table[x0, y0, z1] + table[x0, y1, z0] + table[x1, y0, z0] - table[x0, y0, z0])
+    return count > 0
+
+
 def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarray,
                    boxes: FaceBoxes | None = None, *, max_pairs: int = 50_000_000) -> np.ndarray:
     """Crossing pairs ``(K, 2)`` that involve at least one face of ``hot_faces`` (indices).
@@ -358,6 +405,8 @@ def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarra
     is_hot[hot] = True
     reach_lo, reach_hi = lo[hot].min(axis=0), hi[hot].max(axis=0)
     sub = np.flatnonzero(np.all(lo <= reach_hi, axis=1) & np.all(hi >= reach_lo, axis=1))
+    if len(sub) > NEAR_FILTER_FACES:  # the search's grid over only the faces near a hot one
+        sub = sub[_near_hot(lo[sub], hi[sub], lo[hot], hi[hot])]
     cell = _cell_size(lo[sub], hi[sub], v)
     origin = lo[sub].min(axis=0)
     span = np.floor((hi[sub] - origin) / cell) - np.floor((lo[sub] - origin) / cell) + 1
