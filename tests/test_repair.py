@@ -1450,3 +1450,37 @@ def test_a_mend_that_slides_vertices_far_along_the_surface_is_kept(monkeypatch, 
     assert np.array_equal(v, mended if kept else pleated)
     # without the undecimated surface, the move alone decides, as before
     assert solid._mend_crossings(pleated, np.asarray(ball.faces), check)[2] == 0
+
+
+@pytest.mark.parametrize("script, expect, left", [
+    # a push clears 395 -> 154 and smoothing nothing: more than any cycle that went on to clear
+    # its pairs left (benchmark traces: 23 at most), so the try ends there
+    ({("push", 395): 154}, [("push", 395), ("smooth", 154)], 154),
+    # a cycle that leaves a few goes on, and what the pushes cannot part is smoothed along the surface
+    ({("push", 395): 30, ("push", 30): 9}, [("push", 395), ("smooth", 30), ("push", 30), ("smooth", 9),
+                                            ("push", 9), ("push", 9), ("tangential", 9)], 9),
+    # nothing for a push among 901 pairs: no smoothing along the surface of that many either
+    ({}, [("push", 901), ("push", 901)], 901),
+])
+def test_untangling_in_place_gives_up_where_a_cycle_leaves_many_pairs(monkeypatch, script, expect, left):
+    """Each try of the in-place untangle on a large frame costs seconds (Sponza -> Suzanne's
+    frame 4: 11 s, 8 of them after a first cycle that left 154 of 395 pairs, before its rebuild);
+    past :data:`UNTANGLE_GIVE_UP` pairs after a cycle, or for the last smoothing, it stops."""
+    from sculpt_cli.printable import repair
+
+    s = trimesh.creation.icosphere(subdivisions=2)
+    v, f = np.asarray(s.vertices), np.asarray(s.faces, dtype=np.int64)
+    calls = []
+
+    def scripted(v, f, rounds=40, patience=8, pairs=None, *, smooth=0.5, push=0.0, probe=0.1,
+                 tangential=False, rings=None):
+        kind = "tangential" if tangential else ("push" if push > 0 else "smooth")
+        calls.append((kind, len(pairs)))
+        if kind == "push" and probe != repair.PUSH_PROBES[0]:
+            return v, pairs  # only the first probe depth ever moves anything here
+        return v, pairs[:script.get((kind, len(pairs)), len(pairs))]
+
+    monkeypatch.setattr(repair, "untangle", scripted)
+    _, pairs_left, _ = repair._untangle_in_place(v, f, np.zeros((expect[0][1], 2), dtype=np.int64))
+    assert calls == expect
+    assert len(pairs_left) == left

@@ -589,6 +589,15 @@ LOCAL_FRACTION = 0.002
 #: airplane -> vase frame) costs 0.3 s before the rebuild.
 LOCAL_MIN_PAIRS = 40
 
+#: :func:`_untangle_in_place` gives up after a push-and-smooth cycle that leaves more than this
+#: many crossing pairs, and smooths within the surface only this many or fewer. Traced over the
+#: 12 benchmark pairs' frames and the 50 downloaded files' repairs and 27 blends (57 in-place
+#: tries): no try that ended with none left had more than 23 after a cycle (a cow's frame: 83 ->
+#: 23, then 8, then 0), and smoothing within the surface cleared 2 or 3 pairs, never more (it
+#: failed on 4 to 901). Sponza -> Suzanne's frame 4 left 154 after its first cycle and spent 8 of
+#: its 11 s on two more and a tangential pass that ended at 133 before its rebuild.
+UNTANGLE_GIVE_UP = LOCAL_MIN_PAIRS
+
 #: Rounds of local smoothing tried, and rounds without a new fewest crossings after which
 #: smoothing is given up for pushing.
 LOCAL_ROUNDS = 40
@@ -628,7 +637,9 @@ def _untangle_in_place(v: np.ndarray, f: np.ndarray, pairs: np.ndarray) -> tuple
     turned inside out), starting from the fewest crossings smoothing reached, with the next
     :data:`PUSH_PROBES` depth only where the last moved nothing; what a push leaves is
     smoothed and pushed again, up to :data:`PUSH_CYCLES` pushes, while pushing still lowers
-    the count; what is still left is smoothed within the surface (``untangle(tangential=True)``).
+    the count; what is still left, if no more than :data:`UNTANGLE_GIVE_UP` pairs, is smoothed
+    within the surface (``untangle(tangential=True)``). A cycle that leaves more than that ends
+    the try (the caller rebuilds).
     """
     how: list[str] = []
     few = max(LOCAL_MIN_PAIRS, LOCAL_FRACTION * len(f))
@@ -668,7 +679,9 @@ def _untangle_in_place(v: np.ndarray, f: np.ndarray, pairs: np.ndarray) -> tuple
             # what a push leaves (the rims of the sheets it separated) are pleats, however
             # many: smoothed, which can open the sheets enough for the next push to tell them apart
             v, pairs = smooth(v, pairs)
-    if len(pairs):
+        if len(pairs) > UNTANGLE_GIVE_UP:  # more than any cycle that went on to clear them left
+            return v, pairs, ", then ".join(how)
+    if 0 < len(pairs) <= UNTANGLE_GIVE_UP:
         # a pleat in a thin part, where smoothing towards the neighbours' mean pulls the
         # surface into the sheet behind it (more crossings, not fewer): smoothed within the surface
         v, pairs = smooth(v, pairs, tangential=True)
