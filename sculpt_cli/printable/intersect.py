@@ -280,7 +280,8 @@ def _box_pairs(a_faces: np.ndarray, b_faces: np.ndarray, lo: np.ndarray, hi: np.
     b_clo = np.floor((blo - origin) / cell).astype(np.int64)
     b_span = np.floor((bhi - origin) / cell).astype(np.int64) - b_clo + 1
     budget = 4 * chunk
-    if a_span.prod(axis=1).sum() > budget or b_span.prod(axis=1).sum() > budget:
+    if (a_span.astype(np.float64).prod(axis=1).sum() > budget
+            or b_span.astype(np.float64).prod(axis=1).sum() > budget):  # as floats: no overflow
         return _box_pairs_all(a_faces, b_faces, lo, hi, chunk)
 
     def keys(cells: np.ndarray) -> np.ndarray:
@@ -359,12 +360,12 @@ def _near_hot(lo: np.ndarray, hi: np.ndarray, hot_lo: np.ndarray, hot_hi: np.nda
     if not (cell > 0 and np.isfinite(cell)) or not np.all(np.isfinite(extent)):
         return keep
     dims = np.floor(extent / cell).astype(np.int64) + 1
-    if int(dims.prod()) > 4 * NEAR_GRID_CELLS:  # flat or needle-like: too many cells after all
+    if float(np.prod(dims.astype(np.float64))) > 4 * NEAR_GRID_CELLS:  # flat or needle-like after all
         return keep
     h_lo = np.floor((hot_lo - origin) / cell).astype(np.int64)
     h_hi = np.floor((hot_hi - origin) / cell).astype(np.int64)
     span = h_hi - h_lo + 1
-    if int(span.prod(axis=1).sum()) > 4 * NEAR_GRID_CELLS:
+    if float(span.astype(np.float64).prod(axis=1).sum()) > 4 * NEAR_GRID_CELLS:
         return keep
     _, cells, _ = _grid_entries(h_lo, span)
     marks = np.zeros(dims + 1, dtype=np.int32)  # a zero plane in front along each axis

@@ -483,7 +483,7 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
     within its tangent plane (towards its neighbours' mean, less the part along its normal),
     which evens out a pleat without pulling a thin part's side into the side behind it.
     ``rings``: the mesh's :class:`_Rings`, when the caller untangles the same faces repeatedly
-    (finding the edges of an 870k-face scan took 1.1 s a call).
+    (sorting an 870k-face scan's 2.6 million edge keys for it takes 0.1-0.2 s a call).
     Returns ``(vertices, crossing pairs left (P', 2))``.
     """
     from .intersect import FaceBoxes, crossings_near, self_intersections
