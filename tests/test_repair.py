@@ -457,7 +457,7 @@ def test_a_rebuild_that_cannot_be_simplified_is_redone_on_a_coarser_grid(monkeyp
     first = repair.make_printable(cap.vertices, cap.faces, budget)
     assert first[2].after.printable and len(first[1]) <= repair.BUDGET_SLACK * budget
 
-    def refuse(v, f, target_faces):  # decimation that always breaks the solid
+    def refuse(v, f, target_faces, **kw):  # decimation that always breaks the solid
         if len(f) <= target_faces:
             return v, f, {"simplified": False}, None
         return v, f, {"simplified": False, "reason": "every simplification broke the solid"}, None
@@ -841,9 +841,9 @@ def test_a_level_set_far_over_budget_goes_to_a_coarser_grid_at_once(monkeypatch)
     seen = []
     real = repair.simplify_checked
 
-    def spy(v, f, target_faces):
+    def spy(v, f, target_faces, **kw):
         seen.append(len(f))
-        return real(v, f, target_faces)
+        return real(v, f, target_faces, **kw)
 
     # this sheet's 2 mm wall is under the budget's 4.8 mm cells, so a real repair now takes the
     # finer grid below (the test after this one); here the budget's grid is forced, to test
@@ -1484,3 +1484,27 @@ def test_untangling_in_place_gives_up_where_a_cycle_leaves_many_pairs(monkeypatc
     _, pairs_left, _ = repair._untangle_in_place(v, f, np.zeros((expect[0][1], 2), dtype=np.int64))
     assert calls == expect
     assert len(pairs_left) == left
+
+
+def test_a_decimation_that_closes_holes_says_so():
+    """Decimating a 60 mm plate with five through-holes (two of them 1.2 and 1.6 mm across)
+    from 22,528 faces to a 5,000-face budget closes the two small holes: the solid is kept,
+    but the repair must say its genus went 5 -> 3, in its action line and its record, rather
+    than hand back a part with fewer holes unremarked."""
+    import manifold3d
+
+    plate = manifold3d.Manifold.cube([60, 60, 4], True)
+    holes = [manifold3d.Manifold.cylinder(10, r, r, 16, True).translate([x, y, 0])
+             for x, y, r in [(-20, -20, 0.6), (0, -20, 0.8), (20, -20, 1.0), (-20, 20, 6), (20, 20, 6)]]
+    body = (plate - manifold3d.Manifold.batch_boolean(holes, manifold3d.OpType.Add)).refine(8)
+    mesh = body.to_mesh()
+    v, f = np.asarray(mesh.vert_properties[:, :3], float), np.asarray(mesh.tri_verts, np.int64)
+    assert check_solid(v, f).genus == 5 and len(f) > 20_000
+    v2, f2, rec = make_printable(v, f, 5000)
+    assert rec.after.printable and len(f2) <= 5000
+    assert rec.after.genus == 3 == rec.simplify["genus_to"] and rec.simplify["genus_from"] == 5
+    assert any("genus 5 -> 3: it closed 2 holes" in a for a in rec.actions)
+    # a decimation that keeps every hole says nothing of genus
+    _, _, kept = make_printable(v, f, 15_000)
+    assert kept.after.genus == 5 and "genus_from" not in kept.simplify
+    assert not any("genus" in a for a in kept.actions)

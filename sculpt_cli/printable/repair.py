@@ -812,8 +812,14 @@ def simplified_action(faces: int, record: dict) -> str:
     """The action line of a simplification that kept a solid of ``faces`` triangles."""
     dropped = record.get("pinched_off_bodies_dropped", 0)
     stages = record.get("stages", 1)
-    return f"simplified to {faces} faces" + (f" in {stages} stages" if stages > 1 else "") + (
+    text = f"simplified to {faces} faces" + (f" in {stages} stages" if stages > 1 else "") + (
         f" (and dropped {dropped} sliver bod{'y' if dropped == 1 else 'ies'} it pinched off)" if dropped else "")
+    if "genus_from" in record:
+        before, after = record["genus_from"], record["genus_to"]
+        n = abs(before - after)
+        text += (f"; genus {before} -> {after}: it {'closed' if after < before else 'opened'} {n} "
+                 f"hole{'' if n == 1 else 's'} narrower than its edges (a larger face budget keeps more)")
+    return text
 
 
 def drop_specks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
@@ -870,7 +876,8 @@ def make_printable(
         before = check_solid(v0, f0, intersections=False)
         if before.closed_outward:
             v1, f1, tiny = drop_tiny_bodies(v0, f0, before)
-            v, f, simplify, checked = simplify_checked(v1, f1, kept_faces, attempts=1, mend_up_to=MEND_PAIRS)
+            v, f, simplify, checked = simplify_checked(v1, f1, kept_faces, attempts=1, mend_up_to=MEND_PAIRS,
+                                                        genus=before.genus)
             if checked is not None and checked.printable:
                 rec.before = replace(before, self_intersections=None)  # not searched
                 rec.actions.extend(_tiny_actions(tiny) + [simplified_action(len(f), simplify)])
@@ -880,7 +887,7 @@ def make_printable(
     rec.before = before or check_solid(v0, f0, intersections="if_closed")
     if keep_if_valid and rec.before.printable:
         v1, f1, tiny = drop_tiny_bodies(v0, f0, rec.before)
-        v, f, rec.simplify, checked = simplify_checked(v1, f1, kept_faces)
+        v, f, rec.simplify, checked = simplify_checked(v1, f1, kept_faces, genus=rec.before.genus)
         rec.actions.extend(_tiny_actions(tiny))
         if rec.simplify.get("simplified"):
             rec.actions.append(simplified_action(len(f), rec.simplify))
@@ -896,7 +903,7 @@ def make_printable(
         # next round and is searched again), so its empty result needs no second full search
         after = check_solid(v1, f0, intersections=False) if len(left) == 0 and small else None
         if after is not None and after.printable:
-            v, f, rec.simplify, checked = simplify_checked(v1, f0, kept_faces)
+            v, f, rec.simplify, checked = simplify_checked(v1, f0, kept_faces, genus=after.genus)
             moved = np.linalg.norm(v1 - v0, axis=1)
             rec.actions.append(f"untangled {rec.before.self_intersections} crossing triangle pair(s) "
                                f"in place ({how}): {int((moved > 0).sum())} vertices moved, at most "
@@ -910,7 +917,7 @@ def make_printable(
         after = check_solid(joined[0], joined[1]) if joined is not None else None
         if after is not None and after.printable:
             v, f, info = joined
-            v, f, rec.simplify, checked = simplify_checked(v, f, kept_faces)
+            v, f, rec.simplify, checked = simplify_checked(v, f, kept_faces, genus=after.genus)
             rec.actions.extend(_union_actions(info))
             if rec.simplify.get("simplified"):
                 rec.actions.append(simplified_action(len(f), rec.simplify))
@@ -1105,7 +1112,7 @@ def _rebuild(v0: np.ndarray, f0: np.ndarray, target_faces: int, grid_faces: int,
                 actions.append(f"untangled {after.self_intersections} crossing triangle pair(s) the level set left")
                 v, after = v2, after2
         if after.printable:
-            v, f, simplify, checked = simplify_checked(v, f, target_faces)
+            v, f, simplify, checked = simplify_checked(v, f, target_faces, genus=after.genus)
             if simplify.get("simplified"):
                 actions.append(simplified_action(len(f), simplify))
             after = checked or after

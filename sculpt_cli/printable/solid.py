@@ -455,7 +455,8 @@ SIMPLIFY_STAGES = 4
 SIMPLIFY_STAGE_GAIN = 0.15
 
 
-def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4, mend_up_to: int | None = None):
+def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4, mend_up_to: int | None = None,
+                     genus: int | None = None):
     """:func:`simplify_solid`, also returning the :class:`SolidCheck` of a simplified
     result (``None`` when nothing was simplified), so callers need not check it again.
     ``attempts``: how many ever gentler reductions are tried before giving up.
@@ -467,7 +468,11 @@ def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4, mend
     decimated again from its own result (:data:`SIMPLIFY_STAGES`, :data:`SIMPLIFY_STAGE_GAIN`):
     a decimation crosses where it collapses edges across a thin wall, and from an already
     coarser solid the same reduction collapses fewer of them at once. Every stage's mend is
-    judged against the input's surface, and its slivers against the input's smallest body."""
+    judged against the input's surface, and its slivers against the input's smallest body.
+    ``genus``: the input's (its check's), when the caller knows it; a result of another genus is
+    kept (it is a solid) but recorded as ``genus_from`` and ``genus_to``: a decimation can close
+    holes narrower than its edges (two 1.2-1.6 mm holes of a 60 mm plate decimated from 22,528
+    faces for a budget of 5,000), and the user should hear of it."""
     n = len(faces)
     if n <= target_faces:
         return vertices, faces, {"simplified": False}, None
@@ -490,6 +495,8 @@ def simplify_checked(vertices, faces, target_faces: int, attempts: int = 4, mend
             break
     if stages > 1:
         record.update(to_faces=int(len(f)), stages=stages)
+    if genus is not None and check.genus != genus:
+        record.update(genus_from=int(genus), genus_to=int(check.genus))
     return v, f, record, check
 
 
