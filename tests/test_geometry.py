@@ -370,6 +370,30 @@ def test_unique_ints_gives_numpys_unique_values():
     assert np.array_equal(unique_ints(np.r_[floats, floats]), np.unique(floats))
 
 
+def test_three_wide_reductions_give_numpys_values_bit_for_bit():
+    """``min3``, ``max3``, ``any3``, ``all3`` and ``norm3`` stand in for numpy's reductions
+    over an axis of length 3 (a face's corners, a point's coordinates) in the repair's hot
+    paths, which must not change a single output bit: every value must equal numpy's own,
+    in float64 and float32, with NaN, infinities, signed zeros, huge and tiny magnitudes."""
+    from sculpt_cli.geometry._arrays import all3, any3, max3, min3, norm3
+
+    rng = np.random.default_rng(11)
+    x = rng.normal(size=(20_000, 3)) * 10.0 ** rng.integers(-150, 150, (20_000, 1))
+    x[:5] = [[np.nan, 1, 2], [np.inf, -np.inf, 0], [-0.0, 0.0, -0.0], [1e-320, 0, 0], [1e154, 1e154, 1e154]]
+    with np.errstate(over="ignore"):
+        x32 = x.astype(np.float32)  # the huge ones become infinities
+    for a in (x, x32, rng.normal(size=(3000, 3, 3)), rng.integers(-9, 9, (500, 3))):
+        with np.errstate(all="ignore"):
+            assert np.array_equal(min3(a), a.min(axis=1), equal_nan=True)
+            assert np.array_equal(max3(a), a.max(axis=1), equal_nan=True)
+            if a.ndim == 2 and a.dtype.kind == "f":
+                got, ref = norm3(a), np.linalg.norm(a, axis=1)
+                assert got.dtype == ref.dtype and np.array_equal(got, ref, equal_nan=True)
+    b = rng.random((5000, 3)) > 0.6
+    assert np.array_equal(any3(b), b.any(axis=1)) and np.array_equal(all3(b), b.all(axis=1))
+    assert any3(np.zeros((0, 3), bool)).shape == (0,) and norm3(np.zeros((0, 3))).shape == (0,)
+
+
 def test_ring_means_and_vertex_normals_of_a_few_vertices_are_the_whole_meshs_bit_for_bit():
     """Untangling a few crossings on a large mesh asks for a few vertices' neighbour means and
     normals; computing only theirs must give exactly the values of the whole-mesh arrays (the

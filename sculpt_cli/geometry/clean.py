@@ -17,7 +17,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
-from ._arrays import unique_ints
+from ._arrays import any3, unique_ints
 from .metrics import corner_set_keys
 from .sampling import face_areas
 
@@ -416,7 +416,7 @@ def clean_mesh(mesh: trimesh.Trimesh, *, name: str = "mesh", tolerance: float = 
         v_new, _agree_winding(out))  # neighbours agree, then every closed body outward
     if not report.watertight:
         oriented = _turn_open_bodies_outward(v_new, oriented)
-    report.flipped_faces = int((oriented != f).any(axis=1).sum())
+    report.flipped_faces = int(any3(oriented != f).sum())
     out = trimesh.Trimesh(vertices=v_new, faces=oriented, process=False, validate=False)
     return out, report
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ._arrays import unique_ints
+from ._arrays import norm3, unique_ints
 from .sampling import face_areas, sample_surface
 
 
@@ -141,7 +141,7 @@ def unique_edges(faces: np.ndarray) -> np.ndarray:
 
 def edge_distortion(v_ref: np.ndarray, v: np.ndarray, edges: np.ndarray) -> float:
     """Mean ``|l / l0 - 1|`` over ``edges (E, 2)``, lengths ``l0`` in ``v_ref``, ``l`` in ``v``."""
-    l0 = np.linalg.norm(v_ref[edges[:, 0]] - v_ref[edges[:, 1]], axis=1)
-    l1 = np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1)
+    l0 = norm3(v_ref[edges[:, 0]] - v_ref[edges[:, 1]])
+    l1 = norm3(v[edges[:, 0]] - v[edges[:, 1]])
     ok = l0 > 0
     return float(np.mean(np.abs(l1[ok] / l0[ok] - 1.0)))

@@ -6,14 +6,14 @@ from typing import Callable
 
 import numpy as np
 
-from ._arrays import unique_ints
+from ._arrays import norm3, unique_ints
 
 
 def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """``(F,) float64`` triangle areas of ``vertices (V, 3)`` and ``faces (F, 3)``."""
     v = np.asarray(vertices, dtype=np.float64)
     a, b, c = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
-    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    return 0.5 * norm3(np.cross(b - a, c - a))
 
 
 def unit_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -21,7 +21,7 @@ def unit_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     right-hand rule (zero for a face without area)."""
     v = np.asarray(vertices, dtype=np.float64)
     n = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
-    length = np.linalg.norm(n, axis=1, keepdims=True)
+    length = norm3(n)[:, None]
     return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
 
 

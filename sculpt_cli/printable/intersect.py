@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry._arrays import unique_ints
+from ..geometry._arrays import all3, any3, max3, min3, norm3, unique_ints
 
 #: Relative tolerance: contacts closer than this (in barycentric / segment units) do not count.
 EPS = 1e-9
@@ -28,7 +28,7 @@ def _segment_hits_triangle(s0, s1, a, e1, e2, e12) -> np.ndarray:
     d = s1 - s0
     p = np.cross(d, e2)
     det = np.einsum("ij,ij->i", e1, p)
-    scale = e12 * np.linalg.norm(d, axis=1)
+    scale = e12 * norm3(d)
     ok = np.abs(det) > 1e-12 * np.maximum(scale, 1e-300)
     inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
     tv = s0 - a
@@ -60,7 +60,7 @@ def _edges_cross(tri_a: np.ndarray, tri_b: np.ndarray) -> np.ndarray:
     for s, t in ((tri_a, tri_b), (tri_b, tri_a)):
         a = t[:, 0]
         e1, e2 = t[:, 1] - a, t[:, 2] - a
-        e12 = np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
+        e12 = norm3(e1) * norm3(e2)
         for i, j in ((0, 1), (1, 2), (2, 0)):
             found |= _segment_hits_triangle(s[:, i], s[:, j], a, e1, e2, e12)
     return found
@@ -78,9 +78,9 @@ def _separated(tri: np.ndarray, other: np.ndarray) -> np.ndarray:
     a = tri[:, 0]
     n = np.cross(tri[:, 1] - a, tri[:, 2] - a)
     d = np.einsum("kij,kj->ki", other - a[:, None, :], n)  # (K, 3) signed, times |n|
-    size = np.abs(other - a[:, None, :]).max(axis=(1, 2))
+    size = max3(max3(np.abs(other - a[:, None, :])))
     tol = _PLANE_MARGIN * np.sqrt(np.einsum("ij,ij->i", n, n)) * size
-    return (tol > 0) & ((d.min(axis=1) > tol) | (d.max(axis=1) < -tol))
+    return (tol > 0) & ((min3(d) > tol) | (max3(d) < -tol))
 
 
 def _grid_entries(clo: np.ndarray, span: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -109,7 +109,7 @@ def _boxes_meet(a: np.ndarray, b: np.ndarray, lo_t: np.ndarray, hi_t: np.ndarray
 def _apart(a: np.ndarray, b: np.ndarray, faces: np.ndarray):
     """The pairs of faces ``(a, b)`` that share no vertex (neighbours touch, they do not cross)."""
     fa, fb = faces[a], faces[b]
-    shares = ((fa[:, 0:1] == fb) | (fa[:, 1:2] == fb) | (fa[:, 2:3] == fb)).any(axis=1)
+    shares = any3((fa[:, 0:1] == fb) | (fa[:, 1:2] == fb) | (fa[:, 2:3] == fb))
     return a[~shares], b[~shares]
 
 
@@ -184,7 +184,7 @@ def _cell_size(lo: np.ndarray, hi: np.ndarray, vertices: np.ndarray) -> float:
     """The broad phase's grid cell for faces with boxes ``lo``, ``hi`` ``(F, 3)``: their median
     longest side (measured best of 0.75-3x on 82k and 291k faces), or a hundredth of the
     vertices' extent where most faces have no size."""
-    cell = float(np.median((hi - lo).max(axis=1)))
+    cell = float(np.median(max3(hi - lo)))
     if not cell > 0:
         cell = float(np.ptp(vertices, axis=0).max()) / 100.0 or 1.0
     return cell
@@ -201,7 +201,7 @@ def self_intersections(vertices: np.ndarray, faces: np.ndarray, *, max_pairs: in
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     tri = v[f]
-    lo, hi = tri.min(axis=1), tri.max(axis=1)
+    lo, hi = min3(tri), max3(tri)
     pairs = _candidate_pairs(lo, hi, f, _cell_size(lo, hi, v), max_pairs)
     if len(pairs) == 0:
         return pairs
@@ -235,7 +235,7 @@ class FaceBoxes:
 
     def _of(self, v: np.ndarray, idx):
         tri = v[self.faces[idx]]
-        return tri.min(axis=1), tri.max(axis=1)
+        return min3(tri), max3(tri)
 
     def update(self, vertices: np.ndarray, moved_faces: np.ndarray) -> None:
         """Recompute the boxes of ``moved_faces`` (indices) from ``vertices``."""
@@ -267,7 +267,7 @@ def _box_pairs(a_faces: np.ndarray, b_faces: np.ndarray, lo: np.ndarray, hi: np.
     if len(a_faces) == 0 or len(b_faces) == 0:
         return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
     alo, ahi, blo, bhi = lo[a_faces], hi[a_faces], lo[b_faces], hi[b_faces]
-    cell = max(float(np.median((ahi - alo).max(axis=1))), float(np.median((bhi - blo).max(axis=1))))
+    cell = max(float(np.median(max3(ahi - alo))), float(np.median(max3(bhi - blo))))
     origin = np.minimum(alo.min(axis=0), blo.min(axis=0))
     top = np.maximum(ahi.max(axis=0), bhi.max(axis=0))
     if not (cell > 0 and np.isfinite(cell) and np.all(np.isfinite(origin)) and np.all(np.isfinite(top))):
@@ -306,9 +306,9 @@ def _box_pairs(a_faces: np.ndarray, b_faces: np.ndarray, lo: np.ndarray, hi: np.
         e = np.repeat(np.arange(start, stop), n)  # the a entry of each test
         j = np.repeat(first[start:stop] - (np.cumsum(n) - n), n) + np.arange(len(e))
         fa, fb = a_own[e], b_own[j]
-        keep = np.all((blo[fb] <= ahi[fa]) & (bhi[fb] >= alo[fa]), axis=1)
+        keep = all3((blo[fb] <= ahi[fa]) & (bhi[fb] >= alo[fa]))
         # found once: in the cell that holds the overlap's low corner
-        keep &= np.all(np.maximum(a_clo[fa], b_clo[fb]) == a_cells[e], axis=1)
+        keep &= all3(np.maximum(a_clo[fa], b_clo[fb]) == a_cells[e])
         fa, fb = a_faces[fa[keep]], b_faces[fb[keep]]
         distinct = fa != fb
         out_a.append(fa[distinct])
@@ -355,7 +355,7 @@ def _near_hot(lo: np.ndarray, hi: np.ndarray, hot_lo: np.ndarray, hot_hi: np.nda
         return keep
     origin = np.minimum(lo.min(axis=0), hot_lo.min(axis=0))
     extent = np.maximum(hi.max(axis=0), hot_hi.max(axis=0)) - origin
-    cell = max(4.0 * float(np.median((hi - lo).max(axis=1))),
+    cell = max(4.0 * float(np.median(max3(hi - lo))),
                float(np.prod(np.maximum(extent, 1e-300))) ** (1.0 / 3.0) / NEAR_GRID_CELLS ** (1.0 / 3.0))
     if not (cell > 0 and np.isfinite(cell)) or not np.all(np.isfinite(extent)):
         return keep
@@ -405,7 +405,7 @@ def crossings_near(vertices: np.ndarray, faces: np.ndarray, hot_faces: np.ndarra
     is_hot = np.zeros(len(f), dtype=bool)
     is_hot[hot] = True
     reach_lo, reach_hi = lo[hot].min(axis=0), hi[hot].max(axis=0)
-    sub = np.flatnonzero(np.all(lo <= reach_hi, axis=1) & np.all(hi >= reach_lo, axis=1))
+    sub = np.flatnonzero(all3(lo <= reach_hi) & all3(hi >= reach_lo))
     if len(sub) > NEAR_FILTER_FACES:  # the search's grid over only the faces near a hot one
         sub = sub[_near_hot(lo[sub], hi[sub], lo[hot], hi[hot])]
     cell = _cell_size(lo[sub], hi[sub], v)

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 import manifold3d
 import numpy as np
 
-from ..geometry._arrays import unique_ints
+from ..geometry._arrays import any3, norm3, unique_ints
 from ..geometry.sampling import (SHEET_WINDING, drop_small_bodies, face_areas, keep_faces, mostly_flat_sheet,
                                  sheet_windings)
 from .solid import (MEND_MAX_MOVE, MEND_PAIRS, TINY_BODY_SIDE, SolidCheck, check_solid, drop_tiny_bodies,
@@ -256,7 +256,7 @@ _SEED_RADIUS = 0.9
 
 def _without_seed(v: np.ndarray, f: np.ndarray, x0: float) -> tuple[np.ndarray, np.ndarray]:
     """A level set without the seed ball's body: the faces below ``x0`` and their vertices."""
-    keep = ~(v[f, 0] < x0).any(axis=1)
+    keep = ~any3(v[f, 0] < x0)
     return (v, f) if keep.all() else keep_faces(v, f, keep)
 
 
@@ -320,7 +320,7 @@ def winding_remesh(
 
     def seed(p: np.ndarray) -> np.ndarray:
         """The seed ball's field at points ``(N, 3)``, on the level set's scale."""
-        return _SEED_RADIUS * edge - np.linalg.norm(p - seed_at, axis=1) - thicken
+        return _SEED_RADIUS * edge - norm3(p - seed_at) - thicken
 
     cache = {} if cache is None else cache
     grid = (tuple(bounds), edge, v.shape, f.shape, float(v.sum()))  # the grid, for this mesh
@@ -437,7 +437,7 @@ def _vertex_normals(v: np.ndarray, f: np.ndarray, idx: np.ndarray | None = None)
     if idx is not None:
         near = np.zeros(len(v), dtype=bool)
         near[idx] = True
-        return _vertex_normals(v, f[near[f].any(axis=1)])[idx]
+        return _vertex_normals(v, f[any3(near[f])])[idx]
     n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
     out = np.zeros_like(v)
     for k in range(3):
@@ -496,7 +496,7 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
     pairs = self_intersections(v, f) if pairs is None else np.asarray(pairs, dtype=np.int64)
     if push > 0 and len(pairs):
         step = push * float(np.linalg.norm(np.ptp(v, axis=0)))
-        probe = probe * float(np.linalg.norm(v[src] - v[dst], axis=1).mean())  # every edge, both ways
+        probe = probe * float(norm3(v[src] - v[dst]).mean())  # every edge, both ways
     best_v, best_pairs, since, blown = v.copy(), pairs, 0, 0
     for r in range(rounds):
         if len(pairs) == 0 or since >= patience:
@@ -518,7 +518,7 @@ def untangle(vertices: np.ndarray, faces: np.ndarray, rounds: int = 40,
             v[idx] = (1.0 - smooth) * v[idx] + smooth * rings.means(v, idx)
         if push > 0:
             v[idx] += step * sign[:, None] * normal
-        moved_faces = np.flatnonzero(hot[f].any(axis=1))
+        moved_faces = np.flatnonzero(any3(hot[f]))
         if boxes is None:
             boxes = FaceBoxes(v, f)
         else:
@@ -756,14 +756,14 @@ def separate_pinches(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
     np.add.at(total, group, ring)
     others = (total[group] - ring) / (sizes[group] - 1)[:, None]
     away = ring - others
-    weak = np.linalg.norm(away, axis=1) < 1e-9 * diag  # symmetric copies: into its own ring
+    weak = norm3(away) < 1e-9 * diag  # symmetric copies: into its own ring
     away[weak] = ring[weak] - v0[pinched][weak]
     away /= np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-300)
     v = v0.copy()
     v[pinched] += PINCH_SEPARATION * diag * away
     keep = np.ones(len(pinched), dtype=bool)
     for _ in range(2):  # undo the groups whose move made triangles cross, then check again
-        hot = np.flatnonzero(np.isin(f, pinched[keep]).any(axis=1))
+        hot = np.flatnonzero(any3(np.isin(f, pinched[keep])))
         crossing = crossings_near(v, f, hot)
         if len(crossing) == 0:
             break
@@ -771,7 +771,7 @@ def separate_pinches(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
         keep &= ~bad
         v[pinched[~keep]] = v0[pinched[~keep]]
     else:
-        if len(crossings_near(v, f, np.flatnonzero(np.isin(f, pinched).any(axis=1)))):
+        if len(crossings_near(v, f, np.flatnonzero(any3(np.isin(f, pinched))))):
             return v0, 0
     # a group left on its point is tried alone, each copy towards its own neighbours' mean
     # (a neighbour's crossing undid it above, whichever group made that crossing)
@@ -780,7 +780,7 @@ def separate_pinches(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
     degree = np.bincount(f.ravel(), minlength=len(v0)) if len(retry) else None
     for g in retry:
         members = np.flatnonzero(group == g)
-        near = np.flatnonzero(np.isin(f, pinched[members]).any(axis=1))
+        near = np.flatnonzero(any3(np.isin(f, pinched[members])))
         inward = ring[members] - v0[pinched[members]]
         inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-300)
         # every copy moved; else every copy but one, the copies with most faces left first
@@ -898,13 +898,13 @@ def make_printable(
     if keep_if_valid and _only_crossings(rec.before, f0):
         v1, left, how = _untangle_in_place(v0, f0, rec.before.crossing_pairs)
         diag = float(np.linalg.norm(np.ptp(v0, axis=0)))
-        small = float(np.linalg.norm(v1 - v0, axis=1).max()) <= LOCAL_MAX_MOVE * diag
+        small = float(norm3(v1 - v0).max()) <= LOCAL_MAX_MOVE * diag
         # untangle's incremental search is exact (every face of a crossing pair moves in the
         # next round and is searched again), so its empty result needs no second full search
         after = check_solid(v1, f0, intersections=False) if len(left) == 0 and small else None
         if after is not None and after.printable:
             v, f, rec.simplify, checked = simplify_checked(v1, f0, kept_faces, genus=after.genus)
-            moved = np.linalg.norm(v1 - v0, axis=1)
+            moved = norm3(v1 - v0)
             rec.actions.append(f"untangled {rec.before.self_intersections} crossing triangle pair(s) "
                                f"in place ({how}): {int((moved > 0).sum())} vertices moved, at most "
                                f"{moved.max():.3g} (the mesh's own triangles kept)")
@@ -1105,7 +1105,7 @@ def _rebuild(v0: np.ndarray, f0: np.ndarray, target_faces: int, grid_faces: int,
             # within a cell of each other (a soup of 668 touching parts: 9, 5 and 2 on the three
             # rungs, so every rung failed, 7 s each): untangled in place, as an input's are
             v2, left, _ = _untangle_in_place(v, f, after.crossing_pairs)
-            moved = float(np.linalg.norm(v2 - v, axis=1).max())
+            moved = float(norm3(v2 - v).max())
             near = moved <= MEND_MAX_MOVE * float(np.linalg.norm(np.ptp(v, axis=0)))  # a mend, not a new shape
             after2 = check_solid(v2, f) if len(left) == 0 and near else None
             if after2 is not None and after2.printable:

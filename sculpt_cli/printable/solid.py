@@ -14,7 +14,7 @@ import fast_simplification
 import manifold3d
 import numpy as np
 
-from ..geometry._arrays import unique_ints
+from ..geometry._arrays import norm3, unique_ints
 from ..geometry.sampling import body_volumes, drop_small_bodies, face_bodies
 from .intersect import self_intersections
 
@@ -366,7 +366,7 @@ def _mend_crossings(v: np.ndarray, f: np.ndarray, check: SolidCheck,
     v2, left = untangle(v, f, pairs=check.crossing_pairs)
     if len(left):
         return v, check, 0
-    moved = np.linalg.norm(v2 - v, axis=1) if len(v) else np.zeros(0)
+    moved = norm3(v2 - v) if len(v) else np.zeros(0)
     bound = MEND_MAX_MOVE * float(np.linalg.norm(np.ptp(v, axis=0)))
     if len(moved) and moved.max() > bound and (surface is None or _farthest(surface, v2[moved > 0]) > bound):
         return v, check, 0
