@@ -177,6 +177,12 @@ def test_far_signs_match_exact_winding_numbers_on_a_hollow_shell(grid):
     want = winding_number(shell.vertices, shell.faces, far) > 0.5
     assert got.any() and (~got).any()
     np.testing.assert_array_equal(got, want)
+    # the near points the rebuild also needs ride in the same query, with the same answers
+    near = pts[(np.abs(r - 1.0) <= 3 * h) | (np.abs(r - 0.45) <= 3 * h)]
+    both, near_inside = _far_signs(shell.vertices, shell.faces, far, h, also=near)
+    np.testing.assert_array_equal(both, want)
+    np.testing.assert_array_equal(near_inside, winding_number(shell.vertices, shell.faces, near) > 0.5)
+    assert near_inside.any() and (~near_inside).any()
 
 
 def test_points_beside_samples_include_every_point_within_reach():
