@@ -156,7 +156,7 @@ def test_far_signs_match_exact_winding_numbers_on_a_hollow_shell(grid):
     plain cubic grid (whose neighbours are a whole spacing apart) from a KD-tree."""
     import manifold3d
 
-    from sculpt_cli.printable.repair import _far_signs, _lattice_labels, winding_number
+    from sculpt_cli.printable.repair import _far_groups, _far_signs, _lattice_labels, winding_number
 
     outer = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
     inner = trimesh.creation.icosphere(subdivisions=3, radius=0.45)
@@ -177,12 +177,12 @@ def test_far_signs_match_exact_winding_numbers_on_a_hollow_shell(grid):
     want = winding_number(shell.vertices, shell.faces, far) > 0.5
     assert got.any() and (~got).any()
     np.testing.assert_array_equal(got, want)
-    # the near points the rebuild also needs ride in the same query, with the same answers
+    # the rebuild asks for the near points in the same query: one query answers each the same
     near = pts[(np.abs(r - 1.0) <= 3 * h) | (np.abs(r - 0.45) <= 3 * h)]
-    both, near_inside = _far_signs(shell.vertices, shell.faces, far, h, also=near)
-    np.testing.assert_array_equal(both, want)
-    np.testing.assert_array_equal(near_inside, winding_number(shell.vertices, shell.faces, near) > 0.5)
-    assert near_inside.any() and (~near_inside).any()
+    first, label = _far_groups(far, h)
+    both = winding_number(shell.vertices, shell.faces, np.concatenate([near, far[first]]))
+    np.testing.assert_array_equal(both[:len(near)], winding_number(shell.vertices, shell.faces, near))
+    np.testing.assert_array_equal(both[len(near):][label] > 0.5, want)
 
 
 def test_points_beside_samples_include_every_point_within_reach():

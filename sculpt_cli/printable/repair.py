@@ -107,12 +107,10 @@ def _lattice_labels(points: np.ndarray, spacing: float) -> tuple[int, np.ndarray
     return count, grid.ravel()[key].astype(np.int64) - 1
 
 
-def _far_signs(v: np.ndarray, f: np.ndarray, points: np.ndarray, spacing: float,
-               also: np.ndarray | None = None):
-    """Inside test for grid points all far from a closed, oriented surface: ``(N,) bool``;
-    with ``also (M, 3)``, points anywhere answered by the same winding-number query (one
-    tree over the surface instead of two: 0.7-0.9 s on an 871k-face scan), ``(inside (N,),
-    inside_also (M,))``.
+def _far_groups(points: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """The regions of grid points all far from a closed, oriented surface on which the
+    winding number is constant: ``(first (G,), label (N,))``, one point of each region and
+    each point's region.
 
     Grid neighbours (at most ``spacing`` apart) that are both farther than ``spacing`` from
     the surface are joined by a segment the surface does not cross, so the (integer) winding
@@ -135,10 +133,14 @@ def _far_signs(v: np.ndarray, f: np.ndarray, points: np.ndarray, spacing: float,
         count, label = connected_components(graph, directed=False)
     first = np.full(count, len(points), dtype=np.int64)
     np.minimum.at(first, label, np.arange(len(points)))
-    if also is None:
-        return (winding_number(v, f, points[first]) > 0.5)[label]
-    inside = winding_number(v, f, np.concatenate([points[first], also])) > 0.5
-    return inside[:count][label], inside[count:]
+    return first, label
+
+
+def _far_signs(v: np.ndarray, f: np.ndarray, points: np.ndarray, spacing: float) -> np.ndarray:
+    """Inside test ``(N,) bool`` for grid points all far from a closed, oriented surface:
+    one winding-number query per region of :func:`_far_groups`."""
+    first, label = _far_groups(points, spacing)
+    return (winding_number(v, f, points[first]) > 0.5)[label]
 
 
 def _beside_samples(points: np.ndarray, samples: np.ndarray, size: float) -> np.ndarray:
@@ -213,23 +215,22 @@ def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: flo
         reuse = near & known[1]
         out[reuse] = known[0][reuse]
     far = ~near
-    by_groups = far.any() and known is None and spacing is not None and band >= 2.0 * spacing \
-        and _closed_oriented(f)
-    far_inside = None
-    if todo.any():
-        d, _, _ = pcu.closest_points_on_mesh(points[todo], v, f)
-        d = np.asarray(d, dtype=np.float64).reshape(-1)
-        if by_groups:
-            far_inside, inside = _far_signs(v, f, points[far], spacing, also=points[todo])
-        else:
-            inside = winding_number(v, f, points[todo]) > 0.5
-        out[todo] = np.where(inside, d, -d)
+    groups = None  # far regions answered by one point each, in the near points' query
+    if far.any() and known is None and spacing is not None and band >= 2.0 * spacing and _closed_oriented(f):
+        groups = _far_groups(points[far], spacing)
+    if todo.any() or groups is not None:
+        # one winding-number query (one tree over the surface: 0.7-0.9 s on 871k faces)
+        reps = points[far][groups[0]] if groups is not None else np.empty((0, 3))
+        inside = winding_number(v, f, np.concatenate([points[todo], reps])) > 0.5
+        n = int(todo.sum())
+        if n:
+            d, _, _ = pcu.closest_points_on_mesh(points[todo], v, f)
+            d = np.asarray(d, dtype=np.float64).reshape(-1)
+            out[todo] = np.where(inside[:n], d, -d)
     if far.any() and known is not None:
         out[far] = np.where(known[0][far] > 0, approx[far], -approx[far])
-    elif by_groups:
-        if far_inside is None:
-            far_inside = _far_signs(v, f, points[far], spacing)
-        out[far] = np.where(far_inside, approx[far], -approx[far])
+    elif groups is not None:
+        out[far] = np.where(inside[n:][groups[1]], approx[far], -approx[far])
     elif far.any():
         import fast_simplification
 
