@@ -156,7 +156,7 @@ def test_far_signs_match_exact_winding_numbers_on_a_hollow_shell(grid):
     plain cubic grid (whose neighbours are a whole spacing apart) from a KD-tree."""
     import manifold3d
 
-    from sculpt_cli.printable.repair import _far_groups, _far_signs, _lattice_labels, winding_number
+    from sculpt_cli.printable.repair import _far_groups, _lattice_labels, winding_number
 
     outer = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
     inner = trimesh.creation.icosphere(subdivisions=3, radius=0.45)
@@ -173,7 +173,8 @@ def test_far_signs_match_exact_winding_numbers_on_a_hollow_shell(grid):
     r = np.linalg.norm(pts, axis=1)
     far = pts[(np.abs(r - 1.0) > 3 * h) & (np.abs(r - 0.45) > 3 * h)]
     assert (_lattice_labels(far, h) is None) == (grid == "cubic grid")
-    got = _far_signs(shell.vertices, shell.faces, far, h)
+    first, label = _far_groups(far, h)
+    got = (winding_number(shell.vertices, shell.faces, far[first]) > 0.5)[label]
     want = winding_number(shell.vertices, shell.faces, far) > 0.5
     assert got.any() and (~got).any()
     np.testing.assert_array_equal(got, want)
@@ -214,12 +215,14 @@ def test_folded_frame_is_rebuilt_within_the_face_budget():
 
 
 def test_winding_number_of_one_point_is_an_array():
-    from sculpt_cli.printable.repair import _far_signs, winding_number
+    from sculpt_cli.printable.repair import _far_groups, winding_number
 
     s = trimesh.creation.icosphere(subdivisions=2)
     assert winding_number(s.vertices, s.faces, np.array([[0.0, 0.0, 0.0]])).shape == (1,)
     far = np.array([[3.0, 0.0, 0.0], [3.1, 0.0, 0.0]])  # one connected far region
-    assert _far_signs(s.vertices, s.faces, far, 0.2).tolist() == [False, False]
+    first, label = _far_groups(far, 0.2)
+    assert len(first) == 1 and label.tolist() == [0, 0]
+    assert (winding_number(s.vertices, s.faces, far[first]) > 0.5)[label].tolist() == [False, False]
 
 
 def test_banded_distances_are_exact_where_the_level_set_reads_them():

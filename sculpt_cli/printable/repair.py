@@ -136,13 +136,6 @@ def _far_groups(points: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndar
     return first, label
 
 
-def _far_signs(v: np.ndarray, f: np.ndarray, points: np.ndarray, spacing: float) -> np.ndarray:
-    """Inside test ``(N,) bool`` for grid points all far from a closed, oriented surface:
-    one winding-number query per region of :func:`_far_groups`."""
-    first, label = _far_groups(points, spacing)
-    return (winding_number(v, f, points[first]) > 0.5)[label]
-
-
 def _beside_samples(points: np.ndarray, samples: np.ndarray, size: float) -> np.ndarray:
     """``(N,) bool``: points in or next to (26 neighbours) a cube of side ``size`` that holds
     one of ``samples (S, 3)``, on a grid of such cubes: a superset of the points within
@@ -173,7 +166,7 @@ def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: flo
     Exact (point-cloud-utils) within ``band`` of the surface. Farther out, where only the
     sign matters to the level set, the distance is estimated from dense surface samples.
     The sign there comes, for a closed oriented surface sampled on a grid of ``spacing``,
-    from one exact query per connected far region (:func:`_far_signs`); otherwise from a
+    from one exact query per connected far region (:func:`_far_groups`); otherwise from a
     decimated copy of the mesh, which is much cheaper for large inputs and robust: winding
     numbers barely change under decimation away from the surface.
 
@@ -457,7 +450,7 @@ def _vertex_normals(v: np.ndarray, f: np.ndarray, idx: np.ndarray | None = None)
     out = np.zeros_like(v)
     for k in range(3):
         np.add.at(out, f[:, k], n)
-    length = np.linalg.norm(out, axis=1, keepdims=True)
+    length = norm3(out)[:, None]
     return np.divide(out, length, out=np.zeros_like(out), where=length > 0)
 
 
