@@ -210,10 +210,11 @@ def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: flo
     far = ~near
     groups = None  # far regions answered by one point each, in the near points' query
     if far.any() and known is None and spacing is not None and band >= 2.0 * spacing and _closed_oriented(f):
-        groups = _far_groups(points[far], spacing)
+        far_points = points[far]
+        groups = _far_groups(far_points, spacing)
     if todo.any() or groups is not None:
         # one winding-number query (one tree over the surface: 0.7-0.9 s on 871k faces)
-        reps = points[far][groups[0]] if groups is not None else np.empty((0, 3))
+        reps = far_points[groups[0]] if groups is not None else np.empty((0, 3))
         inside = winding_number(v, f, np.concatenate([points[todo], reps])) > 0.5
         n = int(todo.sum())
         if n:
