@@ -97,6 +97,11 @@ def _grid_entries(clo: np.ndarray, span: np.ndarray) -> tuple[np.ndarray, np.nda
     return owner, clo[owner] + offset, bits
 
 
+def _cell_keys(cells: np.ndarray, dims: np.ndarray) -> np.ndarray:
+    """``(E,)`` one integer per grid cell ``cells (E, 3)`` of a grid ``dims (3,)`` cells wide."""
+    return (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
+
+
 def _boxes_meet(a: np.ndarray, b: np.ndarray, lo_t: np.ndarray, hi_t: np.ndarray):
     """The pairs of faces ``(a, b)`` whose boxes overlap, tested one axis at a time on the
     survivors; ``lo_t``, ``hi_t``: ``(3, F)`` box corners."""
@@ -136,7 +141,7 @@ def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, faces: np.ndarray, cell: fl
     if span.prod(axis=1).sum() > max_pairs:
         raise MemoryError("too many grid entries")
     owner, cells, bits = _grid_entries(clo, span)
-    key = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
+    key = _cell_keys(cells, dims)
     order = np.argsort(key, kind="stable")
     key, owner, bits = key[order], owner[order], bits[order]
     if hot is not None:  # the entries of cells that hold a hot face
@@ -284,12 +289,9 @@ def _box_pairs(a_faces: np.ndarray, b_faces: np.ndarray, lo: np.ndarray, hi: np.
             or b_span.astype(np.float64).prod(axis=1).sum() > budget):  # as floats: no overflow
         return _box_pairs_all(a_faces, b_faces, lo, hi, chunk)
 
-    def keys(cells: np.ndarray) -> np.ndarray:
-        return (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
-
     a_own, a_cells, _ = _grid_entries(a_clo, a_span)
     b_own, b_cells, _ = _grid_entries(b_clo, b_span)
-    a_key, b_key = keys(a_cells), keys(b_cells)
+    a_key, b_key = _cell_keys(a_cells, dims), _cell_keys(b_cells, dims)
     order = np.argsort(b_key, kind="stable")
     b_key, b_own = b_key[order], b_own[order]
     first = np.searchsorted(b_key, a_key, side="left")

@@ -215,10 +215,11 @@ def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: flo
     if todo.any() or groups is not None:
         # one winding-number query (one tree over the surface: 0.7-0.9 s on 871k faces)
         reps = far_points[groups[0]] if groups is not None else np.empty((0, 3))
-        inside = winding_number(v, f, np.concatenate([points[todo], reps])) > 0.5
-        n = int(todo.sum())
+        near_points = points[todo]
+        inside = winding_number(v, f, np.concatenate([near_points, reps])) > 0.5
+        n = len(near_points)
         if n:
-            d, _, _ = pcu.closest_points_on_mesh(points[todo], v, f)
+            d, _, _ = pcu.closest_points_on_mesh(near_points, v, f)
             d = np.asarray(d, dtype=np.float64).reshape(-1)
             out[todo] = np.where(inside[:n], d, -d)
     if far.any() and known is not None:
