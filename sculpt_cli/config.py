@@ -235,6 +235,19 @@ class FitConfig:
     lr_floor: float = 0.02
     """Final learning rate of the cosine schedule, as a fraction of ``lr``."""
 
+    grad_clip: float = 5.0
+    """Each iteration's gradient is scaled down to at most this many times the running
+    average of its norm (:class:`~sculpt_cli.model.optim.RelativeGradClip`); 0 = off. A
+    source much thinner than its target (a needle into a ball: box-stretched 8x across its
+    axis) drew batches whose gradient was 20-110 times the average, and the first ones sent
+    Adam's moves far past the learning rate: at seed 0 the fit went from a Chamfer term of
+    0.14 to 0.22 and stopped at 81 of 400 iterations, a last frame of Chamfer 0.107 against
+    naive 0.0075, every frame turned inside out and rebuilt (94 s); clipped at 5x, 0.0017 in
+    400 (needle -> chair 0.094 -> 0.012, at seed 4 needle -> ball 0.028 -> 0.0019; 8 or less
+    worked, 10 did not). Of the 12 benchmark pairs it touched two (chair -> airplane once, at
+    5.1x, the same Chamfer; airplane_1k -> mug 0.0080 -> 0.0086, seeds 1 and 2 0.0088 ->
+    0.0087 and 0.0081 -> 0.0086); the other ten fits are bit for bit the same."""
+
     patience: int = 80
     """Iterations without a 1 % improvement of the smoothed loss that count as a plateau.
     With the cosine schedule a plateau ends the fit; with ``plateau`` it halves the rate."""
@@ -279,11 +292,13 @@ class FitConfig:
         for name in ("neighbourhood_weight", "chamfer_weight", "fold_weight", "area_weight", "coverage_weight",
                      "pace_weight", "coverage_facing",
                      "lr", "lr_floor", "input_scale", "input_scale_last", "encoder_input_scale",
-                     "fold_margin", "area_factor"):
+                     "fold_margin", "area_factor", "grad_clip"):
             if not math.isfinite(getattr(self, name)):
                 raise UsageError(f"--{name.replace('_', '-')} must be a finite number, got {getattr(self, name)}")
         if self.seed < 0:
             raise UsageError(f"--seed must be >= 0, got {self.seed}")
+        if self.grad_clip < 0:
+            raise UsageError(f"grad_clip must be >= 0 (0 = off), got {self.grad_clip}")
         for name in ("batch_edges", "batch_faces", "neighbourhood_weight", "chamfer_weight", "fold_weight",
                      "area_weight", "pace_weight", "coverage_facing"):
             if getattr(self, name) < 0:

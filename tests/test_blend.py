@@ -355,17 +355,43 @@ def test_facing_coverage_lets_a_ball_become_a_cup():
     assert facing["b_to_a"] < 0.7 * plain["b_to_a"]  # the cup's inside is what gets covered
 
 
-def test_a_fit_pulled_apart_by_facing_goes_on_as_if_it_had_been_off(monkeypatch):
+def test_a_needle_grows_into_a_ball_without_its_fit_blowing_up(tmp_path):
+    """A source much thinner than its target (a needle 25x longer than wide, box-stretched 8x
+    across its axis for the fit) draws batches whose gradient is tens of times the usual
+    one. Unclipped, the first of them threw this fit (seed 0) off: it stopped at 81 of 120
+    iterations, Chamfer 0.063 (0.0047-0.017 at seeds 1-5). Clipped to 5x the running
+    average: 0.0043-0.0065 at seeds 0-5."""
+    from .conftest import EXAMPLES
+    from sculpt_cli.geometry import load_mesh
+    from sculpt_cli.geometry.metrics import surface_chamfer
+    from sculpt_cli.geometry.normalize import normalize_frame
+    from sculpt_cli.pipeline.blend import frame_metrics, learned_frames
+
+    trimesh.creation.cylinder(radius=0.02, height=1.0, sections=32).subdivide_to_size(0.02).export(
+        tmp_path / "needle.obj")
+    needle, ball = load_mesh(tmp_path / "needle.obj").mesh, load_mesh(EXAMPLES / "ball.obj").mesh
+    sv = normalize_frame(needle.vertices).to_normalized(np.asarray(needle.vertices))
+    tv = normalize_frame(ball.vertices).to_normalized(np.asarray(ball.vertices))
+    faces = np.asarray(needle.faces, dtype=np.int64)
+    frames, fit, _ = learned_frames(sv, faces, tv, ball.faces, BlendConfig(fit=FitConfig(iterations=120, threads=1)))
+    assert fit.clipped > 0 and fit.iterations == 120
+    assert surface_chamfer(frames[-1], faces, tv, ball.faces, samples=4000, reference_samples=40_000)["chamfer"] < 0.01
+    assert frame_metrics(sv, frames, faces)["max_flipped"] < 0.01
+
+
+@pytest.mark.parametrize("grad_clip", [5.0, 0.5])
+def test_a_fit_pulled_apart_by_facing_goes_on_as_if_it_had_been_off(monkeypatch, grad_clip):
     """Where facing-aware coverage leaves the plain Chamfer term higher than it found it, the
     fit goes back to where the term began and on without it: the same network and frames,
     bit for bit, as a fit with the term off, and a history as long as its iterations. Forced
-    here by a rise limit of 0 (every fit's plain term is above 0 times its start)."""
+    here by a rise limit of 0 (every fit's plain term is above 0 times its start). A clip at
+    half the average gradient norm acts on every iteration: its average is put back too."""
     import sculpt_cli.pipeline.fit as fit_module
 
     ball = trimesh.creation.icosphere(subdivisions=2)
     box = trimesh.creation.box(extents=[1.0, 0.6, 0.4])
     config = FitConfig(iterations=90, coverage_facing_start=40, frame_area_start=30, frame_area_every=10,
-                       threads=1, seed=5)
+                       threads=1, seed=5, grad_clip=grad_clip)
     off = fit_module.fit_flow(ball.vertices, ball.faces, box.vertices, box.faces, replace(config, coverage_facing=0.0))
     kept = fit_module.fit_flow(ball.vertices, ball.faces, box.vertices, box.faces, config)
     assert not off.facing_fallback and not kept.facing_fallback
@@ -375,6 +401,7 @@ def test_a_fit_pulled_apart_by_facing_goes_on_as_if_it_had_been_off(monkeypatch)
     assert all(len(v) == 90 for v in back.history.values())
     assert np.array_equal(back.frames(ball.vertices), off.frames(ball.vertices))
     assert not np.array_equal(kept.frames(ball.vertices), off.frames(ball.vertices))  # the term did act
+    assert back.clipped == off.clipped and (off.clipped > 40) == (grad_clip < 1)
 
 
 def test_pulled_apart_compares_the_plain_term_before_and_after():

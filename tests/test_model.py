@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from sculpt_cli.model import DeepSetsEncoder, InterpolationFlow
-from sculpt_cli.model.optim import Adam
+from sculpt_cli.model.optim import Adam, RelativeGradClip
 
 
 def test_deepsets_is_permutation_invariant():
@@ -85,6 +85,55 @@ def test_adam_matches_torch_optim_adam(flat):
                 g["lr"] *= 0.5
     assert torch.allclose(a.weight, b.weight, atol=1e-6)
     assert torch.allclose(a.bias, b.bias, atol=1e-6)
+
+
+def test_relative_clip_scales_only_a_spike_to_its_bound():
+    """The first gradient starts the average; one under ``ratio`` times it is left bit for bit;
+    a spike is scaled to exactly the bound (same direction, one norm over every tensor), and
+    the average then takes the clipped norm."""
+    torch.manual_seed(0)
+    clip = RelativeGradClip(5.0, decay=0.9)
+    g = [torch.randn(7, 3), torch.randn(4)]
+    norm = float(torch.sqrt(sum(t.pow(2).sum() for t in g)))
+    first = [t.clone() for t in g]
+    clip(g)
+    assert all(torch.equal(a, b) for a, b in zip(g, first)) and clip.clipped == 0
+    assert float(clip.average) == pytest.approx(norm, rel=1e-6)
+    calm = [t * 3.0 for t in first]  # 3x the average: under the bound
+    kept = [t.clone() for t in calm]
+    clip(calm)
+    assert all(torch.equal(a, b) for a, b in zip(calm, kept)) and clip.clipped == 0
+    average = 0.9 * norm + 0.1 * 3.0 * norm
+    assert float(clip.average) == pytest.approx(average, rel=1e-6)
+    spike = [t * 100.0 for t in first]
+    clip(spike)
+    assert clip.clipped == 1
+    clipped_norm = float(torch.sqrt(sum(t.pow(2).sum() for t in spike)))
+    assert clipped_norm == pytest.approx(5.0 * average, rel=1e-5)
+    assert all(torch.allclose(a / clipped_norm, b / norm, atol=1e-6) for a, b in zip(spike, first))
+    after = 0.9 * average + 0.1 * 5.0 * average
+    assert float(clip.average) == pytest.approx(after, rel=1e-5)
+    state = clip.state()
+    clip([t * 100.0 for t in first])
+    assert clip.clipped == 2
+    clip.set_state(state)  # as it was before that call
+    assert clip.clipped == 1 and float(clip.average) == pytest.approx(after, rel=1e-5)
+
+
+def test_relative_clip_off_zero_and_nan_gradients():
+    off = RelativeGradClip(0.0)
+    g = [torch.ones(3)]
+    off(g), off([torch.full((3,), 1e6)])
+    assert off.average is None and off.clipped == 0
+    clip = RelativeGradClip(2.0)
+    clip([torch.zeros(3)])  # an average of 0 bounds nothing: the next gradient starts afresh
+    big = torch.full((3,), 7.0)
+    clip([big])
+    assert torch.equal(big, torch.full((3,), 7.0)) and clip.clipped == 0
+    assert float(clip.average) == pytest.approx(float(big.norm()))
+    bad = torch.tensor([float("nan"), 1.0, 1.0])
+    clip([bad])  # a broken gradient is left to show itself, not hidden by a scale
+    assert torch.isnan(bad[0]) and bad[1] == 1.0 and clip.clipped == 0
 
 
 def test_every_config_field_has_a_docstring():

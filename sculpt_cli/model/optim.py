@@ -47,6 +47,12 @@ class Adam:
             self.exp_avg = [torch.zeros_like(p) for p in self.params]
             self.exp_avg_sq = [torch.zeros_like(p) for p in self.params]
 
+    def grads(self) -> list[torch.Tensor]:
+        """The gradients :meth:`step` will apply (with ``flat``, the one flat buffer)."""
+        if self._flat is not None:
+            return [self._flat[1]]
+        return [p.grad for p in self.params if p.grad is not None]
+
     def zero_grad(self) -> None:
         """Drop (or, with ``flat``, zero) the gradients of every parameter."""
         if self._flat is not None:
@@ -81,6 +87,53 @@ class Adam:
         torch._foreach_div_(denom, math.sqrt(bias2))
         torch._foreach_add_(denom, self.eps)
         torch._foreach_addcdiv_(params, m, denom, value=-self.lr / bias1)
+
+
+class RelativeGradClip:
+    """Scale each update's gradient down to at most ``ratio`` times the running average of
+    its norm (one norm over every parameter).
+
+    The first call only starts the average; from the second on, a gradient whose norm is
+    over ``ratio`` times the average is scaled to exactly that, and the average then takes
+    the norm as clipped (``average <- decay * average + (1 - decay) * norm``). A gradient
+    under the bound is left bit for bit as it was. Why: a stochastic batch now and then
+    gives a gradient tens of times the usual one (one that follows a face stretched across
+    a thin part's axis), and Adam, whose second moment has not seen it, moves every weight
+    several learning rates at once; see ``FitConfig.grad_clip`` for what that did.
+
+    The average stays a tensor on the gradients' device (no synchronisation);
+    :attr:`clipped` counts the updates scaled down.
+    """
+
+    def __init__(self, ratio: float, decay: float = 0.9):
+        self.ratio, self.decay = float(ratio), float(decay)
+        self.average: torch.Tensor | None = None
+        self.clipped = 0
+
+    @torch.no_grad()
+    def __call__(self, grads: list[torch.Tensor]) -> None:
+        """Clip ``grads`` (the tensors an optimizer is about to apply) in place."""
+        if self.ratio <= 0 or not grads:
+            return
+        norm = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads))) if len(grads) > 1 \
+            else torch.linalg.vector_norm(grads[0])
+        if self.average is None:
+            self.average = norm
+            return
+        bound = self.ratio * self.average
+        started = bound > 0  # an average of 0 (gradients that were all zero) starts afresh
+        over = (norm > bound) & started  # False for a NaN norm: such a gradient shows itself
+        torch._foreach_mul_(grads, torch.where(over, bound / norm, torch.ones_like(norm)))
+        self.clipped += int(over)
+        self.average = torch.where(started, self.decay * self.average + (1.0 - self.decay) * torch.minimum(norm, bound),
+                                   norm)
+
+    def state(self) -> tuple:
+        """What a restore needs (see :meth:`set_state`)."""
+        return (None if self.average is None else self.average.clone()), self.clipped
+
+    def set_state(self, state: tuple) -> None:
+        self.average, self.clipped = state
 
 
 def _flatten(params: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor] | None:

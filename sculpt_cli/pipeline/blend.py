@@ -578,6 +578,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress, staging
                 "tries": fit.tries,
                 "stopped_early": fit.stopped_early, "threads": fit.threads,
                 "facing_fallback": fit.facing_fallback,
+                "clipped_iterations": fit.clipped,
                 "final_loss": fit.history["loss"][-1] if fit.history["loss"] else None,
                 "box_stretch": [round(float(s), 6) for s in stretch]},
         "frames": frame_records,

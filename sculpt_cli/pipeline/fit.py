@@ -22,7 +22,7 @@ from ..geometry.sampling import (SurfaceSampler, draw_by_cdf, face_areas, surfac
                                  unit_normals)
 from ..losses import chamfer_distance, fold_area_loss, neighbourhood_loss, pace_loss
 from ..model import InterpolationFlow
-from ..model.optim import Adam
+from ..model.optim import Adam, RelativeGradClip
 from .device import fit_threads, resolve_device, seed_everything
 
 #: ``progress(iteration, max_iterations, loss)`` callback type.
@@ -52,6 +52,7 @@ class FitResult:
         facing_fallback: facing-aware coverage pulled the fit apart (its plain Chamfer term
             ended higher than where it began), so the fit went on without it from there
             (``iterations`` counts that path; ``seconds`` both).
+        clipped: iterations whose gradient was scaled down (``FitConfig.grad_clip``).
     """
 
     model: InterpolationFlow
@@ -67,6 +68,7 @@ class FitResult:
     seed: int | None = None
     target_sheets: float | None = None
     facing_fallback: bool = False
+    clipped: int = 0
 
     @torch.no_grad()
     def frames(self, vertices: np.ndarray) -> np.ndarray:
@@ -519,21 +521,26 @@ FACING_FALLBACK_RISE = 1.05
 
 class _Snapshot:
     """Everything a fit carries from one iteration to the next, as it stood after iteration
-    ``it``: the network, the optimizer's moments and rate, the random generator, the last
-    step's measured areas and normals (and the panel they are measured on), and the plateau
-    tracking ``plateau``; restored, the fit goes on as if the iterations since had not run."""
+    ``it``: the network, the optimizer's moments and rate, the gradient clip's average, the
+    random generator, the last step's measured areas and normals (and the panel they are
+    measured on), and the plateau tracking ``plateau``; restored, the fit goes on as if the
+    iterations since had not run."""
 
-    def __init__(self, it: int, model: InterpolationFlow, opt: Adam, data: PairData,
+    def __init__(self, it: int, model: InterpolationFlow, opt: Adam, clip: RelativeGradClip, data: PairData,
                  rng: np.random.Generator, plateau: tuple):
         self.it, self.plateau = it, plateau
+        self.clip = clip.state()
         self.params = {k: v.detach().clone() for k, v in model.state_dict().items()}
         self.moments = [m.clone() for m in opt.exp_avg], [v.clone() for v in opt.exp_avg_sq]
         self.step_count, self.lr = opt.step_count, opt.lr
         self.rng = rng.bit_generator.state
         self.frame = data.frame_state()
 
-    def restore(self, model: InterpolationFlow, opt: Adam, data: PairData, rng: np.random.Generator) -> tuple:
-        """Put ``model``, ``opt``, ``data`` and ``rng`` back as they were; the plateau tracking."""
+    def restore(self, model: InterpolationFlow, opt: Adam, clip: RelativeGradClip, data: PairData,
+                rng: np.random.Generator) -> tuple:
+        """Put ``model``, ``opt``, ``clip``, ``data`` and ``rng`` back as they were; the plateau
+        tracking."""
+        clip.set_state(self.clip)
         model.load_state_dict(self.params)  # in place: the flat optimizer's views stay valid
         for mine, saved in zip(opt.exp_avg + opt.exp_avg_sq, self.moments[0] + self.moments[1]):
             mine.copy_(saved)
@@ -556,6 +563,7 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None, source_
     data = PairData.from_meshes(sv, sf, tv, tf, config, rng, device, prestretch=source_stretch)
     model = (init if init is not None else build_model(config)).to(device)
     opt = Adam(model.parameters(), lr=config.lr, flat=True)
+    clip = RelativeGradClip(config.grad_clip)
     history = empty_history()
     smoothed, best, since_best, plateaus = None, float("inf"), 0, 0
     use_facing = config.coverage_facing > 0
@@ -573,7 +581,7 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None, source_
             opt.lr = cosine_lr(config, it, config.iterations)
         facing = use_facing and not fell_back and it > config.coverage_facing_start
         if facing and snapshot is None:
-            snapshot = _Snapshot(it - 1, model, opt, data, rng, (smoothed, best, since_best, plateaus))
+            snapshot = _Snapshot(it - 1, model, opt, clip, data, rng, (smoothed, best, since_best, plateaus))
         if it > 1 and (it - 1) % config.frame_area_every == 0:
             areas = config.frame_area_share > 0 and it > config.frame_area_start
             if areas or facing:
@@ -584,6 +592,7 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None, source_
         terms = pair_loss(model, data, config, rng, facing)
         opt.zero_grad()
         terms.loss.backward()
+        clip(opt.grads())
         opt.step()
 
         value = float(terms.loss.detach())
@@ -612,7 +621,7 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None, source_
                 and _pulled_apart(history["chamfer_plain"], snapshot.it):
             # the facing rule pulled the fit apart (a target's inside reached only through a
             # narrow opening): go on from where it began as if it had been off
-            smoothed, best, since_best, plateaus = snapshot.restore(model, opt, data, rng)
+            smoothed, best, since_best, plateaus = snapshot.restore(model, opt, clip, data, rng)
             for values in history.values():
                 del values[snapshot.it:]
             fell_back, it = True, snapshot.it
@@ -626,4 +635,4 @@ def _fit(sv, sf, tv, tf, config: FitConfig, device, progress, init=None, source_
     with torch.no_grad():
         code = data.code(model)
     return FitResult(model, code, device, it if config.iterations else 0, seconds, history, stopped_early,
-                     target_sheets=data.target.sheet_share, facing_fallback=fell_back)
+                     target_sheets=data.target.sheet_share, facing_fallback=fell_back, clipped=clip.clipped)
