@@ -242,8 +242,8 @@ class FitConfig:
     axis) drew batches whose gradient was 20-110 times the average, and the first ones sent
     Adam's moves far past the learning rate: at seed 0 the fit went from a Chamfer term of
     0.14 to 0.22 and stopped at 81 of 400 iterations, a last frame of Chamfer 0.107 against
-    naive 0.0075, every frame turned inside out and rebuilt (94 s); clipped at 5x, 0.0017 in
-    400 (needle -> chair 0.094 -> 0.012, at seed 4 needle -> ball 0.028 -> 0.0019; 8 or less
+    naive 0.0075, every frame turned inside out and rebuilt (94 s); clipped at 5x, 0.0018 in
+    400 (needle -> chair 0.094 -> 0.013, at seed 4 needle -> ball 0.028 -> 0.0017; 8 or less
     worked, 10 did not). Of the 12 benchmark pairs it touched two (chair -> airplane once, at
     5.1x, the same Chamfer; airplane_1k -> mug 0.0080 -> 0.0086, seeds 1 and 2 0.0088 ->
     0.0087 and 0.0081 -> 0.0086); the other ten fits are bit for bit the same."""
