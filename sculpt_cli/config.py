@@ -246,7 +246,9 @@ class FitConfig:
     400 (needle -> chair 0.094 -> 0.013, at seed 4 needle -> ball 0.028 -> 0.0017; 8 or less
     worked, 10 did not). Of the 12 benchmark pairs it touched two (chair -> airplane once, at
     5.1x, the same Chamfer; airplane_1k -> mug 0.0080 -> 0.0086, seeds 1 and 2 0.0088 ->
-    0.0087 and 0.0081 -> 0.0086); the other ten fits are bit for bit the same."""
+    0.0087 and 0.0081 -> 0.0086); the other ten fits are bit for bit the same. ``sculpt
+    train`` clips its steps (each over a batch of pairs) the same way, its checkpoints keeping
+    the average for a resume."""
 
     patience: int = 80
     """Iterations without a 1 % improvement of the smoothed loss that count as a plateau.

@@ -70,6 +70,37 @@ def test_resume_continues_from_the_checkpoint(trained, tmp_path):
     assert len(again["history"]["loss"]) == 30
 
 
+def test_training_clips_its_gradient_and_a_resume_starts_from_the_saved_average(collection, tmp_path,
+                                                                                 monkeypatch):
+    """``grad_clip`` acts in training as in a per-pair fit (at a tenth of the running average it
+    scales every step after the first), and a resumed run takes the checkpoint's average,
+    not a fresh start."""
+    import sculpt_cli.pipeline.train as train_module
+    from sculpt_cli.model.optim import RelativeGradClip
+
+    out = tmp_path / "clipped.pt"
+    cfg = TrainConfig(fit=FitConfig(steps=2, iterations=6, hidden=16, code_dim=16, coverage_facing=0.0,
+                                    grad_clip=0.1),
+                      pairs_per_iteration=2, val_every=6, checkpoint_every=6, val_pairs=1, val_fraction=0.25)
+    train(collection, out, cfg)
+    saved = load_checkpoint(out)["optimizer"]
+    assert saved["clipped"] == 5 and saved["clip_average"] > 0
+    seen = []
+
+    class Spy(RelativeGradClip):
+        def __call__(self, grads):
+            seen.append(None if self.average is None else float(self.average))
+            super().__call__(grads)
+
+    monkeypatch.setattr(train_module, "RelativeGradClip", Spy)
+    ck = load_checkpoint(out)
+    ck["config"]["fit"]["iterations"] = 8
+    save_checkpoint(out, {k: v for k, v in ck.items() if k not in ("format", "format_version", "sculpt_version")})
+    train(collection, out, resume=True)
+    assert seen[0] == pytest.approx(saved["clip_average"], rel=1e-6) and len(seen) == 2
+    assert load_checkpoint(out)["optimizer"]["clipped"] == 7
+
+
 def test_load_refuses_what_is_not_a_checkpoint(tmp_path):
     garbage = tmp_path / "g.pt"
     garbage.write_bytes(b"\x00not a torch file")

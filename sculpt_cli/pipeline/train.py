@@ -26,7 +26,7 @@ from ..errors import InputError, SculptError, UsageError
 from ..geometry import load_mesh, normalize_frame, surface_chamfer
 from ..geometry.io import folder_meshes
 from ..model.checkpoint import load_checkpoint, save_checkpoint
-from ..model.optim import Adam
+from ..model.optim import Adam, RelativeGradClip
 from .device import default_threads, resolve_device, seed_everything
 from .fit import PairData, ShapeData, build_model, cosine_lr, pair_loss
 
@@ -228,18 +228,24 @@ def train(
 
         module = DistributedDataParallel(module, device_ids=[device.index] if device.type == "cuda" else None)
     opt = Adam(flow.parameters(), lr=config.fit.lr)
+    clip = RelativeGradClip(config.fit.grad_clip)  # every rank sees the same averaged gradient
     if state is not None and "optimizer" in state:
         o = state["optimizer"]
         opt.step_count = int(o["step"])
         opt.exp_avg = [t.to(device) for t in o["exp_avg"]]
         opt.exp_avg_sq = [t.to(device) for t in o["exp_avg_sq"]]
+        if o.get("clip_average") is not None:  # checkpoints from before the clip start it afresh
+            clip.average = torch.tensor(float(o["clip_average"]), device=device)
+            clip.clipped = int(o.get("clipped", 0))
 
     def payload(it: int, val: float | None) -> dict:
         return {
             "config": asdict(config),
             "model": {k: v.detach().cpu() for k, v in flow.state_dict().items()},
             "optimizer": {"step": opt.step_count, "exp_avg": [t.cpu() for t in opt.exp_avg],
-                          "exp_avg_sq": [t.cpu() for t in opt.exp_avg_sq]},
+                          "exp_avg_sq": [t.cpu() for t in opt.exp_avg_sq],
+                          "clip_average": None if clip.average is None else float(clip.average),
+                          "clipped": clip.clipped},
             "iteration": it,
             "history": history,
             "data": {"folder": str(data_dir), "files": [s.path for s in shapes],
@@ -263,6 +269,7 @@ def train(
         loss, cd = module(pairs, config.fit, rng)
         opt.zero_grad()
         loss.backward()
+        clip(opt.grads())
         opt.step()
         if rank == 0:
             history["iteration"].append(it)
