@@ -101,8 +101,12 @@ class RelativeGradClip:
     a thin part's axis), and Adam, whose second moment has not seen it, moves every weight
     several learning rates at once; see ``FitConfig.grad_clip`` for what that did.
 
-    The average stays a tensor on the gradients' device (no synchronisation);
-    :attr:`clipped` counts the updates scaled down.
+    The average stays a tensor on the gradients' device; :attr:`clipped` counts the updates
+    scaled down (reading one flag back to the host, as the fit's loss record already does
+    every iteration). 77 us a call for the default flow's 86k weights on one CPU thread, 31 ms
+    of a 400-iteration fit; the same rule in Python floats, touching the gradients only when it
+    clips, took 39 us, but its average (float64, not float32) moves the clipped fits' draws
+    (needle -> ball 0.0018 -> 0.0017), and every measured figure is of this one.
     """
 
     def __init__(self, ratio: float, decay: float = 0.9):
