@@ -139,6 +139,11 @@ def blend(
         help="How much a target point's match must face its way where its nearest point faces away "
              "(lets a solid hollow out into a cup or bowl, or cover both sides of an open sheet; a fit it "
              "pulls apart goes on without it; 0 = plain nearest points)."),
+    refit_volume_weight: float = typer.Option(
+        BlendConfig.refit_volume_weight, "--refit-volume-weight",
+        help="A fit whose last frame encloses under a tenth of the target's volume (it covers the target in "
+             "layers, partly inside out) is fitted again with a term keeping each frame's volume, at this "
+             "weight; 0 = no second fit."),
     seed: int = typer.Option(0, help="Random seed; the same seed gives the same files."),
     tries: int = typer.Option(
         BlendConfig.tries, "--tries",
@@ -186,7 +191,7 @@ def blend(
             export=ExportConfig(size_mm=size, faces=faces, format=fmt, force=force, min_wall_mm=min_wall,
                                 same_scale=same_scale),
             max_faces=max_faces, model=str(model) if model else None, refine=refine, baseline=baseline,
-            min_source_faces=min_source_faces, tries=tries,
+            min_source_faces=min_source_faces, tries=tries, refit_volume_weight=refit_volume_weight,
         )
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
                       TimeElapsedColumn(), console=err, disable=not show, transient=False) as bar:

@@ -110,6 +110,19 @@ class FitConfig:
     """Weight of the area-change term: sampled faces whose area share changes by more than
     ``area_factor`` since the source. Not in the paper; 0 turns it off."""
 
+    volume_weight: float = 0.0
+    """Weight of the volume term (see ``losses.volume``): a frame whose enclosed volume,
+    estimated on the ``batch_faces`` followed faces, is under ``volume_floor`` of a volume
+    going geometrically from the source's to the target's (both closed; else no term). Not in
+    the paper. 0 (off) for a first fit: its estimate is noisy (a standard deviation of 0.2-0.5
+    of the volume from one batch's 128 faces on the chair and the vase), and at 1 in every fit
+    (a first version, the origin held constant) it moved the benchmark's pairs (mean Chamfer
+    0.0070 -> 0.0083, vase -> chair 0.0051 -> 0.0094); ``blend`` turns it on for a second fit
+    of a pair whose first one ended inside out (``BlendConfig.refit_volume_weight``)."""
+
+    volume_floor: float = 0.5
+    """Share of its expected volume under which a frame's enclosed volume costs."""
+
     batch_faces: int = 128
     """Source faces (drawn uniformly) followed through every step per iteration for the
     folding and area terms."""
@@ -294,7 +307,7 @@ class FitConfig:
         for name in ("neighbourhood_weight", "chamfer_weight", "fold_weight", "area_weight", "coverage_weight",
                      "pace_weight", "coverage_facing",
                      "lr", "lr_floor", "input_scale", "input_scale_last", "encoder_input_scale",
-                     "fold_margin", "area_factor", "grad_clip"):
+                     "fold_margin", "area_factor", "grad_clip", "volume_weight", "volume_floor"):
             if not math.isfinite(getattr(self, name)):
                 raise UsageError(f"--{name.replace('_', '-')} must be a finite number, got {getattr(self, name)}")
         if self.seed < 0:
@@ -302,7 +315,7 @@ class FitConfig:
         if self.grad_clip < 0:
             raise UsageError(f"grad_clip must be >= 0 (0 = off), got {self.grad_clip}")
         for name in ("batch_edges", "batch_faces", "neighbourhood_weight", "chamfer_weight", "fold_weight",
-                     "area_weight", "pace_weight", "coverage_facing"):
+                     "area_weight", "pace_weight", "coverage_facing", "volume_weight"):
             if getattr(self, name) < 0:
                 raise UsageError(f"--{name.replace('_', '-')}: loss weights and batch sizes cannot be negative, "
                                  f"got {getattr(self, name)}")
@@ -318,6 +331,8 @@ class FitConfig:
             raise UsageError(f"fold_margin must be a cosine in [-1, 1], got {self.fold_margin}")
         if not self.area_factor >= 1.0:
             raise UsageError(f"area_factor must be >= 1, got {self.area_factor}")
+        if not 0.0 < self.volume_floor <= 1.0:
+            raise UsageError(f"volume_floor must be in (0, 1], got {self.volume_floor}")
         if self.activation not in ("tanh", "silu"):
             raise UsageError(f"activation {self.activation!r}: expected 'tanh' or 'silu'")
         if not (self.input_scale > 0 and self.input_scale_last >= 0):
@@ -427,6 +442,21 @@ class BlendConfig:
     """Fit with the source stretched per axis onto the target's bounding box, undoing the
     stretch gradually over the frames (a head start for the flow; see ``pipeline.blend``)."""
 
+    refit_volume_weight: float = 1.0
+    """Where a per-pair fit's last frame encloses under a tenth of the target's volume (both
+    closed; ``pipeline.blend.INSIDE_OUT_VOLUME``), it lies on the target's surface in layers,
+    part of it inside out (a thin seat, a cup's wall or a tetrahedron's face folded onto the
+    rest and wrapped round a ball); fit once more with ``FitConfig.volume_weight`` at this,
+    and write that fit if its last frame encloses over twice as much and its Chamfer distance
+    is at most 1.5x the first's. Measured (twenty-eighth session, seed 0, last frame's share
+    of the target's volume and Chamfer): chair -> ball 2 % -> 99 %, 0.0023 -> 0.0020; airplane
+    -> ball 1 % -> 99 %, 0.0034 -> 0.0016; mug, vase, bowl, torus knot -> ball 1-6 % ->
+    98-102 %; a corner tetrahedron -> ball 2 % -> 100 %, no frame crossing itself (was 2,102
+    pairs); a flat plate -> airplane 0 % -> 90 %, 0.0123 -> 0.0046. A washer or ring (a hole
+    through it) -> ball encloses more refitted but fits worse (0.0064 -> 0.0137 on the quick
+    estimate that ranks ``--tries``): the first is written. It costs a second fit, only there:
+    no benchmark pair's last frame is under a third of its target's volume. 0: no second fit."""
+
     model: str | None = None
     """A checkpoint from ``sculpt train``: blend zero-shot with it (or fine-tune, below)."""
 
@@ -468,6 +498,9 @@ class BlendConfig:
                              "towards the target's box (give at least 1, or --model to blend with a trained model)")
         if self.max_faces < 1:
             raise UsageError(f"--max-faces must be at least 1, got {self.max_faces}")
+        if not (math.isfinite(self.refit_volume_weight) and self.refit_volume_weight >= 0):
+            raise UsageError(f"refit_volume_weight must be a finite number >= 0 (0 = no refit), "
+                             f"got {self.refit_volume_weight}")
         return self
 
     def as_dict(self) -> dict:

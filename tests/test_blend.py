@@ -57,6 +57,8 @@ def test_blend_json_records_config_inputs_and_frames(sphere_to_box):
     report = json.loads(result.report_path.read_text())
     assert report["config"]["fit"]["steps"] == 6
     assert report["config"]["fit"]["seed"] == 1
+    assert report["config"]["refit_volume_weight"] == 1.0
+    assert report["fit"]["inside_out_refit"] is None  # a sphere made a box encloses its volume: one fit
     assert len(report["inputs"]["source"]["sha256"]) == 64
     assert len(report["frames"]) == 6
     assert all(f["check"]["printable"] for f in report["frames"])
@@ -325,6 +327,11 @@ def test_tries_keeps_the_closest_of_several_fits_and_its_files_are_that_seeds(sp
         BlendConfig(tries=0).validate()
     with pytest.raises(UsageError, match="--tries needs a fit"):
         BlendConfig(tries=2, model="models/default.pt").validate()
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(UsageError, match="refit_volume_weight must be a finite number >= 0"):
+            BlendConfig(refit_volume_weight=bad).validate()
+    with pytest.raises(UsageError, match="volume_floor must be in"):
+        FitConfig(volume_floor=0.0).validate()
 
 
 def test_facing_coverage_lets_a_ball_become_a_cup():
@@ -468,3 +475,45 @@ def test_frames_do_not_retry_a_simplification_their_source_s_rebuild_could_not_r
     assert [keep for keep, _ in calls[1:]] == [source_faces] * 2
     kept = [fr for fr in r.report["frames"] if fr["source_faces_kept"]]
     assert kept and all(fr["faces"] == source_faces and fr["check"]["printable"] for fr in kept)
+
+
+def _corner_tetrahedron(faces: int):
+    """A corner tetrahedron (corners at the origin and the three unit points), refined to
+    about ``faces`` faces: ``(vertices (V, 3), faces (F, 3))``, wound outward."""
+    from sculpt_cli.printable import refine_to_faces
+
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=np.float64)
+    f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], dtype=np.int64)
+    v, f, _ = refine_to_faces(v, f, faces)
+    return v, f
+
+
+def test_a_tetrahedron_inflates_into_a_ball_instead_of_wrapping_it_inside_out():
+    """A corner tetrahedron boxed onto a ball lies off the ball's centre, which is outside it:
+    its slanted face is nearest to the ball's far side, behind the opposite corner. Fitted
+    from there it folds onto the other faces into a two-layer cup that wraps the ball partly
+    inside out: a last frame on the ball's surface that encloses a few % of its volume (the
+    first fit's share in the record, which must stay under the bound: the failure the refit
+    mends). ``blend`` sees that and fits again with the volume term, where every frame grows
+    towards the ball's volume without crossing itself."""
+    from .conftest import EXAMPLES
+    from sculpt_cli.geometry import load_mesh
+    from sculpt_cli.geometry.metrics import surface_chamfer
+    from sculpt_cli.geometry.normalize import normalize_frame
+    from sculpt_cli.pipeline.blend import INSIDE_OUT_VOLUME, enclosed_share, learned_frames
+    from sculpt_cli.printable.intersect import self_intersections
+
+    v, faces = _corner_tetrahedron(1000)
+    ball = load_mesh(EXAMPLES / "ball.obj").mesh
+    sv = normalize_frame(v).to_normalized(v)
+    tv = normalize_frame(ball.vertices).to_normalized(np.asarray(ball.vertices))
+    frames, fit, _ = learned_frames(sv, faces, tv, ball.faces, BlendConfig(fit=FitConfig(threads=1)))
+    shares = [enclosed_share(f, faces, tv, ball.faces) for f in frames]
+    record = fit.refit
+    assert record["kept"] and record["volume_share"] < INSIDE_OUT_VOLUME
+    assert record["volume_share_refit"] == pytest.approx(shares[-1], abs=1e-4)
+    assert np.all(np.diff(shares) > 0) and shares[-1] > 0.9
+    assert max(len(self_intersections(f, faces)) for f in frames) == 0
+    chamfer = surface_chamfer(frames[-1], faces, tv, ball.faces, samples=4000, reference_samples=40_000)
+    assert chamfer["chamfer"] < 0.01
+    assert fit.iterations == 400 and fit.seconds > 0

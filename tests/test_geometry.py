@@ -411,3 +411,16 @@ def test_ring_means_and_vertex_normals_of_a_few_vertices_are_the_whole_meshs_bit
     for idx in (np.arange(len(v)), np.sort(rng.choice(len(v), 37, replace=False)), np.array([len(v) - 1, 0])):
         assert np.array_equal(rings.means(v, idx), full_means[idx])
         assert np.array_equal(_vertex_normals(v, f, idx), full_normals[idx])
+
+
+def test_enclosed_volume_of_known_solids_and_of_a_surface_with_a_hole(sphere):
+    from sculpt_cli.geometry.sampling import enclosed_volume
+
+    box = trimesh.creation.box(extents=[1.0, 2.0, 3.0])
+    assert enclosed_volume(box.vertices + 10.0, box.faces) == pytest.approx(6.0, rel=1e-12)  # anywhere
+    # the icosphere's volume, a little under the sphere's 4/3 pi
+    assert enclosed_volume(sphere.vertices, sphere.faces) == pytest.approx(sphere.volume, rel=1e-12)
+    assert 0.98 * 4 / 3 * np.pi < enclosed_volume(sphere.vertices, sphere.faces) < 4 / 3 * np.pi
+    assert enclosed_volume(box.vertices, box.faces[:, [0, 2, 1]]) == pytest.approx(-6.0, rel=1e-12)
+    assert enclosed_volume(box.vertices, box.faces[1:]) is None  # a face missing: no inside
+    assert enclosed_volume(box.vertices, box.faces[:0]) is None

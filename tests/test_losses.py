@@ -4,7 +4,8 @@ import pytest
 import numpy as np
 import torch
 
-from sculpt_cli.losses import chamfer_distance, chamfer_distance_bruteforce, neighbourhood_loss, pace_loss
+from sculpt_cli.losses import (chamfer_distance, chamfer_distance_bruteforce, neighbourhood_loss, pace_loss,
+                               volume_loss)
 
 
 @pytest.mark.parametrize("form", ["squared", "l1"])
@@ -358,6 +359,47 @@ def test_pace_loss_is_zero_on_an_even_pace_and_scale_free():
     assert float(pace_loss(late)) > 0.05
     assert torch.allclose(pace_loss(late * 7.0), pace_loss(late))
     assert float(pace_loss(straight[:2])) == 0.0  # one step: nothing between
+
+
+def _bruteforce_volume_loss(corners, faces_total, expected, floor):
+    """Loop reference: each frame's volume from its faces' tetrahedra about their corners' mean."""
+    cost = 0.0
+    for t in range(1, len(corners)):
+        o = corners[t].reshape(-1, 3).mean(0)
+        vol = 0.0
+        for a, b, c in corners[t]:
+            vol += float(np.dot(a - o, np.cross(b - o, c - o))) / 6.0
+        vol *= faces_total / len(corners[t])
+        cost += max(floor - vol / float(expected[t]), 0.0) ** 2
+    return cost / (len(corners) - 1)
+
+
+def test_volume_loss_matches_loop_and_gradcheck():
+    g = torch.Generator().manual_seed(7)
+    corners = torch.randn(4, 10, 3, 3, generator=g, dtype=torch.float64)
+    expected = torch.tensor([1.0, 2.0, 0.5, 3.0], dtype=torch.float64)
+    for floor in (0.5, 1.0):
+        got = float(volume_loss(corners, 40, expected, floor))
+        assert got == pytest.approx(_bruteforce_volume_loss(corners.numpy(), 40, expected.numpy(), floor), abs=1e-12)
+    assert float(volume_loss(corners, 40, expected, 1.0)) > 0  # random faces enclose nothing much
+    mid = corners[1:].clone().requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda m: volume_loss(torch.cat([corners[:1], m]), 40, expected, 1.0), (mid,))
+
+
+def test_volume_loss_is_exact_on_every_face_and_sees_a_surface_turned_inside_out():
+    import trimesh
+
+    ball = trimesh.creation.icosphere(subdivisions=2)
+    tri = torch.as_tensor(ball.vertices[ball.faces], dtype=torch.float64)  # (F, 3, 3)
+    volume = float(ball.volume)
+    frames = torch.stack([tri, tri * 2.0, tri + 5.0])  # the source, grown 2x, moved
+    # every face followed: the estimate is the enclosed volume, wherever the surface is
+    expected = torch.tensor([volume, 8 * volume, volume], dtype=torch.float64)
+    assert float(volume_loss(frames, len(tri), expected, 1.0)) < 1e-20
+    assert float(volume_loss(frames, len(tri), expected * 1.9, 0.5)) < 1e-20  # 0.53 of it: above the floor
+    inside_out = frames.clone()
+    inside_out[2] = tri[:, [0, 2, 1]]  # the same surface wound the other way: -1 of its volume
+    assert float(volume_loss(inside_out, len(tri), expected, 0.5)) == pytest.approx((0.5 + 1.0) ** 2 / 2)
 
 
 def _random_normals(g, n):

@@ -212,6 +212,15 @@ def _group_medians(group: np.ndarray, values: np.ndarray) -> np.ndarray:
     return out
 
 
+def enclosed_volume(vertices: np.ndarray, faces: np.ndarray) -> float | None:
+    """The signed volume a closed surface ``faces (F, 3)`` on ``vertices (V, 3)`` encloses
+    (negative where it is wound inward), or ``None`` for a surface with holes."""
+    f = np.asarray(faces, dtype=np.int64)
+    if len(f) == 0 or not _closed(f):
+        return None
+    return float(body_volumes(vertices, f, np.zeros(len(f), dtype=np.int64))[0])
+
+
 def _closed(faces: np.ndarray) -> bool:
     """Every edge of ``faces (F, 3)`` shared by exactly two faces."""
     e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)

@@ -108,6 +108,26 @@ def box_stretch(source: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.clip(s, 1 / 8, 8)
 
 
+#: A last frame enclosing under this fraction of the target's volume (both surfaces closed)
+#: covers the target with part of its surface inside out (see :func:`fitted_frames`).
+INSIDE_OUT_VOLUME = 0.1
+
+#: The refit of an inside-out fit is written only if its last frame's Chamfer distance is at
+#: most this many times the first fit's: a source with a hole (a washer) made into a ball
+#: encloses more but fits the ball worse (0.0057 -> 0.0128).
+REFIT_CHAMFER_RISE = 1.5
+
+
+def enclosed_share(frame: np.ndarray, faces: np.ndarray, target: np.ndarray, target_faces: np.ndarray) -> float | None:
+    """The volume ``frame (V, 3)`` encloses with the source's ``faces (F, 3)`` over the volume
+    the target encloses (signed: a surface turned inside out counts against itself); ``None``
+    unless both are closed and the target encloses a positive volume."""
+    from ..geometry.sampling import enclosed_volume
+
+    mine, theirs = enclosed_volume(frame, faces), enclosed_volume(target, target_faces)
+    return None if mine is None or theirs is None or not theirs > 0 else mine / theirs
+
+
 def frame_metrics(source: np.ndarray, frames: np.ndarray, faces: np.ndarray) -> dict:
     """Per-frame distortion of ``frames (T, V, 3)`` relative to ``source (V, 3)``.
 
@@ -160,19 +180,21 @@ def learned_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_fac
         frames, fit, stretch = fitted_frames(sv, faces, tv, target_faces, config, progress)
         fit.seed = config.fit.seed
         return frames, fit, stretch
-    from ..geometry.metrics import SurfaceReference, surface_chamfer
-
-    reference = SurfaceReference(tv, target_faces, samples=TRY_SAMPLES, reference_samples=TRY_REFERENCE_SAMPLES,
-                                 seed=config.fit.seed + 4)  # surface_chamfer(seed=s) pairs with seed s + 1
+    reference = _quick_reference(tv, target_faces, config.fit.seed)
     best, tries, seconds = None, [], 0.0
+    done, last = 0, [0]  # iterations the tries before this one reported; this one's so far
+
+    def relay(i, n, loss, left):
+        # one bar over every try; a try's own total grows if it goes back or fits again
+        last[0] = i
+        progress(done + i, done + n + left * config.fit.iterations, loss)
+
     for k in range(config.tries):
         cfg = replace(config, fit=replace(config.fit, seed=config.fit.seed + k), tries=1)
-        relay = None if progress is None else (
-            lambda i, n, loss, k=k: progress(k * n + i, config.tries * n, loss))
-        frames, fit, stretch = fitted_frames(sv, faces, tv, target_faces, cfg, relay)
-        chamfer = surface_chamfer(frames[-1], faces, tv, target_faces, samples=TRY_SAMPLES,
-                                  reference_samples=TRY_REFERENCE_SAMPLES, seed=config.fit.seed + 3,
-                                  target=reference)["chamfer"]
+        each = None if progress is None else (lambda i, n, loss, left=config.tries - k - 1: relay(i, n, loss, left))
+        frames, fit, stretch = fitted_frames(sv, faces, tv, target_faces, cfg, each)
+        done, last[0] = done + last[0], 0
+        chamfer = _quick_chamfer(frames[-1], faces, tv, target_faces, reference, config.fit.seed)
         tries.append({"seed": cfg.fit.seed, "chamfer": round(float(chamfer), 6), "iterations": fit.iterations})
         seconds += fit.seconds
         if best is None or chamfer < best[0]:
@@ -181,6 +203,20 @@ def learned_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_fac
     _, frames, fit, stretch = best
     fit.tries, fit.seconds = tries, seconds
     return frames, fit, stretch
+
+
+def _quick_reference(target: np.ndarray, target_faces: np.ndarray, seed: int):
+    """The target's samples for :func:`_quick_chamfer` (built once for several fits)."""
+    return SurfaceReference(target, target_faces, samples=TRY_SAMPLES, reference_samples=TRY_REFERENCE_SAMPLES,
+                            seed=seed + 4)  # surface_chamfer(seed=s) pairs with seed s + 1
+
+
+def _quick_chamfer(frame: np.ndarray, faces: np.ndarray, target: np.ndarray, target_faces: np.ndarray,
+                   reference, seed: int) -> float:
+    """The Chamfer distance of a last frame ``(V, 3)`` to the target on :data:`TRY_SAMPLES`,
+    enough to rank fits."""
+    return float(surface_chamfer(frame, faces, target, target_faces, samples=TRY_SAMPLES,
+                                 reference_samples=TRY_REFERENCE_SAMPLES, seed=seed + 3, target=reference)["chamfer"])
 
 
 def fitted_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_faces: np.ndarray,
@@ -192,6 +228,13 @@ def fitted_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_face
         tv: ``(V', 3)`` target vertices in the common frame; ``target_faces (F', 3)``.
         config: with ``config.model`` set, the checkpoint's network is used zero-shot, or
             fine-tuned for ``config.refine`` iterations.
+
+    A per-pair fit whose last frame encloses under :data:`INSIDE_OUT_VOLUME` of the target's
+    volume (both surfaces closed) is fitted once more with the volume term at
+    ``config.refit_volume_weight``, and that fit kept if its last frame encloses over twice
+    as much and its Chamfer distance is at most :data:`REFIT_CHAMFER_RISE` times the first's;
+    ``fit.refit`` then records both shares and distances and which was kept, ``fit.seconds``
+    both fits.
 
     Returns:
         ``(frames (T, V, 3) float64, fit, stretch (3,))``; ``fit.apply_seconds`` is the time
@@ -218,10 +261,41 @@ def fitted_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_face
     else:
         fit = fit_flow(sv * stretch, faces, tv, target_faces, config.fit, progress=progress,
                        source_stretch=stretch)
+    frames = _written_frames(fit, sv, stretch)
+    share = enclosed_share(frames[-1], faces, tv, target_faces) \
+        if config.refit_volume_weight > 0 and not config.model and config.fit.volume_weight == 0 else None
+    if share is None or share >= INSIDE_OUT_VOLUME:
+        return frames, fit, stretch
+    # the last frame covers the target in layers, part of it inside out: fit again with the
+    # volume term, and keep that fit if its last frame encloses over twice as much and is
+    # about as close
+    first = len(fit.history["loss"])
+    relay = None if progress is None else (lambda i, n, loss: progress(first + i, first + n, loss))
+    cfg = replace(config.fit, volume_weight=config.refit_volume_weight)
+    again = fit_flow(sv * stretch, faces, tv, target_faces, cfg, progress=relay, source_stretch=stretch)
+    refitted = _written_frames(again, sv, stretch)
+    share_again = enclosed_share(refitted[-1], faces, tv, target_faces)
+    reference = _quick_reference(tv, target_faces, config.fit.seed)
+    chamfer, chamfer_again = (_quick_chamfer(f[-1], faces, tv, target_faces, reference, config.fit.seed)
+                              for f in (frames, refitted))
+    # a mend (not the noise between two fits both wrapped) that keeps the target's shape
+    kept = share_again > 2 * max(share, 0.01) and chamfer_again <= REFIT_CHAMFER_RISE * chamfer
+    chosen, frames = (again, refitted) if kept else (fit, frames)
+    chosen.refit = {"kept": bool(kept), "volume_share": round(share, 4), "volume_share_refit": round(share_again, 4),
+                    "chamfer": round(chamfer, 6), "chamfer_refit": round(chamfer_again, 6),
+                    "volume_weight": config.refit_volume_weight}
+    chosen.seconds, chosen.apply_seconds = fit.seconds + again.seconds, fit.apply_seconds + again.apply_seconds
+    return frames, chosen, stretch
+
+
+def _written_frames(fit: FitResult, sv: np.ndarray, stretch: np.ndarray) -> np.ndarray:
+    """``(T, V, 3)`` the frames of ``fit`` for the source ``sv (V, 3)``, fitted stretched by
+    ``stretch (3,)``, as written (frame t undoing ``1 - t/T`` of the stretch); sets
+    ``fit.apply_seconds``."""
     t = time.perf_counter()
     raw = fit.frames(sv * stretch)  # (T, V, 3) in the fit frame
     fit.apply_seconds = time.perf_counter() - t
-    return raw * _undo(stretch, steps)[:, None, :], fit, stretch
+    return raw * _undo(stretch, len(raw))[:, None, :]
 
 
 def _undo(stretch: np.ndarray, steps: int) -> np.ndarray:
@@ -384,6 +458,17 @@ def sheet_notes(share: float | None) -> list[str]:
     return [f"{100 * share:.0f} % of the target is an open sheet (a surface with nothing behind it: a relief, a "
             "scan of one side, a bowl with no thickness): every frame is a closed solid, so the last one covers it "
             "from both sides as a thin double layer"]
+
+
+def refit_notes(refit: dict) -> list[str]:
+    """What a second fit with the volume term (``fit.refit``) did, in words."""
+    if not refit:
+        return []
+    first, again = 100 * refit["volume_share"], 100 * refit["volume_share_refit"]
+    said = (f"the first fit's last frame enclosed {first:.0f} % of the target's volume, covering it in layers "
+            f"partly inside out; a second fit made to keep each frame's volume enclosed {again:.0f} %")
+    return [said + (", and is the one written" if refit["kept"] else "; the first is written")
+            + " (--refit-volume-weight 0 skips the second fit)"]
 
 
 #: :func:`closeness_notes`: a last frame under this Chamfer (over the target's diagonal, the
@@ -559,6 +644,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress, staging
                          f"target's inside is reached only through a narrow opening, so the fit went back to "
                          f"iteration {config.fit.coverage_facing_start} and on without it (--coverage-facing 0 "
                          f"saves the first attempt's time)")
+        notes += refit_notes(fit.refit)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)  # on an error or Ctrl-C: no new frames
     timings["export"] = time.perf_counter() - t4
@@ -580,7 +666,8 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress, staging
                 "facing_fallback": fit.facing_fallback,
                 "clipped_iterations": fit.clipped,
                 "final_loss": fit.history["loss"][-1] if fit.history["loss"] else None,
-                "box_stretch": [round(float(s), 6) for s in stretch]},
+                "box_stretch": [round(float(s), 6) for s in stretch],
+                "inside_out_refit": fit.refit or None},
         "frames": frame_records,
         "metrics": {"learned": learned, "naive": baseline},
         "notes": notes,

@@ -18,9 +18,9 @@ from scipy.spatial import cKDTree
 
 from ..config import FitConfig
 from ..geometry.metrics import unique_edges
-from ..geometry.sampling import (SurfaceSampler, draw_by_cdf, face_areas, surface_sides, uniform_in_triangle,
-                                 unit_normals)
-from ..losses import chamfer_distance, fold_area_loss, neighbourhood_loss, pace_loss
+from ..geometry.sampling import (SurfaceSampler, draw_by_cdf, enclosed_volume, face_areas, surface_sides,
+                                 uniform_in_triangle, unit_normals)
+from ..losses import chamfer_distance, fold_area_loss, neighbourhood_loss, pace_loss, volume_loss
 from ..model import InterpolationFlow
 from ..model.optim import Adam, RelativeGradClip
 from .device import fit_threads, resolve_device, seed_everything
@@ -53,6 +53,9 @@ class FitResult:
             ended higher than where it began), so the fit went on without it from there
             (``iterations`` counts that path; ``seconds`` both).
         clipped: iterations whose gradient was scaled down (``FitConfig.grad_clip``).
+        refit: ``blend``'s record of a second fit with the volume term, made because this
+            pair's first fit wrapped the target inside out (``BlendConfig.refit_volume_weight``;
+            set by the caller, empty when there was none).
     """
 
     model: InterpolationFlow
@@ -69,6 +72,7 @@ class FitResult:
     target_sheets: float | None = None
     facing_fallback: bool = False
     clipped: int = 0
+    refit: dict = field(default_factory=dict)
 
     @torch.no_grad()
     def frames(self, vertices: np.ndarray) -> np.ndarray:
@@ -244,6 +248,7 @@ class PairData:
         self.stretch = torch.as_tensor(self.stretch_np, dtype=torch.float32, device=self.device)
         self.box_stretch = self.stretch_np * (1.0 if prestretch is None else np.asarray(prestretch, np.float64))
         self._frame_scales: dict[int, torch.Tensor | None] = {}
+        self._volume_paths: dict[tuple, torch.Tensor | None] = {}
         self.edges = source.edges
         self.faces = source.faces
         self.pool, self.pool_tree = target.pool, target.pool_tree
@@ -274,6 +279,23 @@ class PairData:
             self._frame_scales[steps] = None if np.allclose(self.box_stretch, 1.0) else torch.as_tensor(
                 unstretch_factors(self.box_stretch, steps), dtype=torch.float32, device=self.device)
         return self._frame_scales[steps]
+
+    def volume_path(self, steps: int, written: bool) -> torch.Tensor | None:
+        """``(T + 1,)`` the volume frame t is expected to enclose, geometric from the source's
+        (as the frames are written with ``written``, else as fitted) to the target's
+        (cached); ``None`` unless both surfaces are closed and enclose positive volumes."""
+        key = (steps, written)
+        if key not in self._volume_paths:
+            vs = enclosed_volume(self.source.sampler.vertices, self.faces)
+            vt = enclosed_volume(self.target.sampler.vertices, self.target.faces)
+            path = None
+            if vs is not None and vt is not None and vs > 0 and vt > 0:
+                if written:
+                    vs /= float(np.prod(self.box_stretch))
+                path = torch.as_tensor([vs ** (1 - k / steps) * vt ** (k / steps) for k in range(steps + 1)],
+                                       dtype=torch.float32, device=self.device)
+            self._volume_paths[key] = path
+        return self._volume_paths[key]
 
     def sample_source(self, n: int, rng: np.random.Generator, frame_share: float = 0.0) -> torch.Tensor:
         """``(n, 3)`` source samples (stretched), area-uniform on the source; after
@@ -360,7 +382,7 @@ class LossTerms(NamedTuple):
     neighbourhood: torch.Tensor
     """the neighbourhood term (0 when off)"""
     fold: torch.Tensor
-    """the weighted sum of the folding and area terms (0 when both are off)"""
+    """the weighted sum of the folding, area and volume terms (0 when all are off)"""
     chamfer_plain: torch.Tensor
     """the Chamfer term with every target point paired with its nearest (no gradients; the
     term itself without ``facing``)"""
@@ -464,6 +486,9 @@ def batch_loss(b: Batch, traj: list[torch.Tensor], data: PairData, config: FitCo
     if nf:
         fold, area = fold_area_loss(corners, margin=config.fold_margin, area_factor=config.area_factor)
         fa = config.fold_weight * fold + config.area_weight * area
+        path = data.volume_path(len(traj), config.terms_in_written_frames) if config.volume_weight > 0 else None
+        if path is not None:
+            fa = fa + config.volume_weight * volume_loss(corners, len(data.faces), path, config.volume_floor)
         loss = loss + fa
     else:
         fa = torch.zeros((), device=device)
