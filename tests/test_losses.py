@@ -483,3 +483,29 @@ def test_panel_stand_ins_never_take_the_normal_across_a_thin_wall(monkeypatch):
     centroids = v[f].mean(axis=1)
     by_position = panel.faces[fit_mod.cKDTree(centroids[panel.faces]).query(centroids)[1]]
     assert np.mean(np.einsum("ij,ij->i", n, n[by_position]) < 0) > 0.05  # what the normals avoid
+
+
+def test_volume_path_runs_from_the_source_as_written_or_fitted_to_the_target():
+    """The volume term's expected volumes: frame 0 the source as blend writes it (its box
+    stretch undone) or as the fit sees it (every stretch applied), frame T the target's, and
+    geometric between; none for an open surface."""
+    import trimesh
+
+    from sculpt_cli.config import FitConfig
+    from sculpt_cli.pipeline.fit import PairData, ShapeData
+
+    rng = np.random.default_rng(0)
+    cfg = FitConfig(target_pool=256)
+    box = trimesh.creation.box(extents=[1.0, 1.0, 1.0])  # volume 1
+    ball = trimesh.creation.icosphere(subdivisions=2)
+    pre = np.array([2.0, 1.0, 1.0])  # blend's box alignment, already in the source's vertices
+    source = ShapeData(box.vertices * pre, box.faces, cfg, rng, "cpu")
+    target = ShapeData(ball.vertices, ball.faces, cfg, rng, "cpu")
+    pair = PairData(source, target, stretch=[1.0, 3.0, 1.0], prestretch=pre)
+    written, fitted = pair.volume_path(4, True), pair.volume_path(4, False)
+    assert float(written[0]) == pytest.approx(1.0, rel=1e-6)
+    assert float(fitted[0]) == pytest.approx(6.0, rel=1e-6)
+    assert float(written[-1]) == pytest.approx(ball.volume, rel=1e-6) == float(fitted[-1])
+    assert float(written[2]) == pytest.approx((1.0 * ball.volume) ** 0.5, rel=1e-6)
+    open_source = ShapeData(box.vertices, box.faces[1:], cfg, rng, "cpu")
+    assert PairData(open_source, target).volume_path(4, True) is None

@@ -290,6 +290,7 @@ class PairData:
             vt = enclosed_volume(self.target.sampler.vertices, self.target.faces)
             path = None
             if vs is not None and vt is not None and vs > 0 and vt > 0:
+                vs *= float(np.prod(self.stretch_np))  # as fitted: sample_source's stretch too
                 if written:
                     vs /= float(np.prod(self.box_stretch))
                 path = torch.as_tensor([vs ** (1 - k / steps) * vt ** (k / steps) for k in range(steps + 1)],
