@@ -270,6 +270,17 @@ def test_sheet_notes_say_how_an_open_target_is_covered():
     assert note.startswith("25 % of the target is an open sheet") and "both sides" in note
 
 
+def test_refit_notes_say_what_the_second_fit_enclosed_and_which_was_written():
+    from sculpt_cli.pipeline.blend import refit_notes
+
+    assert refit_notes({}) == []
+    [kept] = refit_notes({"kept": True, "volume_share": 0.022, "volume_share_refit": 0.9871})
+    assert kept.startswith("the first fit's last frame enclosed 2 % of the target's volume")
+    assert "enclosed 99 %, and is the one written" in kept and "--refit-volume-weight 0" in kept
+    [first] = refit_notes({"kept": False, "volume_share": 0.0016, "volume_share_refit": 0.401})
+    assert "enclosed 0 %" in first and "enclosed 40 %; the first is written" in first
+
+
 def test_closeness_notes_flag_a_fit_no_closer_than_the_baseline():
     from sculpt_cli.pipeline.blend import closeness_notes
 
