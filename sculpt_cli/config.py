@@ -448,14 +448,17 @@ class BlendConfig:
     part of it inside out (a thin seat, a cup's wall or a tetrahedron's face folded onto the
     rest and wrapped round a ball); fit once more with ``FitConfig.volume_weight`` at this,
     and write that fit if its last frame encloses over twice as much and its Chamfer distance
-    is at most 1.5x the first's. Measured (twenty-eighth session, seed 0, last frame's share
-    of the target's volume and Chamfer): chair -> ball 2 % -> 99 %, 0.0023 -> 0.0020; airplane
-    -> ball 1 % -> 99 %, 0.0034 -> 0.0016; mug, vase, bowl, torus knot -> ball 1-6 % ->
-    98-102 %; a corner tetrahedron -> ball 2 % -> 100 %, no frame crossing itself (was 2,102
-    pairs); a flat plate -> airplane 0 % -> 90 %, 0.0123 -> 0.0046. A washer or ring (a hole
-    through it) -> ball encloses more refitted but fits worse (0.0064 -> 0.0137 on the quick
-    estimate that ranks ``--tries``): the first is written. It costs a second fit, only there:
-    no benchmark pair's last frame is under a third of its target's volume. 0: no second fit."""
+    is at most 1.5x the first's or within the 0.01 bound. Measured (twenty-eighth session,
+    last frame's share of the target's volume, Chamfer): chair -> ball 2 % -> 99 %, 0.0023 ->
+    0.0020; airplane -> ball 1 % -> 99 %, 0.0034 -> 0.0016; mug, vase, bowl, torus knot ->
+    ball 1-6 % -> 98-102 %; a corner tetrahedron -> ball 2 % -> 100 %, no frame crossing
+    itself (was 2,102 pairs); a flat plate -> airplane 0 % -> 90 %, 0.0123 -> 0.0046 (seed 0;
+    at seed 1 chair, vase, airplane, bowl, knot, tetrahedron -> ball 1.5-4.6 % -> 98-102 %,
+    mug -> ball 2 % -> 89 % at 0.0051). A washer or
+    ring (a hole through it) -> ball encloses more refitted but fits worse (0.0064 -> 0.0137 on
+    the quick estimate that ranks ``--tries``): the first is written. It costs a second fit,
+    only there: no benchmark pair's last frame is under a third of its target's volume. 0: no
+    second fit."""
 
     model: str | None = None
     """A checkpoint from ``sculpt train``: blend zero-shot with it (or fine-tune, below)."""

@@ -113,8 +113,10 @@ def box_stretch(source: np.ndarray, target: np.ndarray) -> np.ndarray:
 INSIDE_OUT_VOLUME = 0.1
 
 #: The refit of an inside-out fit is written only if its last frame's Chamfer distance is at
-#: most this many times the first fit's: a source with a hole (a washer) made into a ball
-#: encloses more but fits the ball worse (0.0057 -> 0.0128).
+#: most this many times the first fit's, or within :data:`CLOSE_ENOUGH`: a source with a hole
+#: (a washer) made into a ball encloses more but fits the ball worse (0.0064 -> 0.0137 on the
+#: quick estimate), while mug -> ball at seed 1 (0.0032 -> 0.0060) is a ball refitted, 2 % of
+#: one before.
 REFIT_CHAMFER_RISE = 1.5
 
 
@@ -232,7 +234,8 @@ def fitted_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_face
     A per-pair fit whose last frame encloses under :data:`INSIDE_OUT_VOLUME` of the target's
     volume (both surfaces closed) is fitted once more with the volume term at
     ``config.refit_volume_weight``, and that fit kept if its last frame encloses over twice
-    as much and its Chamfer distance is at most :data:`REFIT_CHAMFER_RISE` times the first's;
+    as much and its Chamfer distance is at most :data:`REFIT_CHAMFER_RISE` times the first's
+    (or within :data:`CLOSE_ENOUGH`);
     ``fit.refit`` then records both shares and distances and which was kept, ``fit.seconds``
     both fits.
 
@@ -279,7 +282,8 @@ def fitted_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_face
     chamfer, chamfer_again = (_quick_chamfer(f[-1], faces, tv, target_faces, reference, config.fit.seed)
                               for f in (frames, refitted))
     # a mend (not the noise between two fits both wrapped) that keeps the target's shape
-    kept = share_again > 2 * max(share, 0.01) and chamfer_again <= REFIT_CHAMFER_RISE * chamfer
+    kept = share_again > 2 * max(share, 0.01) and (chamfer_again <= REFIT_CHAMFER_RISE * chamfer
+                                                   or chamfer_again <= CLOSE_ENOUGH)
     chosen, frames = (again, refitted) if kept else (fit, frames)
     chosen.refit = {"kept": bool(kept), "volume_share": round(share, 4), "volume_share_refit": round(share_again, 4),
                     "chamfer": round(chamfer, 6), "chamfer_refit": round(chamfer_again, 6),
