@@ -245,6 +245,12 @@ def fitted_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_face
     """
     stretch = box_stretch(sv, tv) if config.align_boxes else np.ones(3)
     steps = config.fit.steps
+    reported = [0]  # iterations the first fit reported: more than its history if it fell back
+
+    def bar(i, n, loss):
+        reported[0] = i
+        progress(i, n, loss)
+
     if config.model:
         flow, fit_cfg = load_model(config.model, steps)
         if config.refine > 0:
@@ -262,7 +268,7 @@ def fitted_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_face
             fit.apply_seconds = time.perf_counter() - t
             return frames, fit, stretch
     else:
-        fit = fit_flow(sv * stretch, faces, tv, target_faces, config.fit, progress=progress,
+        fit = fit_flow(sv * stretch, faces, tv, target_faces, config.fit, progress=None if progress is None else bar,
                        source_stretch=stretch)
     frames = _written_frames(fit, sv, stretch)
     share = enclosed_share(frames[-1], faces, tv, target_faces) \
@@ -272,7 +278,7 @@ def fitted_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_face
     # the last frame covers the target in layers, part of it inside out: fit again with the
     # volume term, and keep that fit if its last frame encloses over twice as much and is
     # about as close
-    first = len(fit.history["loss"])
+    first = reported[0]
     relay = None if progress is None else (lambda i, n, loss: progress(first + i, first + n, loss))
     cfg = replace(config.fit, volume_weight=config.refit_volume_weight)
     again = fit_flow(sv * stretch, faces, tv, target_faces, cfg, progress=relay, source_stretch=stretch)
