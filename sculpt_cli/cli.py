@@ -144,6 +144,10 @@ def blend(
         help="A fit whose last frame encloses under a tenth of the target's volume (it covers the target in "
              "layers, partly inside out) is fitted again with a term keeping each frame's volume, at this "
              "weight; 0 = no second fit."),
+    far_refit: int = typer.Option(
+        BlendConfig.far_refit, "--far-refit", min=0,
+        help="A fit whose last frame ends over 0.01 (Chamfer over the target's diagonal) from the target is "
+             "fitted again with this many times --iterations, and the closer kept; 0 = no second fit."),
     seed: int = typer.Option(0, help="Random seed; the same seed gives the same files."),
     tries: int = typer.Option(
         BlendConfig.tries, "--tries",
@@ -192,6 +196,7 @@ def blend(
                                 same_scale=same_scale),
             max_faces=max_faces, model=str(model) if model else None, refine=refine, baseline=baseline,
             min_source_faces=min_source_faces, tries=tries, refit_volume_weight=refit_volume_weight,
+            far_refit=far_refit,
         )
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
                       TimeElapsedColumn(), console=err, disable=not show, transient=False) as bar:
@@ -460,6 +465,9 @@ def batch(
     seed: int = typer.Option(0, help="Default seed."),
     tries: int = typer.Option(BlendConfig.tries, "--tries",
                               help="Fits per blend (seeds seed, seed + 1, ...); each keeps its closest."),
+    far_refit: int = typer.Option(BlendConfig.far_refit, "--far-refit", min=0,
+                                  help="A blend ending over 0.01 from its target is fitted again with this many "
+                                       "times --iterations, the closer kept; 0 = never."),
     device: str = typer.Option("cpu", help="Torch device."),
     size: float = typer.Option(ExportConfig.size_mm, "--size", help="Default longest extent in mm."),
     same_scale: bool = typer.Option(False, "--same-scale",
@@ -498,7 +506,7 @@ def batch(
         defaults = BlendConfig(
             fit=FitConfig(steps=steps, iterations=iterations, seed=seed, device=device),
             export=ExportConfig(size_mm=size, faces=faces, format=fmt, same_scale=same_scale), baseline=baseline,
-            tries=tries,
+            tries=tries, far_refit=far_refit,
         )
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       TimeElapsedColumn(), console=err, disable=not show) as bar:

@@ -460,6 +460,20 @@ class BlendConfig:
     only there: no benchmark pair's last frame is under a third of its target's volume. 0: no
     second fit."""
 
+    far_refit: int = 3
+    """Where a per-pair fit's last frame ends over the 0.01 Chamfer bound from the target (the
+    quick estimate that ranks ``tries``; with ``tries``, the closest try's), fit once more from
+    scratch, the same seed and terms, with this many times ``fit.iterations`` under the same
+    cosine schedule, and write whichever ends closer. The fit is bound by its iterations where
+    the shapes differ most: chair -> torus knot 0.0113 at 400 iterations, 0.0107 at 800,
+    0.0089-0.0095 at 1,200 (seeds 0-2); mug -> torus knot 0.0108 -> 0.0076-0.0092; downloaded
+    pairs at 1,200: a CAD cube with a hole -> a sculpture 0.0145 -> 0.0117, frog -> printer
+    part 0.0114 -> 0.0089, the Stanford bunny -> a shelf of solids 0.0130 -> 0.0098, shark ->
+    ship 0.0121 -> 0.0091 (twenty-ninth session). Going on from the first fit instead (Adam
+    afresh, 400 or 800 more iterations at a lower rate) came out farther (0.0102, 0.0097) for
+    the same time. It costs this factor's fits more, only there: the README pair (0.0069) and
+    10 of the 12 benchmark pairs end within the bound. 0 = no second fit; otherwise at least 2."""
+
     model: str | None = None
     """A checkpoint from ``sculpt train``: blend zero-shot with it (or fine-tune, below)."""
 
@@ -501,6 +515,9 @@ class BlendConfig:
                              "towards the target's box (give at least 1, or --model to blend with a trained model)")
         if self.max_faces < 1:
             raise UsageError(f"--max-faces must be at least 1, got {self.max_faces}")
+        if self.far_refit < 0 or self.far_refit == 1:
+            raise UsageError(f"--far-refit must be 0 (no second fit) or at least 2 (times --iterations), "
+                             f"got {self.far_refit}")
         if not (math.isfinite(self.refit_volume_weight) and self.refit_volume_weight >= 0):
             raise UsageError(f"refit_volume_weight must be a finite number >= 0 (0 = no refit), "
                              f"got {self.refit_volume_weight}")

@@ -304,13 +304,14 @@ def test_blend_json_carries_the_topology_notes(sphere_to_box, tmp_path):
     src, _, _, _ = sphere_to_box
     t = trimesh.creation.torus(major_radius=1.0, minor_radius=0.35)
     tgt = write_obj(tmp_path / "torus.obj", t.vertices, t.faces)
-    cfg = BlendConfig(fit=FitConfig(steps=2, seed=0, iterations=20), baseline=False)
+    # (far_refit 0: a 20-iteration fit ends far, and its longer second fit has a note of its own)
+    cfg = BlendConfig(fit=FitConfig(steps=2, seed=0, iterations=20), baseline=False, far_refit=0)
     r = blend(src, tgt, tmp_path / "out", cfg)
     report = json.loads(r.report_path.read_text())
     assert len(report["notes"]) == 1 and "hole(s) through it" in report["notes"][0]
     # one iteration leaves the flow near the identity: the last frame is still the ball, and
     # the baseline's straight lines end on the torus, so the report says the fit fell short
-    cfg = BlendConfig(fit=FitConfig(steps=2, seed=0, iterations=1))
+    cfg = BlendConfig(fit=FitConfig(steps=2, seed=0, iterations=1), far_refit=0)
     r = blend(src, tgt, tmp_path / "short", cfg)
     notes = json.loads(r.report_path.read_text())["notes"]
     assert len(notes) == 2 and "no closer to the target than straight-line interpolation" in notes[1], notes
@@ -528,3 +529,73 @@ def test_a_tetrahedron_inflates_into_a_ball_instead_of_wrapping_it_inside_out():
     chamfer = surface_chamfer(frames[-1], faces, tv, ball.faces, samples=4000, reference_samples=40_000)
     assert chamfer["chamfer"] < 0.01
     assert fit.iterations == 400 and fit.seconds > 0
+
+
+def test_a_fit_ending_far_is_fitted_again_longer_and_the_closer_written(sphere_to_box, tmp_path):
+    """Ball -> rounded box at 10 iterations ends over the 0.01 bound: the blend fits it again
+    from scratch with 3x the iterations and writes that fit, byte for byte the files of one
+    30-iteration fit; blend.json and a note say so, and the progress bar runs on over both
+    fits. With far_refit 0 there is one fit."""
+    src, tgt, _, _ = sphere_to_box
+    seen = []
+
+    def progress(stage, done, total, info):
+        if stage == "fit":
+            seen.append((done, total))
+
+    short = BlendConfig(fit=FitConfig(steps=2, seed=3, iterations=10), baseline=False)
+    r = blend(src, tgt, tmp_path / "far", short, progress=progress)
+    record = r.report["fit"]["far_refit"]
+    assert record["chamfer"] > 0.01 and record["chamfer_refit"] < record["chamfer"] and record["kept"]
+    assert record["iterations"] == record["iterations_run"] == 30 and r.report["fit"]["iterations"] == 30
+    # the quick estimate ranks fits; the written frame's full Chamfer agrees with it
+    final = r.report["metrics"]["learned"]["final_chamfer"]["chamfer"]
+    assert final == pytest.approx(record["chamfer_refit"], rel=0.2)
+    assert any("a second fit with 3x the iterations (30)" in n and "is the one written" in n
+               for n in r.report["notes"]), r.report["notes"]
+    assert [d for d, _ in seen] == list(range(1, 41)) and seen[-1] == (40, 40)
+    once = blend(src, tgt, tmp_path / "long", replace(short, fit=replace(short.fit, iterations=30), far_refit=0))
+    assert once.report["fit"]["far_refit"] is None and not any("--far-refit" in n for n in once.report["notes"])
+    for a, b in zip(r.files, once.files):
+        assert a.read_bytes() == b.read_bytes()
+    off = blend(src, tgt, tmp_path / "off", replace(short, far_refit=0))
+    assert off.report["fit"]["far_refit"] is None and off.report["fit"]["iterations"] == 10
+    assert off.report["metrics"]["learned"]["final_chamfer"]["chamfer"] > final
+    from sculpt_cli.errors import UsageError
+
+    for bad in (-1, 1):
+        with pytest.raises(UsageError, match="--far-refit must be 0"):
+            BlendConfig(far_refit=bad).validate()
+
+
+def test_a_longer_refit_that_ends_no_closer_or_wraps_the_target_is_not_written(monkeypatch):
+    """The far refit's choice: the first fit stays where the longer one is no closer, or where
+    the longer one newly covers the target inside out (under a tenth of its volume)."""
+    from sculpt_cli.pipeline import blend as blend_module
+
+    s = trimesh.creation.icosphere(subdivisions=2)
+    sv, sf = np.asarray(s.vertices), np.asarray(s.faces)
+    tv = sv * [1.2, 0.9, 0.7]
+    # no inside-out check of the first fit, so the patched share is only the far refit's
+    cfg = BlendConfig(fit=FitConfig(steps=2, iterations=5), baseline=False, refit_volume_weight=0.0)
+    for quick, shares, kept in (([0.02, 0.03], [0.9, 0.9], False), ([0.02, 0.015], [0.9, 0.05], False),
+                                ([0.02, 0.015], [0.05, 0.06], True), ([0.02, 0.015], [0.9, 0.9], True)):
+        q, sh = iter(quick), iter(shares[::-1])  # the refit's share is asked first
+        monkeypatch.setattr(blend_module, "_quick_chamfer", lambda *a, q=q: next(q))
+        monkeypatch.setattr(blend_module, "enclosed_share", lambda *a, sh=sh: next(sh))
+        frames, fit, _ = blend_module.learned_frames(sv, sf, tv, sf, cfg)
+        assert fit.far_refit["kept"] is kept and fit.iterations == (15 if kept else 5)
+        assert fit.far_refit["chamfer"] == quick[0] and fit.far_refit["chamfer_refit"] == quick[1]
+
+
+def test_far_refit_notes_say_how_close_each_fit_ended():
+    from sculpt_cli.pipeline.blend import far_refit_notes
+
+    assert far_refit_notes({}) == []
+    [kept] = far_refit_notes({"kept": True, "chamfer": 0.0117, "chamfer_refit": 0.00942, "iterations": 1200,
+                              "iterations_run": 1200, "factor": 3})
+    assert kept.startswith("the first fit's last frame ended 0.0117 from the target (over the 0.01 bound)")
+    assert "3x the iterations (1200) reached 0.0094, and is the one written" in kept and "--far-refit 0" in kept
+    [first] = far_refit_notes({"kept": False, "chamfer": 0.0145, "chamfer_refit": 0.015, "iterations": 1200,
+                               "iterations_run": 1200, "factor": 3})
+    assert "reached 0.0150; the first is written" in first

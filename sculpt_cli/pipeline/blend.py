@@ -177,11 +177,22 @@ def learned_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_fac
     """:func:`fitted_frames`, or with ``config.tries`` above 1 the best of that many fits
     (seeds ``config.fit.seed`` onwards): the one whose last frame is closest to the target.
     ``fit.tries`` then lists every try's seed and Chamfer distance; the returned ``fit`` is the
-    chosen one's, its ``seconds`` the time of all tries."""
+    chosen one's, its ``seconds`` the time of all tries.
+
+    A per-pair fit (or the best try) whose last frame ends over :data:`CLOSE_ENOUGH` from the
+    target is fitted once more with ``config.far_refit`` times the iterations, and the closer
+    of the two kept (see :func:`_far_refit`)."""
     if config.tries <= 1:
-        frames, fit, stretch = fitted_frames(sv, faces, tv, target_faces, config, progress)
+        reported = [0]  # iterations reported so far (a fallback or a volume refit adds some)
+
+        def bar(i, n, loss):
+            reported[0] = i
+            progress(i, n, loss)
+
+        frames, fit, stretch = fitted_frames(sv, faces, tv, target_faces, config,
+                                             None if progress is None else bar)
         fit.seed = config.fit.seed
-        return frames, fit, stretch
+        return _far_refit(sv, faces, tv, target_faces, config, frames, fit, stretch, progress, reported[0])
     reference = _quick_reference(tv, target_faces, config.fit.seed)
     best, tries, seconds = None, [], 0.0
     done, last = 0, [0]  # iterations the tries before this one reported; this one's so far
@@ -202,9 +213,50 @@ def learned_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_fac
         if best is None or chamfer < best[0]:
             best = (chamfer, frames, fit, stretch)
             fit.seed = cfg.fit.seed
-    _, frames, fit, stretch = best
+    chamfer, frames, fit, stretch = best
     fit.tries, fit.seconds = tries, seconds
-    return frames, fit, stretch
+    return _far_refit(sv, faces, tv, target_faces, config, frames, fit, stretch, progress, done,
+                      reference=reference, chamfer=chamfer)
+
+
+def _far_refit(sv, faces, tv, target_faces, config: BlendConfig, frames, fit: FitResult, stretch, progress,
+               done: int, reference=None, chamfer: float | None = None):
+    """Where the chosen fit's last frame ends over :data:`CLOSE_ENOUGH` from the target (the
+    quick Chamfer estimate of ``--tries``), fit once more from scratch with the same seed and
+    terms for ``config.far_refit`` times the iterations, and keep whichever ends closer (a
+    refit that would newly cover the target inside out is not kept). ``done``: iterations
+    the progress bar has shown; the refit's run on from there. ``fit.far_refit`` records both
+    distances; ``fit.seconds`` both fits. Returns ``(frames, fit, stretch)``."""
+    if config.far_refit < 2 or config.model:
+        return frames, fit, stretch
+    if reference is None:
+        reference = _quick_reference(tv, target_faces, config.fit.seed)
+    if chamfer is None:
+        chamfer = _quick_chamfer(frames[-1], faces, tv, target_faces, reference, config.fit.seed)
+    if chamfer <= CLOSE_ENOUGH:
+        return frames, fit, stretch
+    volume = config.refit_volume_weight if fit.refit.get("kept") else config.fit.volume_weight
+    cfg = replace(config.fit, seed=fit.seed, volume_weight=volume,
+                  iterations=config.far_refit * config.fit.iterations)
+    relay = None if progress is None else (lambda i, n, loss: progress(done + i, done + n, loss))
+    again = fit_flow(sv * stretch, faces, tv, target_faces, cfg, progress=relay, source_stretch=stretch)
+    refitted = _written_frames(again, sv, stretch)
+    chamfer_again = _quick_chamfer(refitted[-1], faces, tv, target_faces, reference, config.fit.seed)
+    kept = chamfer_again < chamfer
+    if kept:  # not where the first fit enclosed the target and the longer one wraps it in layers
+        share_again = enclosed_share(refitted[-1], faces, tv, target_faces)
+        if share_again is not None and share_again < INSIDE_OUT_VOLUME:
+            kept = share_again >= enclosed_share(frames[-1], faces, tv, target_faces)
+    record = {"kept": bool(kept), "chamfer": round(float(chamfer), 6), "chamfer_refit": round(float(chamfer_again), 6),
+              "iterations": cfg.iterations, "iterations_run": again.iterations, "factor": config.far_refit}
+    if kept:
+        again.tries, again.seed, again.refit = fit.tries, fit.seed, fit.refit
+        chosen, frames = again, refitted
+    else:
+        chosen = fit
+    chosen.far_refit = record
+    chosen.seconds, chosen.apply_seconds = fit.seconds + again.seconds, fit.apply_seconds + again.apply_seconds
+    return frames, chosen, stretch
 
 
 def _quick_reference(target: np.ndarray, target_faces: np.ndarray, seed: int):
@@ -470,6 +522,17 @@ def sheet_notes(share: float | None) -> list[str]:
             "from both sides as a thin double layer"]
 
 
+def far_refit_notes(record: dict) -> list[str]:
+    """What a longer second fit of a far one (``fit.far_refit``) did, in words."""
+    if not record:
+        return []
+    said = (f"the first fit's last frame ended {record['chamfer']:.4f} from the target (over the "
+            f"{CLOSE_ENOUGH} bound); a second fit with {record['factor']}x the iterations "
+            f"({record['iterations']}) reached {record['chamfer_refit']:.4f}")
+    return [said + (", and is the one written" if record["kept"] else "; the first is written")
+            + " (--far-refit 0 skips the second fit)"]
+
+
 def refit_notes(refit: dict) -> list[str]:
     """What a second fit with the volume term (``fit.refit``) did, in words."""
     if not refit:
@@ -654,7 +717,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress, staging
                          f"target's inside is reached only through a narrow opening, so the fit went back to "
                          f"iteration {config.fit.coverage_facing_start} and on without it (--coverage-facing 0 "
                          f"saves the first attempt's time)")
-        notes += refit_notes(fit.refit)
+        notes += refit_notes(fit.refit) + far_refit_notes(fit.far_refit)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)  # on an error or Ctrl-C: no new frames
     timings["export"] = time.perf_counter() - t4
@@ -677,7 +740,8 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress, staging
                 "clipped_iterations": fit.clipped,
                 "final_loss": fit.history["loss"][-1] if fit.history["loss"] else None,
                 "box_stretch": [round(float(s), 6) for s in stretch],
-                "inside_out_refit": fit.refit or None},
+                "inside_out_refit": fit.refit or None,
+                "far_refit": fit.far_refit or None},
         "frames": frame_records,
         "metrics": {"learned": learned, "naive": baseline},
         "notes": notes,

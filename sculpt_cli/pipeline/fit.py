@@ -56,6 +56,9 @@ class FitResult:
         refit: ``blend``'s record of a second fit with the volume term, made because this
             pair's first fit wrapped the target inside out (``BlendConfig.refit_volume_weight``;
             set by the caller, empty when there was none).
+        far_refit: ``blend``'s record of a longer second fit, made because the first ended
+            farther than the 0.01 bound from the target (``BlendConfig.far_refit``; set by the
+            caller, empty when there was none).
     """
 
     model: InterpolationFlow
@@ -73,6 +76,7 @@ class FitResult:
     facing_fallback: bool = False
     clipped: int = 0
     refit: dict = field(default_factory=dict)
+    far_refit: dict = field(default_factory=dict)
 
     @torch.no_grad()
     def frames(self, vertices: np.ndarray) -> np.ndarray:
