@@ -134,10 +134,13 @@ def scale_child(vertices: int) -> dict:
         t0 = time.perf_counter()
         r = blend(src, EX / "chair.obj", Path(d) / "out", cfg)
         total = time.perf_counter() - t0
+    far = r.report["fit"]["far_refit"]  # a 200-iteration fit ending over 0.01 is fitted again, 600
+    ran = far["iterations_first"] + far["iterations_run"] if far else r.report["fit"]["iterations"]
     return {
         "source_vertices": int(len(s.vertices)),
-        "iterations": r.report["fit"]["iterations"],
-        "ms_per_iteration": round(1000 * r.report["fit"]["seconds"] / r.report["fit"]["iterations"], 2),
+        "iterations": ran,
+        "far_refit": "kept" if far and far["kept"] else ("not kept" if far else "-"),
+        "ms_per_iteration": round(1000 * r.report["fit"]["seconds"] / ran, 2),
         "fit_s": r.report["timings_s"]["fit"], "frames_s": r.report["timings_s"]["frames"],
         "export_s": r.report["timings_s"]["export"], "total_s": round(total, 2),
         "peak_rss_mb": _peak_rss_mb(),

@@ -119,7 +119,10 @@ def blend(
     out: Path = typer.Option(Path("blends"), "--out", "-o", help="Output folder."),
     steps: Optional[int] = typer.Option(None, "--steps", "-n",
                                         help="Learned steps = frames written; 8, or the model's T, by default."),
-    iterations: int = typer.Option(FitConfig.iterations, help="Most fitting iterations."),
+    iterations: int = typer.Option(
+        FitConfig.iterations,
+        help="Most fitting iterations of a fit (one ending far from the target gets a longer second fit: "
+             "--far-refit)."),
     model: Optional[Path] = typer.Option(None, "--model", help="Checkpoint from `sculpt train`: blend zero-shot."),
     refine: int = typer.Option(0, "--refine", help="With --model: fine-tune this many iterations on the pair."),
     neighbourhood_weight: float = typer.Option(
@@ -461,7 +464,7 @@ def batch(
     resume: bool = typer.Option(False, "--resume", help="Skip rows whose outputs and report are complete."),
     dask: Optional[str] = typer.Option(None, "--dask", help="Run rows on this Dask scheduler address instead."),
     steps: int = typer.Option(8, "--steps", "-n", help="Default steps per blend."),
-    iterations: int = typer.Option(FitConfig.iterations, help="Most fitting iterations per blend."),
+    iterations: int = typer.Option(FitConfig.iterations, help="Most fitting iterations per fit (see --far-refit)."),
     seed: int = typer.Option(0, help="Default seed."),
     tries: int = typer.Option(BlendConfig.tries, "--tries",
                               help="Fits per blend (seeds seed, seed + 1, ...); each keeps its closest."),

@@ -548,6 +548,7 @@ def test_a_fit_ending_far_is_fitted_again_longer_and_the_closer_written(sphere_t
     record = r.report["fit"]["far_refit"]
     assert record["chamfer"] > 0.01 and record["chamfer_refit"] < record["chamfer"] and record["kept"]
     assert record["iterations"] == record["iterations_run"] == 30 and r.report["fit"]["iterations"] == 30
+    assert record["iterations_first"] == 10
     # the quick estimate ranks fits; the written frame's full Chamfer agrees with it
     final = r.report["metrics"]["learned"]["final_chamfer"]["chamfer"]
     assert final == pytest.approx(record["chamfer_refit"], rel=0.2)
@@ -593,9 +594,9 @@ def test_far_refit_notes_say_how_close_each_fit_ended():
 
     assert far_refit_notes({}) == []
     [kept] = far_refit_notes({"kept": True, "chamfer": 0.0117, "chamfer_refit": 0.00942, "iterations": 1200,
-                              "iterations_run": 1200, "factor": 3})
+                              "iterations_run": 1200, "factor": 3, "iterations_first": 400})
     assert kept.startswith("the first fit's last frame ended 0.0117 from the target (over the 0.01 bound)")
     assert "3x the iterations (1200) reached 0.0094, and is the one written" in kept and "--far-refit 0" in kept
     [first] = far_refit_notes({"kept": False, "chamfer": 0.0145, "chamfer_refit": 0.015, "iterations": 1200,
-                               "iterations_run": 1200, "factor": 3})
+                               "iterations_run": 1200, "factor": 3, "iterations_first": 400})
     assert "reached 0.0150; the first is written" in first

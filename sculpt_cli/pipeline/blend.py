@@ -248,7 +248,8 @@ def _far_refit(sv, faces, tv, target_faces, config: BlendConfig, frames, fit: Fi
         if share_again is not None and share_again < INSIDE_OUT_VOLUME:
             kept = share_again >= enclosed_share(frames[-1], faces, tv, target_faces)
     record = {"kept": bool(kept), "chamfer": round(float(chamfer), 6), "chamfer_refit": round(float(chamfer_again), 6),
-              "iterations": cfg.iterations, "iterations_run": again.iterations, "factor": config.far_refit}
+              "iterations": cfg.iterations, "iterations_run": again.iterations, "factor": config.far_refit,
+              "iterations_first": fit.iterations}
     if kept:
         again.tries, again.seed, again.refit = fit.tries, fit.seed, fit.refit
         chosen, frames = again, refitted
