@@ -122,11 +122,19 @@ def test_batch_from_stdin_jsonl(meshes):
 def test_batch_tries_fits_each_row_several_times(meshes):
     d, a, b = meshes
     lines = json.dumps({"source": str(a), "target": str(b), "name": "s2b", "seed": 4}) + "\n"
-    r = runner.invoke(app, ["batch", "-", "--out", str(d / "o"), "-j", "1", "--tries", "2", *FAST], input=lines)
+    r = runner.invoke(app, ["batch", "-", "--out", str(d / "o"), "-j", "1", "--tries", "2", "--far-refit", "2",
+                            *FAST], input=lines)
     assert r.exit_code == 0, r.output
-    fit = json.loads((d / "o" / "s2b" / "blend.json").read_text())["fit"]
+    written = json.loads((d / "o" / "s2b" / "blend.json").read_text())
+    fit = written["fit"]
     assert [t["seed"] for t in fit["tries"]] == [4, 5]  # from the row's own seed
-    assert fit["seed"] == min(fit["tries"], key=lambda t: t["chamfer"])["seed"]
+    best = min(fit["tries"], key=lambda t: t["chamfer"])
+    assert fit["seed"] == best["seed"]
+    # the closest try, if over 0.01, is fitted once more with --far-refit 2 = 40 iterations
+    assert written["config"]["far_refit"] == 2
+    assert (fit["far_refit"] is not None) == (best["chamfer"] > 0.01)
+    if fit["far_refit"]:
+        assert fit["far_refit"]["chamfer"] == best["chamfer"] and fit["far_refit"]["iterations"] == 40
 
 
 def test_default_threads_follow_omp_num_threads(monkeypatch):
