@@ -488,7 +488,8 @@ class BlendConfig:
     the fit whose last frame is closest to the target (the final Chamfer distance, on 4,000
     samples each way against 50,000). A fit settles in different places from seed to seed
     (vase -> mug: 0.0042 to 0.0101 over seeds 0-3, the handle a bulge, a spike or absent);
-    each try costs one fit. 1 = one fit with ``fit.seed``."""
+    each try costs one fit (and the closest, if over 0.01, one longer fit: ``far_refit``). 1 = one
+    fit with ``fit.seed``."""
 
     min_source_faces: int = 4000
     """A source with fewer triangles is refined first: manifold3d splits every edge longer
