@@ -204,11 +204,13 @@ def blend(
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
                       TimeElapsedColumn(), console=err, disable=not show, transient=False) as bar:
             tasks: dict[str, int] = {}
+            shown: dict[str, int] = {}  # each stage's last position
 
             def on_progress(stage: str, done: int, total: int, info: dict) -> None:
                 if stage not in tasks:
                     tasks[stage] = bar.add_task(stage, total=max(total, 1), info="")
                 text = f"loss {info['loss']:.5f}" if "loss" in info else ""
+                shown[stage] = done
                 bar.update(tasks[stage], completed=done, total=max(total, 1), info=text)
 
             result = run_blend(source, target, out, config, progress=on_progress)
@@ -216,9 +218,8 @@ def blend(
                 from .pipeline.preview import preview_files
 
                 result.files.append(preview_files(result.files, out / "sheet.png", force=True)[0])
-            if "fit" in tasks:  # early stop: show the bar as finished
-                bar.update(tasks["fit"], total=result.report["fit"]["iterations"] or 1,
-                           completed=result.report["fit"]["iterations"] or 1)
+            if "fit" in tasks:  # an early stop: the bar as finished where it stopped (over every fit it ran)
+                bar.update(tasks["fit"], total=shown["fit"] or 1, completed=shown["fit"] or 1)
     if as_json:
         typer.echo(json.dumps(result.report, indent=2))
     else:
