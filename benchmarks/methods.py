@@ -16,10 +16,12 @@ from sculpt_cli.pipeline.blend import learned_frames
 from sculpt_cli.pipeline.naive import ASSIGNMENT_LIMIT, naive_frames, naive_pairing
 
 
-def sculpt(sv, sf, tv, tf, steps, seed=0, model=None, refine=0, **overrides):
+def sculpt(sv, sf, tv, tf, steps, seed=0, model=None, refine=0, far_refit=BlendConfig.far_refit, **overrides):
     """The per-pair fit (FitConfig ``overrides``), or with ``model`` a checkpoint zero-shot
-    (``refine`` 0) or fine-tuned ``refine`` iterations."""
-    cfg = BlendConfig(fit=FitConfig(steps=steps, seed=seed, **overrides), model=model, refine=refine)
+    (``refine`` 0) or fine-tuned ``refine`` iterations; ``far_refit`` as ``blend``'s (0: one
+    fit, whatever its distance)."""
+    cfg = BlendConfig(fit=FitConfig(steps=steps, seed=seed, **overrides), model=model, refine=refine,
+                      far_refit=far_refit)
     frames, fit, _ = learned_frames(sv, sf, tv, tf, cfg)
     return frames, {"iterations": fit.iterations, "facing_fallback": fit.facing_fallback}
 

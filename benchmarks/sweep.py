@@ -8,7 +8,9 @@
 
 Each argument is ``NAME=FIELD=VALUE,FIELD=VALUE`` (``NAME=`` for the defaults) of
 :class:`~sculpt_cli.config.FitConfig`, or ``model=PATH`` and ``refine=K`` for a trained
-checkpoint, zero-shot or fine-tuned (``warm=model=models/default.pt,refine=150``). Printed per setting: mean and worst final Chamfer,
+checkpoint, zero-shot or fine-tuned (``warm=model=models/default.pt,refine=150``), and
+``far_refit=K`` for blend's longer second fit of a pair ending over 0.01 (on by default, as
+in ``blend``; ``far_refit=0`` compares single fits). Printed per setting: mean and worst final Chamfer,
 worst intermediate flipped and area-10x fractions, frames that self-intersect before repair,
 mean fit seconds. Fit seconds are only comparable within one run on an otherwise idle machine.
 """
