@@ -151,6 +151,10 @@ def blend(
         BlendConfig.far_refit, "--far-refit", min=0,
         help="A fit whose last frame ends over 0.01 (Chamfer over the target's diagonal) from the target is "
              "fitted again with this many times --iterations, and the closer kept; 0 = no second fit."),
+    fold_retries: int = typer.Option(
+        BlendConfig.fold_retries, "--fold-retries", min=0,
+        help="Where a middle frame folds (1 % of its faces turned over or 10x in area), fit again with up to "
+             "this many further seeds and keep the least folded; 0 = never."),
     seed: int = typer.Option(0, help="Random seed; the same seed gives the same files."),
     tries: int = typer.Option(
         BlendConfig.tries, "--tries",
@@ -199,7 +203,7 @@ def blend(
                                 same_scale=same_scale),
             max_faces=max_faces, model=str(model) if model else None, refine=refine, baseline=baseline,
             min_source_faces=min_source_faces, tries=tries, refit_volume_weight=refit_volume_weight,
-            far_refit=far_refit,
+            far_refit=far_refit, fold_retries=fold_retries,
         )
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
                       TimeElapsedColumn(), console=err, disable=not show, transient=False) as bar:
@@ -472,6 +476,9 @@ def batch(
     far_refit: int = typer.Option(BlendConfig.far_refit, "--far-refit", min=0,
                                   help="A blend ending over 0.01 from its target is fitted again with this many "
                                        "times --iterations, the closer kept; 0 = never."),
+    fold_retries: int = typer.Option(BlendConfig.fold_retries, "--fold-retries", min=0,
+                                     help="A blend whose middle frames fold is fitted again with up to this many "
+                                          "further seeds, the least folded kept; 0 = never."),
     device: str = typer.Option("cpu", help="Torch device."),
     size: float = typer.Option(ExportConfig.size_mm, "--size", help="Default longest extent in mm."),
     same_scale: bool = typer.Option(False, "--same-scale",
@@ -510,7 +517,7 @@ def batch(
         defaults = BlendConfig(
             fit=FitConfig(steps=steps, iterations=iterations, seed=seed, device=device),
             export=ExportConfig(size_mm=size, faces=faces, format=fmt, same_scale=same_scale), baseline=baseline,
-            tries=tries, far_refit=far_refit,
+            tries=tries, far_refit=far_refit, fold_retries=fold_retries,
         )
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       TimeElapsedColumn(), console=err, disable=not show) as bar:

@@ -474,6 +474,18 @@ class BlendConfig:
     the same time. It costs this factor's fits more, only there: the README pair (0.0069) and
     10 of the 12 benchmark pairs end within the bound. 0 = no second fit; otherwise at least 2."""
 
+    fold_retries: int = 1
+    """Where a middle frame of the written fit folds (1 % or more of its faces turned over since
+    the previous frame, or grown or shrunk tenfold since the source: the blend issue's bound),
+    fit the pair again with up to this many further seeds (after those ``tries`` used), each as
+    the first was (``far_refit`` included), stopping at one that does not fold, and write the
+    least folded whose Chamfer distance is within 0.01 or 1.5x the first's. Measured
+    (twenty-ninth session): a 12-triangle CAD cube made into the vase folds at seed 0 (3.5 % of
+    frame 5's faces turned over, the frames overshooting the vase by a fifth and coming back,
+    progress lag 0.60), not at seeds 1 and 2 (0 %, lag 0.04-0.05); nine more low-poly solids
+    into the examples, the 12 benchmark pairs (at most 0.27 %) and the 27 downloaded blends (at
+    most 0.12 %) never fold, so they fit once. 0 = never."""
+
     model: str | None = None
     """A checkpoint from ``sculpt train``: blend zero-shot with it (or fine-tune, below)."""
 
@@ -516,6 +528,8 @@ class BlendConfig:
                              "towards the target's box (give at least 1, or --model to blend with a trained model)")
         if self.max_faces < 1:
             raise UsageError(f"--max-faces must be at least 1, got {self.max_faces}")
+        if self.fold_retries < 0:
+            raise UsageError(f"--fold-retries must be >= 0 (0 = never), got {self.fold_retries}")
         if self.far_refit < 0 or self.far_refit == 1:
             raise UsageError(f"--far-refit must be 0 (no second fit) or at least 2 (times --iterations), "
                              f"got {self.far_refit}")

@@ -600,3 +600,99 @@ def test_far_refit_notes_say_how_close_each_fit_ended():
     [first] = far_refit_notes({"kept": False, "chamfer": 0.0145, "chamfer_refit": 0.015, "iterations": 1200,
                                "iterations_run": 1200, "factor": 3, "iterations_first": 400})
     assert "reached 0.0150; the first is written" in first
+
+
+def test_folded_share_counts_the_middle_frames_turned_over_or_grown_tenfold():
+    from sculpt_cli.pipeline.blend import folded_share
+
+    s = trimesh.creation.icosphere(subdivisions=2)
+    v, f = np.asarray(s.vertices), np.asarray(s.faces)
+    still = np.stack([v, v * 1.5, v * 2.0])
+    assert folded_share(v, still, f) == 0.0
+    # frame 2 mirrored through the xy plane: a face's normal (x, y, z) becomes (-x, -y, z), turned
+    # over more than 90 degrees where |z| < 1/sqrt(2); the last frame (the mirror again) does not count
+    mirrored = v * [1.0, 1.0, -1.0]
+    turned = (np.abs(s.face_normals[:, 2]) < np.sqrt(0.5)).mean()
+    assert 0.5 < turned < 0.9
+    assert folded_share(v, np.stack([v, mirrored, mirrored]), f) == pytest.approx(turned)
+    assert folded_share(v, np.stack([v, v, mirrored]), f) == 0.0
+    # one vertex pulled far out grows its faces tenfold: their share of all faces
+    grown = v.copy()
+    grown[0] *= 40.0
+    share = np.isin(f, [0]).any(axis=1).mean()
+    assert folded_share(v, np.stack([grown, grown]), f) == pytest.approx(share)
+    assert folded_share(v, still[:1], f) == 0.0
+    # against the two measures it stands for, frame by frame, on frames crumpled at random
+    from sculpt_cli.geometry.metrics import area_change_fraction, flipped_face_fraction
+
+    rng = np.random.default_rng(0)
+    frames = np.stack([v + rng.normal(scale=0.05 * t, size=v.shape) for t in range(1, 6)])
+    prevs = np.concatenate([v[None], frames[:-1]])
+    reference = max(max(flipped_face_fraction(p, q, f), area_change_fraction(v, q, f))
+                    for p, q in zip(prevs[:-1], frames[:-1]))
+    assert reference > 0.05 and folded_share(v, frames, f) == reference
+
+
+def test_a_fit_whose_middle_frames_fold_is_fitted_again_with_the_next_seed(sphere_to_box, tmp_path, monkeypatch):
+    """Where the first seed's middle frames fold (here: said so by a patched measure), the
+    blend fits the next seed and writes it: byte for byte the files of a fit with that seed;
+    blend.json and a note say so, and the progress bar runs on over both fits. A retry that
+    folds more keeps the first, and the note says it still folds."""
+    from sculpt_cli.pipeline import blend as blend_module
+
+    src, tgt, _, _ = sphere_to_box
+    cfg = BlendConfig(fit=FitConfig(steps=3, seed=0, iterations=10), baseline=False, far_refit=0)
+    shares = iter([0.05, 0.0])
+    monkeypatch.setattr(blend_module, "folded_share", lambda *a: next(shares))
+    seen = []
+    r = blend(src, tgt, tmp_path / "folded", cfg,
+              progress=lambda stage, done, total, info: seen.append(done) if stage == "fit" else None)
+    retry = r.report["fit"]["fold_retry"]
+    assert [x["seed"] for x in retry] == [0, 1] and [x["folded"] for x in retry] == [0.05, 0.0]
+    assert r.report["fit"]["seed"] == 1 and seen == list(range(1, 21))
+    assert any("fit at seed 0 folded (5.0 %" in n and "seed 1's is the one written" in n for n in r.report["notes"])
+    monkeypatch.undo()
+    plain = blend(src, tgt, tmp_path / "seed1", replace(cfg, fit=replace(cfg.fit, seed=1), fold_retries=0))
+    assert plain.report["fit"]["fold_retry"] is None
+    for a, b in zip(r.files, plain.files):
+        assert a.read_bytes() == b.read_bytes()
+    shares = iter([0.05, 0.08])
+    monkeypatch.setattr(blend_module, "folded_share", lambda *a: next(shares))
+    worse = blend(src, tgt, tmp_path / "worse", cfg)
+    assert worse.report["fit"]["seed"] == 0 and len(worse.report["fit"]["fold_retry"]) == 2
+    [note] = [n for n in worse.report["notes"] if "folded" in n]
+    assert "the first is written and still folds" in note and "--fold-retries 0" in note
+    from sculpt_cli.errors import UsageError
+
+    with pytest.raises(UsageError, match="--fold-retries must be >= 0"):
+        BlendConfig(fold_retries=-1).validate()
+
+
+def test_a_cube_made_into_the_vase_writes_middle_frames_that_do_not_fold(tmp_path):
+    """A 12-triangle CAD cube -> the vase: at seed 0 the first fit's middle frames folded (3.5 %
+    of frame 5's faces turned over, the frames overshooting the vase); the written blend's
+    do not, whichever seed it took, and its last frame is within the bound."""
+    from sculpt_cli.pipeline.blend import FOLDED_BOUND
+
+    from .conftest import EXAMPLES
+
+    cube = tmp_path / "cube.stl"
+    trimesh.creation.box((1.0, 1.0, 1.0)).export(cube)
+    r = blend(cube, EXAMPLES / "vase.obj", tmp_path / "out", BlendConfig(baseline=False))
+    learned = r.report["metrics"]["learned"]
+    assert max(learned["max_flipped_intermediate"], learned["max_area_10x_intermediate"]) < FOLDED_BOUND
+    assert learned["final_chamfer"]["chamfer"] <= 0.01 and learned["max_progress_lag"] < 0.2
+    retry = r.report["fit"]["fold_retry"]
+    if retry:  # a first seed that folded, and the one written
+        assert retry[0]["folded"] >= FOLDED_BOUND and r.report["fit"]["seed"] != retry[0]["seed"]
+    assert all(f["check"]["printable"] for f in r.report["frames"])
+
+
+def test_fold_notes_say_which_seed_was_written():
+    from sculpt_cli.pipeline.blend import fold_notes
+
+    assert fold_notes([], 0) == []
+    fits = [{"seed": 0, "folded": 0.0347, "chamfer": 0.0095}, {"seed": 1, "folded": 0.001, "chamfer": 0.006}]
+    [note] = fold_notes(fits, 1)
+    assert note.startswith("a middle frame of the fit at seed 0 folded (3.5 % of its faces turned over")
+    assert "fitted again at seed 1 0.1 %: seed 1's is the one written" in note and "still folds" not in note

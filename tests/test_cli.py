@@ -187,7 +187,7 @@ def test_blend_cli_writes_frames_and_json(tmp_path, sphere_obj, box_obj, monkeyp
     r3 = runner.invoke(app, ["blend", str(sphere_obj), str(box_obj), "--steps", "3", "--iterations", "5",
                              "--out", str(out), "--force", "--format", "obj", "--fold-weight", "0",
                              "--area-weight", "0", "--threads", "1", "--refit-volume-weight", "0",
-                             "--far-refit", "0"])
+                             "--far-refit", "0", "--fold-retries", "0"])
     assert r3.exit_code == 0
     written = json.loads((out / "blend.json").read_text())
     fit = written["config"]["fit"]
@@ -195,6 +195,7 @@ def test_blend_cli_writes_frames_and_json(tmp_path, sphere_obj, box_obj, monkeyp
     assert written["config"]["refit_volume_weight"] == 0 and written["fit"]["inside_out_refit"] is None
     # 5 iterations end far from the box, but --far-refit 0 fits once
     assert written["config"]["far_refit"] == 0 and written["fit"]["far_refit"] is None
+    assert written["config"]["fold_retries"] == 0 and written["fit"]["fold_retry"] is None
     assert written["fit"]["iterations"] == 5
     r4 = runner.invoke(app, ["blend", str(sphere_obj), str(box_obj), "--far-refit", "1", "--out", str(out), "--force"])
     assert r4.exit_code == 2 and "--far-refit must be 0" in r4.output and len(r4.output.strip().splitlines()) == 1

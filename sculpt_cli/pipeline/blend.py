@@ -33,7 +33,7 @@ from ..geometry import (
     surface_chamfer,
 )
 from ..geometry.io import STDIN, StagedFiles, check_input_path, check_writable_dir
-from ..geometry.metrics import SurfaceReference, unique_edges
+from ..geometry.metrics import SurfaceReference, folded_share, unique_edges
 from ..printable import check_solid, make_printable, place_on_bed
 from ..printable.export import mesh_bytes
 from ..printable.repair import place_repaired
@@ -174,6 +174,62 @@ TRY_SAMPLES, TRY_REFERENCE_SAMPLES = 4_000, 50_000
 
 def learned_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_faces: np.ndarray,
                    config: BlendConfig, progress=None):
+    """The frames of a per-pair fit (or of a trained model): ``(frames (T, V, 3), fit, stretch (3,))``.
+
+    :func:`_learned` fits (the best of ``config.tries``, a far fit fitted again longer); where
+    a middle frame then folds (:func:`folded_share` at least :data:`FOLDED_BOUND`), up to
+    ``config.fold_retries`` more seeds are fitted the same way and the least folded of them
+    kept (see :func:`_fold_retry`)."""
+    frames, fit, stretch, shown = _learned(sv, faces, tv, target_faces, config, progress)
+    return _fold_retry(sv, faces, tv, target_faces, config, frames, fit, stretch, progress, shown)
+
+
+#: A middle frame with this share of its faces turned over since the previous frame, or grown
+#: or shrunk tenfold since the source, folds (the blend issue's bound for intermediate frames).
+FOLDED_BOUND = 0.01
+
+
+def _fold_retry(sv, faces, tv, target_faces, config: BlendConfig, frames, fit: FitResult, stretch, progress,
+                shown: int):
+    """Where a middle frame of the chosen fit folds (:func:`folded_share` at least
+    :data:`FOLDED_BOUND`), fit again with the next seeds (after those ``tries`` used), up to
+    ``config.fold_retries`` times until one does not fold, and keep the least folded fit whose
+    quick Chamfer distance is within :data:`CLOSE_ENOUGH` or :data:`REFIT_CHAMFER_RISE` times
+    the first's. ``fit.fold_retry`` records each fit's seed, folded share and distance; the
+    kept fit's ``seconds`` count them all. A cube made into the vase folds its middle frames
+    at seed 0 (3.5 % of frame 5's faces turned over, the frames overshooting the vase and
+    coming back) and not at seeds 1 and 2."""
+    if config.fold_retries <= 0 or config.model or len(frames) < 2:
+        return frames, fit, stretch
+    worst = folded_share(sv, frames, faces)
+    if worst < FOLDED_BOUND:
+        return frames, fit, stretch
+    reference = _quick_reference(tv, target_faces, config.fit.seed)
+    chamfer = _quick_chamfer(frames[-1], faces, tv, target_faces, reference, config.fit.seed)
+    fits = [{"seed": fit.seed, "folded": round(worst, 6), "chamfer": round(chamfer, 6)}]
+    best, seconds, first = (worst, frames, fit, stretch), fit.seconds, chamfer
+    for k in range(1, config.fold_retries + 1):
+        seed = config.fit.seed + config.tries - 1 + k
+        cfg = replace(config, fit=replace(config.fit, seed=seed))
+        offset = shown
+        relay = None if progress is None else (lambda i, n, loss, o=offset: progress(o + i, o + n, loss))
+        f2, fit2, s2, reported = _learned(sv, faces, tv, target_faces, cfg, relay)
+        shown += reported
+        folded, chamfer2 = folded_share(sv, f2, faces), _quick_chamfer(f2[-1], faces, tv, target_faces, reference,
+                                                                        config.fit.seed)
+        fits.append({"seed": fit2.seed, "folded": round(folded, 6), "chamfer": round(chamfer2, 6)})
+        seconds += fit2.seconds
+        if folded < best[0] and (chamfer2 <= CLOSE_ENOUGH or chamfer2 <= REFIT_CHAMFER_RISE * first):
+            best = (folded, f2, fit2, s2)
+        if best[0] < FOLDED_BOUND:
+            break
+    _, frames, fit, stretch = best
+    fit.fold_retry, fit.seconds = fits, seconds
+    return frames, fit, stretch
+
+
+def _learned(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_faces: np.ndarray,
+             config: BlendConfig, progress=None):
     """:func:`fitted_frames`, or with ``config.tries`` above 1 the best of that many fits
     (seeds ``config.fit.seed`` onwards): the one whose last frame is closest to the target.
     ``fit.tries`` then lists every try's seed and Chamfer distance; the returned ``fit`` is the
@@ -181,7 +237,8 @@ def learned_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_fac
 
     A per-pair fit (or the best try) whose last frame ends over :data:`CLOSE_ENOUGH` from the
     target is fitted once more with ``config.far_refit`` times the iterations, and the closer
-    of the two kept (see :func:`_far_refit`)."""
+    of the two kept (see :func:`_far_refit`). Returns ``(frames, fit, stretch, iterations
+    reported to progress)``."""
     if config.tries <= 1:
         reported = [0]  # iterations reported so far (a fallback or a volume refit adds some)
 
@@ -226,20 +283,27 @@ def _far_refit(sv, faces, tv, target_faces, config: BlendConfig, frames, fit: Fi
     terms for ``config.far_refit`` times the iterations, and keep whichever ends closer (a
     refit that would newly cover the target inside out is not kept). ``done``: iterations
     the progress bar has shown; the refit's run on from there. ``fit.far_refit`` records both
-    distances; ``fit.seconds`` both fits. Returns ``(frames, fit, stretch)``."""
+    distances; ``fit.seconds`` both fits. Returns ``(frames, fit, stretch, iterations reported
+    to progress in all)``."""
     if config.far_refit < 2 or config.model:
-        return frames, fit, stretch
+        return frames, fit, stretch, done
     if reference is None:
         reference = _quick_reference(tv, target_faces, config.fit.seed)
     if chamfer is None:
         chamfer = _quick_chamfer(frames[-1], faces, tv, target_faces, reference, config.fit.seed)
     if chamfer <= CLOSE_ENOUGH:
-        return frames, fit, stretch
+        return frames, fit, stretch, done
     volume = config.refit_volume_weight if fit.refit.get("kept") else config.fit.volume_weight
     cfg = replace(config.fit, seed=fit.seed, volume_weight=volume,
                   iterations=config.far_refit * config.fit.iterations)
-    relay = None if progress is None else (lambda i, n, loss: progress(done + i, done + n, loss))
-    again = fit_flow(sv * stretch, faces, tv, target_faces, cfg, progress=relay, source_stretch=stretch)
+    last = [0]
+
+    def relay(i, n, loss):
+        last[0] = i
+        progress(done + i, done + n, loss)
+
+    again = fit_flow(sv * stretch, faces, tv, target_faces, cfg, progress=None if progress is None else relay,
+                     source_stretch=stretch)
     refitted = _written_frames(again, sv, stretch)
     chamfer_again = _quick_chamfer(refitted[-1], faces, tv, target_faces, reference, config.fit.seed)
     kept = chamfer_again < chamfer
@@ -257,7 +321,7 @@ def _far_refit(sv, faces, tv, target_faces, config: BlendConfig, frames, fit: Fi
         chosen = fit
     chosen.far_refit = record
     chosen.seconds, chosen.apply_seconds = fit.seconds + again.seconds, fit.apply_seconds + again.apply_seconds
-    return frames, chosen, stretch
+    return frames, chosen, stretch, done + last[0]
 
 
 def _quick_reference(target: np.ndarray, target_faces: np.ndarray, seed: int):
@@ -523,6 +587,21 @@ def sheet_notes(share: float | None) -> list[str]:
             "from both sides as a thin double layer"]
 
 
+def fold_notes(fits: list, seed: int | None) -> list[str]:
+    """What fits with further seeds (``fit.fold_retry``), made because the first seed's middle
+    frames folded, did, in words; ``seed`` is the written fit's."""
+    if not fits:
+        return []
+    first, written = fits[0], next((f for f in fits if f["seed"] == seed), fits[0])
+    tried = ", ".join(f"seed {f['seed']} {100 * f['folded']:.1f} %" for f in fits[1:])
+    said = (f"a middle frame of the fit at seed {first['seed']} folded ({100 * first['folded']:.1f} % of its faces "
+            f"turned over or changed tenfold in area); fitted again at {tried}: ")
+    said += (f"seed {seed}'s is the one written" if written is not first else "the first is written")
+    if written["folded"] >= FOLDED_BOUND:
+        said += " and still folds (--fold-weight 0.3 folds less, at some cost in closeness)"
+    return [said + " (--fold-retries 0 skips the further fits)"]
+
+
 def far_refit_notes(record: dict) -> list[str]:
     """What a longer second fit of a far one (``fit.far_refit``) did, in words."""
     if not record:
@@ -718,7 +797,7 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress, staging
                          f"target's inside is reached only through a narrow opening, so the fit went back to "
                          f"iteration {config.fit.coverage_facing_start} and on without it (--coverage-facing 0 "
                          f"saves the first attempt's time)")
-        notes += refit_notes(fit.refit) + far_refit_notes(fit.far_refit)
+        notes += refit_notes(fit.refit) + far_refit_notes(fit.far_refit) + fold_notes(fit.fold_retry, fit.seed)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)  # on an error or Ctrl-C: no new frames
     timings["export"] = time.perf_counter() - t4
@@ -742,7 +821,8 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress, staging
                 "final_loss": fit.history["loss"][-1] if fit.history["loss"] else None,
                 "box_stretch": [round(float(s), 6) for s in stretch],
                 "inside_out_refit": fit.refit or None,
-                "far_refit": fit.far_refit or None},
+                "far_refit": fit.far_refit or None,
+                "fold_retry": fit.fold_retry or None},
         "frames": frame_records,
         "metrics": {"learned": learned, "naive": baseline},
         "notes": notes,

@@ -59,6 +59,9 @@ class FitResult:
         far_refit: ``blend``'s record of a longer second fit, made because the first ended
             farther than the 0.01 bound from the target (``BlendConfig.far_refit``; set by the
             caller, empty when there was none).
+        fold_retry: ``blend``'s record of fits with further seeds, made because this seed's
+            middle frames folded (``BlendConfig.fold_retries``): each one's ``seed``,
+            ``folded`` share and ``chamfer``, the first this seed's; empty when there were none.
     """
 
     model: InterpolationFlow
@@ -77,6 +80,7 @@ class FitResult:
     clipped: int = 0
     refit: dict = field(default_factory=dict)
     far_refit: dict = field(default_factory=dict)
+    fold_retry: list = field(default_factory=list)
 
     @torch.no_grad()
     def frames(self, vertices: np.ndarray) -> np.ndarray:
