@@ -662,6 +662,13 @@ def test_a_fit_whose_middle_frames_fold_is_fitted_again_with_the_next_seed(spher
     assert worse.report["fit"]["seed"] == 0 and len(worse.report["fit"]["fold_retry"]) == 2
     [note] = [n for n in worse.report["notes"] if "folded" in n]
     assert "the first is written and still folds" in note and "--fold-retries 0" in note
+    # with --tries 2 each retry is two more tries from the next unused seed: seeds 2-3, then 4-5
+    shares = iter([0.05, 0.04, 0.03])
+    monkeypatch.setattr(blend_module, "folded_share", lambda *a: next(shares))
+    tried = blend(src, tgt, tmp_path / "tries", replace(cfg, tries=2, fold_retries=2))
+    seeds = [x["seed"] for x in tried.report["fit"]["fold_retry"]]
+    assert seeds[0] in (0, 1) and seeds[1] in (2, 3) and seeds[2] in (4, 5)
+    assert [t["seed"] for t in tried.report["fit"]["tries"]] == [4, 5] and tried.report["fit"]["seed"] == seeds[2]
     from sculpt_cli.errors import UsageError
 
     with pytest.raises(UsageError, match="--fold-retries must be >= 0"):

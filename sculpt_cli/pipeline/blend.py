@@ -192,7 +192,8 @@ FOLDED_BOUND = 0.01
 def _fold_retry(sv, faces, tv, target_faces, config: BlendConfig, frames, fit: FitResult, stretch, progress,
                 shown: int):
     """Where a middle frame of the chosen fit folds (:func:`folded_share` at least
-    :data:`FOLDED_BOUND`), fit again with the next seeds (after those ``tries`` used), up to
+    :data:`FOLDED_BOUND`), fit again from the next seed (after those ``tries`` used; with
+    ``tries``, each retry is that many tries from its first seed), up to
     ``config.fold_retries`` times until one does not fold, and keep the least folded fit whose
     quick Chamfer distance is within :data:`CLOSE_ENOUGH` or :data:`REFIT_CHAMFER_RISE` times
     the first's. ``fit.fold_retry`` records each fit's seed, folded share and distance; the
@@ -209,8 +210,8 @@ def _fold_retry(sv, faces, tv, target_faces, config: BlendConfig, frames, fit: F
     fits = [{"seed": fit.seed, "folded": round(worst, 6), "chamfer": round(chamfer, 6)}]
     best, seconds, first = (worst, frames, fit, stretch), fit.seconds, chamfer
     for k in range(1, config.fold_retries + 1):
-        seed = config.fit.seed + config.tries - 1 + k
-        cfg = replace(config, fit=replace(config.fit, seed=seed))
+        # the next seeds no fit has used: with tries, each retry is as many tries from there
+        cfg = replace(config, fit=replace(config.fit, seed=config.fit.seed + k * config.tries))
         offset = shown
         relay = None if progress is None else (lambda i, n, loss, o=offset: progress(o + i, o + n, loss))
         f2, fit2, s2, reported = _learned(sv, faces, tv, target_faces, cfg, relay)
