@@ -482,9 +482,9 @@ class BlendConfig:
     least folded whose Chamfer distance is within 0.01 or 1.5x the first's. Measured
     (twenty-ninth session): a 12-triangle CAD cube made into the vase folds at seed 0 (3.5 % of
     frame 5's faces turned over, the frames overshooting the vase by a fifth and coming back,
-    progress lag 0.60), not at seeds 1 and 2 (0 %, lag 0.04-0.05); nine more low-poly solids
+    progress lag 0.60), not at seeds 1 and 2 (0-0.1 %, lag 0.04-0.05); nine more low-poly solids
     into the examples, the 12 benchmark pairs (at most 0.27 %) and the 27 downloaded blends (at
-    most 0.12 %) never fold, so they fit once. 0 = never."""
+    most 0.13 %) never fold, so they fit once. 0 = never."""
 
     model: str | None = None
     """A checkpoint from ``sculpt train``: blend zero-shot with it (or fine-tune, below)."""
