@@ -172,6 +172,26 @@ def frame_metrics(source: np.ndarray, frames: np.ndarray, faces: np.ndarray) -> 
 TRY_SAMPLES, TRY_REFERENCE_SAMPLES = 4_000, 50_000
 
 
+class _Relay:
+    """One progress bar over several fits: a fit's ``(i, n, loss)`` shown after the ``start``
+    iterations the fits before it reported, its total grown by ``more`` (fits still to come).
+    ``last`` is how far this fit got by its own count (more than its history after a facing
+    fallback); ``fn`` is the callback to hand a fit (``None`` without a bar)."""
+
+    def __init__(self, progress, start: int = 0, more: int = 0):
+        self.progress, self.start, self.more, self.last = progress, start, more, 0
+        self.fn = None if progress is None else self
+
+    def __call__(self, i: int, n: int, loss: float) -> None:
+        self.last = i
+        self.progress(self.start + i, self.start + n + self.more, loss)
+
+    @property
+    def end(self) -> int:
+        """Iterations shown once this fit is done: where the next fit's bar starts."""
+        return self.start + self.last
+
+
 def learned_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_faces: np.ndarray,
                    config: BlendConfig, progress=None):
     """The frames of a per-pair fit (or of a trained model): ``(frames (T, V, 3), fit, stretch (3,))``.
@@ -212,9 +232,7 @@ def _fold_retry(sv, faces, tv, target_faces, config: BlendConfig, frames, fit: F
     for k in range(1, config.fold_retries + 1):
         # the next seeds no fit has used: with tries, each retry is as many tries from there
         cfg = replace(config, fit=replace(config.fit, seed=config.fit.seed + k * config.tries))
-        offset = shown
-        relay = None if progress is None else (lambda i, n, loss, o=offset: progress(o + i, o + n, loss))
-        f2, fit2, s2, reported = _learned(sv, faces, tv, target_faces, cfg, relay)
+        f2, fit2, s2, reported = _learned(sv, faces, tv, target_faces, cfg, _Relay(progress, shown).fn)
         shown += reported
         folded, chamfer2 = folded_share(sv, f2, faces), _quick_chamfer(f2[-1], faces, tv, target_faces, reference,
                                                                         config.fit.seed)
@@ -241,30 +259,19 @@ def _learned(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_faces: np
     of the two kept (see :func:`_far_refit`). Returns ``(frames, fit, stretch, iterations
     reported to progress)``."""
     if config.tries <= 1:
-        reported = [0]  # iterations reported so far (a fallback or a volume refit adds some)
-
-        def bar(i, n, loss):
-            reported[0] = i
-            progress(i, n, loss)
-
-        frames, fit, stretch = fitted_frames(sv, faces, tv, target_faces, config,
-                                             None if progress is None else bar)
+        bar = _Relay(progress)  # a fallback or a volume refit reports more than --iterations
+        frames, fit, stretch = fitted_frames(sv, faces, tv, target_faces, config, bar.fn)
         fit.seed = config.fit.seed
-        return _far_refit(sv, faces, tv, target_faces, config, frames, fit, stretch, progress, reported[0])
+        return _far_refit(sv, faces, tv, target_faces, config, frames, fit, stretch, progress, bar.end)
     reference = _quick_reference(tv, target_faces, config.fit.seed)
     best, tries, seconds = None, [], 0.0
-    done, last = 0, [0]  # iterations the tries before this one reported; this one's so far
-
-    def relay(i, n, loss, left):
-        # one bar over every try; a try's own total grows if it goes back or fits again
-        last[0] = i
-        progress(done + i, done + n + left * config.fit.iterations, loss)
-
+    done = 0  # iterations the tries before this one reported
     for k in range(config.tries):
         cfg = replace(config, fit=replace(config.fit, seed=config.fit.seed + k), tries=1)
-        each = None if progress is None else (lambda i, n, loss, left=config.tries - k - 1: relay(i, n, loss, left))
-        frames, fit, stretch = fitted_frames(sv, faces, tv, target_faces, cfg, each)
-        done, last[0] = done + last[0], 0
+        # one bar over every try; a try's own total grows if it goes back or fits again
+        each = _Relay(progress, done, more=(config.tries - k - 1) * config.fit.iterations)
+        frames, fit, stretch = fitted_frames(sv, faces, tv, target_faces, cfg, each.fn)
+        done = each.end
         chamfer = _quick_chamfer(frames[-1], faces, tv, target_faces, reference, config.fit.seed)
         tries.append({"seed": cfg.fit.seed, "chamfer": round(float(chamfer), 6), "iterations": fit.iterations})
         seconds += fit.seconds
@@ -297,14 +304,8 @@ def _far_refit(sv, faces, tv, target_faces, config: BlendConfig, frames, fit: Fi
     volume = config.refit_volume_weight if fit.refit.get("kept") else config.fit.volume_weight
     cfg = replace(config.fit, seed=fit.seed, volume_weight=volume,
                   iterations=config.far_refit * config.fit.iterations)
-    last = [0]
-
-    def relay(i, n, loss):
-        last[0] = i
-        progress(done + i, done + n, loss)
-
-    again = fit_flow(sv * stretch, faces, tv, target_faces, cfg, progress=None if progress is None else relay,
-                     source_stretch=stretch)
+    bar = _Relay(progress, done)
+    again = fit_flow(sv * stretch, faces, tv, target_faces, cfg, progress=bar.fn, source_stretch=stretch)
     refitted = _written_frames(again, sv, stretch)
     chamfer_again = _quick_chamfer(refitted[-1], faces, tv, target_faces, reference, config.fit.seed)
     kept = chamfer_again < chamfer
@@ -322,7 +323,7 @@ def _far_refit(sv, faces, tv, target_faces, config: BlendConfig, frames, fit: Fi
         chosen = fit
     chosen.far_refit = record
     chosen.seconds, chosen.apply_seconds = fit.seconds + again.seconds, fit.apply_seconds + again.apply_seconds
-    return frames, chosen, stretch, done + last[0]
+    return frames, chosen, stretch, bar.end
 
 
 def _quick_reference(target: np.ndarray, target_faces: np.ndarray, seed: int):
@@ -363,11 +364,7 @@ def fitted_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_face
     """
     stretch = box_stretch(sv, tv) if config.align_boxes else np.ones(3)
     steps = config.fit.steps
-    reported = [0]  # iterations the first fit reported: more than its history if it fell back
-
-    def bar(i, n, loss):
-        reported[0] = i
-        progress(i, n, loss)
+    bar = _Relay(progress)  # the first fit's reports: more than its history if it fell back
 
     if config.model:
         flow, fit_cfg = load_model(config.model, steps)
@@ -386,7 +383,7 @@ def fitted_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_face
             fit.apply_seconds = time.perf_counter() - t
             return frames, fit, stretch
     else:
-        fit = fit_flow(sv * stretch, faces, tv, target_faces, config.fit, progress=None if progress is None else bar,
+        fit = fit_flow(sv * stretch, faces, tv, target_faces, config.fit, progress=bar.fn,
                        source_stretch=stretch)
     frames = _written_frames(fit, sv, stretch)
     share = enclosed_share(frames[-1], faces, tv, target_faces) \
@@ -396,8 +393,7 @@ def fitted_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_face
     # the last frame covers the target in layers, part of it inside out: fit again with the
     # volume term, and keep that fit if its last frame encloses over twice as much and is
     # about as close
-    first = reported[0]
-    relay = None if progress is None else (lambda i, n, loss: progress(first + i, first + n, loss))
+    relay = _Relay(progress, bar.end).fn
     cfg = replace(config.fit, volume_weight=config.refit_volume_weight)
     again = fit_flow(sv * stretch, faces, tv, target_faces, cfg, progress=relay, source_stretch=stretch)
     refitted = _written_frames(again, sv, stretch)
