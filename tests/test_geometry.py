@@ -73,6 +73,46 @@ def test_clean_mesh_welds_noisy_soup_and_fixes_winding(sphere):
     assert report.bodies == 1
 
 
+def _merge_close_bruteforce(v, tol):
+    """Union-find over every pair within ``tol`` (O(V^2)); each cluster numbered by its lowest
+    member, in order of that member."""
+    parent = list(range(len(v)))
+
+    def root(i):
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    for i in range(len(v)):
+        for j in range(i + 1, len(v)):
+            if np.linalg.norm(v[i] - v[j]) <= tol:
+                parent[max(root(i), root(j))] = min(root(i), root(j))
+    roots = [root(i) for i in range(len(v))]
+    firsts = sorted(set(roots))
+    return v[firsts], np.array([firsts.index(r) for r in roots])
+
+
+@pytest.mark.parametrize("soup", [True, False])
+def test_merge_close_matches_bruteforce_on_soups_and_welded_meshes(soup):
+    """Vertices within the tolerance merge transitively into their lowest-index member, the
+    same whether the KD-tree sees every corner of a triangle soup or (as it does where the
+    first rows repeat) only the distinct positions: against all-pairs union-find, with exact
+    repeats, near repeats, chains of near points and -0.0 beside 0.0."""
+    from sculpt_cli.geometry.clean import _SOUP_PROBE, _merge_close
+
+    rng = np.random.default_rng(3)
+    for trial in range(40):
+        grid = rng.integers(0, 5, size=(int(rng.integers(2, 60)), 3)) * 0.5
+        v = grid[rng.integers(0, len(grid), 150)] if soup else np.unique(grid, axis=0)
+        v = v + (rng.random(v.shape) < 0.1) * rng.normal(0, 1e-4, v.shape)  # some moved a little
+        if trial % 4 == 0:
+            v[0], v[-1] = [-0.0, 0.5, 0.5], [0.0, 0.5, 0.5]
+        for tol in (1e-6, 3e-4, 0.6):
+            got, ref = _merge_close(v, tol), _merge_close_bruteforce(v, tol)
+            assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
+    assert len(v) <= _SOUP_PROBE  # the probe saw every row: repeats in a soup, none otherwise
+
+
 def test_check_solid_known_volume_and_genus(sphere):
     c = check_solid(sphere.vertices, sphere.faces)
     assert c.printable and c.genus == 0 and c.bodies == 1

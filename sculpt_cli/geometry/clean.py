@@ -58,6 +58,10 @@ class CleanReport:
         return asdict(self)
 
 
+#: rows of a vertex array looked at for repeats (see :func:`_merge_close`)
+_SOUP_PROBE = 4096
+
+
 def _merge_close(vertices: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
     """Merge vertices within ``tol`` of each other (transitively).
 
@@ -65,18 +69,30 @@ def _merge_close(vertices: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarr
     represented by its lowest-index member, so results do not depend on float summation.
     """
     n = len(vertices)
-    pairs = cKDTree(vertices).query_pairs(tol, output_type="ndarray") if tol > 0 else np.empty((0, 2), int)
-    if len(pairs) == 0 and tol > 0:  # no two vertices within tol, so none coincide either
-        return vertices.copy(), np.arange(n, dtype=np.int64)
-    if len(pairs) == 0:
+    if tol <= 0:
         # exact duplicates are still merged
         _, first, inverse = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
         order = np.argsort(first)
         remap = np.empty_like(order)
         remap[order] = np.arange(len(order))
         return vertices[np.sort(first)], remap[inverse.ravel()].astype(np.int64)
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    _, labels = connected_components(graph, directed=False)
+    # a triangle soup (STL) repeats each vertex about 6 times: there the KD-tree is built on
+    # the distinct positions only (983,040 corners of a 327,680-face STL: 0.96 s -> 0.41 s);
+    # sorting the rows to find them would cost a welded mesh more than it saves (0.11 ->
+    # 0.19 s at 163,842 vertices), so it is done where the first rows repeat
+    head = vertices[:_SOUP_PROBE]
+    if len(head) > 1 and len(np.unique(head, axis=0)) < 0.9 * len(head):
+        first, group = _distinct_rows(vertices)
+    else:
+        first, group = np.arange(n), np.arange(n)
+    pairs = cKDTree(vertices[first]).query_pairs(tol, output_type="ndarray")
+    if len(pairs) == 0 and len(first) == n:  # no two vertices within tol, so none coincide either
+        return vertices.copy(), np.arange(n, dtype=np.int64)
+    if len(pairs):
+        graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(first), len(first)))
+        labels = connected_components(graph, directed=False)[1][group]
+    else:
+        labels = group
     # representative = first vertex of each label, in order of first appearance
     _, first = np.unique(labels, return_index=True)
     order = np.argsort(first)
@@ -84,6 +100,18 @@ def _merge_close(vertices: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarr
     label_to_new[order] = np.arange(len(first))
     old_to_new = label_to_new[labels]
     return vertices[np.sort(first)], old_to_new
+
+
+def _distinct_rows(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``points (V, 3)``'s distinct rows (``-0.0`` equal to ``0.0``): ``(first (U,)``, the
+    lowest index of each, ``group (V,)``, each row's distinct row as an index into ``first)``."""
+    order = np.lexsort(points.T[::-1])  # stable: the lowest index leads each run of equal rows
+    ranked = points[order]
+    starts = np.ones(len(points), dtype=bool)
+    np.any(ranked[1:] != ranked[:-1], axis=1, out=starts[1:])
+    group = np.empty(len(points), dtype=np.int64)
+    group[order] = np.cumsum(starts) - 1
+    return order[starts], group
 
 
 def weld(vertices: np.ndarray, faces: np.ndarray, tolerance: float = MERGE_TOLERANCE):
@@ -308,8 +336,9 @@ def flip_caps(vertices: np.ndarray, faces: np.ndarray, tolerance: float = ZERO_A
     limit = tolerance * float(np.ptp(v, axis=0) @ np.ptp(v, axis=0))
     n = len(v)
     flipped = 0
+    areas = _doubled_areas(v, f)  # kept up to date as faces are flipped (a flip keeps the rest)
     for _ in range(4):  # a flip can leave a cap on the far side: a few rounds
-        caps = np.flatnonzero(~repeated_corners(f) & (_doubled_areas(v, f) <= limit))
+        caps = np.flatnonzero(~repeated_corners(f) & (areas <= limit))
         if len(caps) == 0:
             break
         directed = np.concatenate([f[:, 0] * n + f[:, 1], f[:, 1] * n + f[:, 2], f[:, 2] * n + f[:, 0]])
@@ -337,9 +366,11 @@ def flip_caps(vertices: np.ndarray, faces: np.ndarray, tolerance: float = ZERO_A
             if d == c or (at < len(undirected) and undirected[at] == key):
                 continue
             new = np.array([[a, d, c], [d, b, c]], dtype=np.int64)
-            if np.any(_doubled_areas(v, new) <= limit):
+            new_areas = _doubled_areas(v, new)
+            if np.any(new_areas <= limit):
                 continue
             f[i], f[j] = new
+            areas[[i, j]] = new_areas
             busy[[i, j]] = True
             done += 1
         flipped += done
