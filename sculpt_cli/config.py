@@ -461,10 +461,11 @@ class BlendConfig:
     second fit."""
 
     far_refit: int = 3
-    """Where a per-pair fit's last frame ends over the 0.01 Chamfer bound from the target (the
-    quick estimate that ranks ``tries``; with ``tries``, the closest try's), fit once more from
-    scratch, the same seed and terms, with this many times ``fit.iterations`` under the same
-    cosine schedule, and write whichever ends closer. The fit is bound by its iterations where
+    """Where a per-pair fit's last frame ends over the 0.01 Chamfer bound from the target (as
+    ``blend.json``'s ``final_chamfer`` measures it, asked where the quick estimate that ranks
+    ``tries`` reads over; with ``tries``, the closest try's), fit once more from scratch, the
+    same seed and terms, with this many times ``fit.iterations`` under the same cosine
+    schedule, and write whichever ends closer on that measure. The fit is bound by its iterations where
     the shapes differ most: chair -> torus knot 0.0113 at 400 iterations, 0.0107 at 800,
     0.0089-0.0095 at 1,200 (seeds 0-2); mug -> torus knot 0.0108 -> 0.0076-0.0092; downloaded
     pairs at 1,200: a CAD cube with a hole -> a sculpture 0.0145 -> 0.0117, frog -> printer

@@ -132,9 +132,11 @@ def test_batch_tries_fits_each_row_several_times(meshes):
     assert fit["seed"] == best["seed"]
     # the closest try, if over 0.01, is fitted once more with --far-refit 2 = 40 iterations
     assert written["config"]["far_refit"] == 2
-    assert (fit["far_refit"] is not None) == (best["chamfer"] > 0.01)
     if fit["far_refit"]:
-        assert fit["far_refit"]["chamfer"] == best["chamfer"] and fit["far_refit"]["iterations"] == 40
+        assert fit["far_refit"]["chamfer_quick"] == best["chamfer"] > 0.01
+        assert fit["far_refit"]["chamfer"] > 0.01 and fit["far_refit"]["iterations"] == 40
+    else:  # within 0.01 on the quick estimate, or on the report's measure of the same frame
+        assert best["chamfer"] <= 0.01 or written["metrics"]["learned"]["final_chamfer"]["chamfer"] <= 0.01
 
 
 def test_default_threads_follow_omp_num_threads(monkeypatch):

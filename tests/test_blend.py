@@ -549,9 +549,10 @@ def test_a_fit_ending_far_is_fitted_again_longer_and_the_closer_written(sphere_t
     assert record["chamfer"] > 0.01 and record["chamfer_refit"] < record["chamfer"] and record["kept"]
     assert record["iterations"] == record["iterations_run"] == 30 and r.report["fit"]["iterations"] == 30
     assert record["iterations_first"] == 10
-    # the quick estimate ranks fits; the written frame's full Chamfer agrees with it
+    # both fits are measured as the report measures the written frame
     final = r.report["metrics"]["learned"]["final_chamfer"]["chamfer"]
-    assert final == pytest.approx(record["chamfer_refit"], rel=0.2)
+    assert final == pytest.approx(record["chamfer_refit"], abs=1e-6)
+    assert record["chamfer_quick"] > 0.01
     assert any("a second fit with 3x the iterations (30)" in n and "is the one written" in n
                for n in r.report["notes"]), r.report["notes"]
     assert [d for d, _ in seen] == list(range(1, 41)) and seen[-1] == (40, 40)
@@ -571,7 +572,9 @@ def test_a_fit_ending_far_is_fitted_again_longer_and_the_closer_written(sphere_t
 
 def test_a_longer_refit_that_ends_no_closer_or_wraps_the_target_is_not_written(monkeypatch):
     """The far refit's choice: the first fit stays where the longer one is no closer, or where
-    the longer one newly covers the target inside out (under a tenth of its volume)."""
+    the longer one newly covers the target inside out (under a tenth of its volume); and
+    there is no second fit where the quick estimate reads over 0.01 but the report's
+    measure of the same frame is within it."""
     from sculpt_cli.pipeline import blend as blend_module
 
     s = trimesh.creation.icosphere(subdivisions=2)
@@ -579,14 +582,20 @@ def test_a_longer_refit_that_ends_no_closer_or_wraps_the_target_is_not_written(m
     tv = sv * [1.2, 0.9, 0.7]
     # no inside-out check of the first fit, so the patched share is only the far refit's
     cfg = BlendConfig(fit=FitConfig(steps=2, iterations=5), baseline=False, refit_volume_weight=0.0)
-    for quick, shares, kept in (([0.02, 0.03], [0.9, 0.9], False), ([0.02, 0.015], [0.9, 0.05], False),
-                                ([0.02, 0.015], [0.05, 0.06], True), ([0.02, 0.015], [0.9, 0.9], True)):
-        q, sh = iter(quick), iter(shares[::-1])  # the refit's share is asked first
-        monkeypatch.setattr(blend_module, "_quick_chamfer", lambda *a, q=q: next(q))
+    monkeypatch.setattr(blend_module, "_quick_chamfer", lambda *a: 0.0105)
+    for measured, shares, kept in (([0.02, 0.03], [0.9, 0.9], False), ([0.02, 0.015], [0.9, 0.05], False),
+                                   ([0.02, 0.015], [0.05, 0.06], True), ([0.02, 0.015], [0.9, 0.9], True),
+                                   ([0.0098], [], None)):
+        m, sh = iter(measured), iter(shares[::-1])  # the refit's share is asked first
+        monkeypatch.setattr(blend_module, "_report_chamfer", lambda *a, m=m: next(m))
         monkeypatch.setattr(blend_module, "enclosed_share", lambda *a, sh=sh: next(sh))
         frames, fit, _ = blend_module.learned_frames(sv, sf, tv, sf, cfg)
+        if kept is None:  # the report would show 0.0098: one fit
+            assert fit.far_refit == {} and fit.iterations == 5
+            continue
         assert fit.far_refit["kept"] is kept and fit.iterations == (15 if kept else 5)
-        assert fit.far_refit["chamfer"] == quick[0] and fit.far_refit["chamfer_refit"] == quick[1]
+        assert fit.far_refit["chamfer"] == measured[0] and fit.far_refit["chamfer_refit"] == measured[1]
+        assert fit.far_refit["chamfer_quick"] == 0.0105
 
 
 def test_far_refit_notes_say_how_close_each_fit_ended():

@@ -286,13 +286,17 @@ def _learned(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_faces: np
 
 def _far_refit(sv, faces, tv, target_faces, config: BlendConfig, frames, fit: FitResult, stretch, progress,
                done: int, reference=None, chamfer: float | None = None):
-    """Where the chosen fit's last frame ends over :data:`CLOSE_ENOUGH` from the target (the
-    quick Chamfer estimate of ``--tries``), fit once more from scratch with the same seed and
-    terms for ``config.far_refit`` times the iterations, and keep whichever ends closer (a
-    refit that would newly cover the target inside out is not kept). ``done``: iterations
-    the progress bar has shown; the refit's run on from there. ``fit.far_refit`` records both
-    distances; ``fit.seconds`` both fits. Returns ``(frames, fit, stretch, iterations reported
-    to progress in all)``."""
+    """Where the chosen fit's last frame ends over :data:`CLOSE_ENOUGH` from the target, fit
+    once more from scratch with the same seed and terms for ``config.far_refit`` times the
+    iterations, and keep whichever ends closer (a refit that would newly cover the target
+    inside out is not kept). How far a fit ended is measured as ``blend.json``'s
+    ``final_chamfer`` is (:func:`_report_chamfer`), where the quick estimate of ``--tries``
+    (``chamfer``, on a sparser reference, reading 0.0005-0.001 higher) puts it over the bound:
+    a fit the report would show within it is not fitted again. ``done``: iterations the
+    progress bar has shown; the refit's run on from there. ``fit.far_refit`` records both
+    distances (the report's measure; the quick one of the first as ``chamfer_quick``);
+    ``fit.seconds`` both fits. Returns ``(frames, fit, stretch, iterations reported to
+    progress in all)``."""
     if config.far_refit < 2 or config.model:
         return frames, fit, stretch, done
     if reference is None:
@@ -301,21 +305,25 @@ def _far_refit(sv, faces, tv, target_faces, config: BlendConfig, frames, fit: Fi
         chamfer = _quick_chamfer(frames[-1], faces, tv, target_faces, reference, config.fit.seed)
     if chamfer <= CLOSE_ENOUGH:
         return frames, fit, stretch, done
+    target = SurfaceReference(tv, target_faces, seed=config.fit.seed + 1)  # the report's
+    measured = _report_chamfer(frames[-1], faces, tv, target_faces, config.fit.seed, target)
+    if measured <= CLOSE_ENOUGH:
+        return frames, fit, stretch, done
     volume = config.refit_volume_weight if fit.refit.get("kept") else config.fit.volume_weight
     cfg = replace(config.fit, seed=fit.seed, volume_weight=volume,
                   iterations=config.far_refit * config.fit.iterations)
     bar = _Relay(progress, done)
     again = fit_flow(sv * stretch, faces, tv, target_faces, cfg, progress=bar.fn, source_stretch=stretch)
     refitted = _written_frames(again, sv, stretch)
-    chamfer_again = _quick_chamfer(refitted[-1], faces, tv, target_faces, reference, config.fit.seed)
-    kept = chamfer_again < chamfer
+    chamfer_again = _report_chamfer(refitted[-1], faces, tv, target_faces, config.fit.seed, target)
+    kept = chamfer_again < measured
     if kept:  # not where the first fit enclosed the target and the longer one wraps it in layers
         share_again = enclosed_share(refitted[-1], faces, tv, target_faces)
         if share_again is not None and share_again < INSIDE_OUT_VOLUME:
             kept = share_again >= enclosed_share(frames[-1], faces, tv, target_faces)
-    record = {"kept": bool(kept), "chamfer": round(float(chamfer), 6), "chamfer_refit": round(float(chamfer_again), 6),
-              "iterations": cfg.iterations, "iterations_run": again.iterations, "factor": config.far_refit,
-              "iterations_first": fit.iterations}
+    record = {"kept": bool(kept), "chamfer": round(float(measured), 6), "chamfer_refit": round(float(chamfer_again), 6),
+              "chamfer_quick": round(float(chamfer), 6), "iterations": cfg.iterations,
+              "iterations_run": again.iterations, "factor": config.far_refit, "iterations_first": fit.iterations}
     if kept:
         again.tries, again.seed, again.refit = fit.tries, fit.seed, fit.refit
         chosen, frames = again, refitted
@@ -324,6 +332,14 @@ def _far_refit(sv, faces, tv, target_faces, config: BlendConfig, frames, fit: Fi
     chosen.far_refit = record
     chosen.seconds, chosen.apply_seconds = fit.seconds + again.seconds, fit.apply_seconds + again.apply_seconds
     return frames, chosen, stretch, bar.end
+
+
+def _report_chamfer(frame: np.ndarray, faces: np.ndarray, target: np.ndarray, target_faces: np.ndarray, seed: int,
+                    reference: SurfaceReference) -> float:
+    """The Chamfer distance of a last frame ``(V, 3)`` to the target as ``blend.json``'s
+    ``metrics.learned.final_chamfer`` gives it (the same samples: ``reference`` is
+    ``SurfaceReference(target, target_faces, seed=seed + 1)``)."""
+    return float(surface_chamfer(frame, faces, target, target_faces, seed=seed, target=reference)["chamfer"])
 
 
 def _quick_reference(target: np.ndarray, target_faces: np.ndarray, seed: int):
