@@ -329,10 +329,16 @@ def flip_caps(vertices: np.ndarray, faces: np.ndarray, tolerance: float = ZERO_A
     as it is where its long edge has no single face beyond it, that face is a cap too, the
     new edge exists already, or a new face would have no area either.
     """
+    faces, flipped, _ = _flip_caps(vertices, faces, tolerance)
+    return faces, flipped
+
+
+def _flip_caps(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> tuple[np.ndarray, int, np.ndarray]:
+    """:func:`flip_caps`, with the result's doubled face areas ``(F,)`` (see :func:`_doubled_areas`)."""
     v = np.asarray(vertices, dtype=np.float64)
     f = np.array(faces, dtype=np.int64)
     if len(f) == 0:
-        return f, 0
+        return f, 0, np.empty(0)
     limit = tolerance * float(np.ptp(v, axis=0) @ np.ptp(v, axis=0))
     n = len(v)
     flipped = 0
@@ -376,7 +382,7 @@ def flip_caps(vertices: np.ndarray, faces: np.ndarray, tolerance: float = ZERO_A
         flipped += done
         if done == 0:
             break
-    return f, flipped
+    return f, flipped, areas
 
 
 def clean_mesh(mesh: trimesh.Trimesh, *, name: str = "mesh", tolerance: float = MERGE_TOLERANCE):
@@ -408,9 +414,9 @@ def clean_mesh(mesh: trimesh.Trimesh, *, name: str = "mesh", tolerance: float = 
 
     # degenerate: repeated corner or (numerically) zero area; a zero-area face of three
     # distinct corners is first flipped away where that keeps the surface as it is
-    f, report.flipped_caps = flip_caps(v_new, f)
+    f, report.flipped_caps, areas = _flip_caps(v_new, f, ZERO_AREA)
     repeated = repeated_corners(f)
-    zero_area = _doubled_areas(v_new, f) <= (ZERO_AREA * diag * diag)
+    zero_area = areas <= (ZERO_AREA * diag * diag)
     bad = repeated | zero_area
     report.degenerate_faces = int(bad.sum())
     f = f[~bad]
