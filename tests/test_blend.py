@@ -712,3 +712,24 @@ def test_fold_notes_say_which_seed_was_written():
     [note] = fold_notes(fits, 1)
     assert note.startswith("a middle frame of the fit at seed 0 folded (3.5 % of its faces turned over")
     assert "fitted again at seed 1 0.1 %: seed 1's is the one written" in note and "still folds" not in note
+
+
+def test_naive_pairing_is_each_vertex_s_nearest_sample_even_far_from_the_target():
+    from sculpt_cli.geometry.sampling import sample_surface
+    from sculpt_cli.pipeline.naive import naive_frames, naive_pairing
+
+    box = trimesh.creation.box(extents=(2.0, 1.0, 0.2))
+    # a small sphere well inside the slab's box, far from its surface, as in the blends
+    # whose pairing was slow, and one straddling the surface
+    for centre, radius in (((0.0, 0.0, 0.0), 0.05), ((0.9, 0.0, 0.1), 0.3)):
+        ball = trimesh.creation.icosphere(subdivisions=3, radius=radius)
+        sv = ball.vertices + np.asarray(centre)
+        partners = naive_pairing(sv, box.vertices, box.faces, seed=3)
+        samples = sample_surface(box.vertices, box.faces, len(sv), 3)
+        d = ((sv[:, None, :] - samples[None, :, :]) ** 2).sum(-1)
+        best = d.min(axis=1)
+        got = ((sv - partners) ** 2).sum(-1)
+        np.testing.assert_allclose(got, best, rtol=0, atol=1e-15)  # exactly a nearest sample
+        frames = naive_frames(sv, partners, 4)
+        np.testing.assert_allclose(frames[-1], partners)
+        np.testing.assert_allclose(frames[1], 0.5 * (sv + partners))

@@ -198,7 +198,10 @@ def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: flo
         # those are queried (a third of a cow's rebuild grid: 0.51 -> 0.2 s)
         approx = np.full(len(points), np.inf)
         maybe = _beside_samples(points, samples, band)
-        approx[maybe] = cKDTree(samples).query(points[maybe], distance_upper_bound=band, workers=1)[0]
+        # unbalanced and uncompacted (as the report's reference trees): the same distances, the
+        # kiva shelf's 1.09 s of these trees and queries 0.66 s
+        tree = cKDTree(samples, balanced_tree=False, compact_nodes=False)
+        approx[maybe] = tree.query(points[maybe], distance_upper_bound=band, workers=1)[0]
         near = np.isfinite(approx)
         approx = np.where(near, approx, band)
     else:
