@@ -130,7 +130,10 @@ def scale_child(vertices: int) -> dict:
     with tempfile.TemporaryDirectory() as d:
         src = Path(d) / "src.stl"
         s.export(src)
-        cfg = BlendConfig(fit=FitConfig(steps=8, iterations=200, patience=10_000), baseline=False)
+        # the naive baseline's report on, as `sculpt blend` runs by default (until the
+        # thirty-first session this table left it off, and with it the baseline's 8 s of
+        # nearest-sample queries on the 163,842-vertex source)
+        cfg = BlendConfig(fit=FitConfig(steps=8, iterations=200, patience=10_000))
         t0 = time.perf_counter()
         r = blend(src, EX / "chair.obj", Path(d) / "out", cfg)
         total = time.perf_counter() - t0
