@@ -8,7 +8,9 @@ from sculpt_cli.errors import InputError
 from sculpt_cli.geometry import (
     area_change_fraction,
     clean_mesh,
+    edge_distortion,
     flipped_face_fraction,
+    frame_distortions,
     normalize_frame,
     sample_surface,
     surface_chamfer,
@@ -154,6 +156,22 @@ def test_flip_and_area_metrics(sphere):
     squashed = v.copy()
     squashed[v[:, 2] > 0.5, :2] *= 0.01
     assert area_change_fraction(v, squashed, f) > 0.05
+
+
+def test_frame_distortions_are_the_per_frame_metrics_exactly(sphere):
+    from sculpt_cli.geometry.metrics import unique_edges
+
+    v, f = sphere.vertices, sphere.faces
+    rng = np.random.default_rng(4)
+    frames = np.stack([v * (1 + 0.2 * t) + rng.normal(scale=0.04 * t, size=v.shape) for t in range(1, 6)])
+    frames[2, f[0]] = frames[2, f[0, 0]]  # a face collapsed to a point
+    frames[3] = frames[2] * np.array([-1.0, 1.0, 1.0])  # mirrored: most faces turn over
+    flipped, area, dist = frame_distortions(v, frames, f)
+    prev = [v] + list(frames[:-1])
+    assert flipped == [flipped_face_fraction(p, x, f) for p, x in zip(prev, frames)]
+    assert area == [area_change_fraction(v, x, f) for x in frames]
+    assert dist == [edge_distortion(v, x, unique_edges(f)) for x in frames]
+    assert flipped[0] < 0.01 < 0.5 < flipped[3] and area[2] > 0 and dist[4] > dist[0] > 0
 
 
 def test_normalize_frame_roundtrip(sphere):

@@ -15,6 +15,7 @@ from .metrics import (
     area_change_fraction,
     edge_distortion,
     flipped_face_fraction,
+    frame_distortions,
     surface_chamfer,
 )
 
@@ -33,4 +34,5 @@ __all__ = [
     "flipped_face_fraction",
     "area_change_fraction",
     "edge_distortion",
+    "frame_distortions",
 ]

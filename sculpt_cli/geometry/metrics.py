@@ -88,15 +88,37 @@ def _normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
 
 
+def _turned_share(cross0: np.ndarray, cross1: np.ndarray) -> float:
+    """The share of faces whose cross products ``(F, 3)`` point apart (90 degrees or more)."""
+    return float(np.mean(np.einsum("ij,ij->i", cross0, cross1) <= 0.0))
+
+
+def _grown_share(share0: np.ndarray, share1: np.ndarray, factor: float) -> float:
+    """The share of faces whose area share went from ``share0`` to ``share1`` (both ``(F,)``)
+    over ``factor`` times larger or smaller."""
+    tiny = 1e-300
+    ratio = (share1 + tiny) / (share0 + tiny)
+    return float(np.mean((ratio > factor) | (ratio < 1.0 / factor)))
+
+
+def _area_share(cross: np.ndarray) -> np.ndarray:
+    """``(F,)`` each face's share of the total area, from its cross product ``(F, 3)`` (0 for
+    all where the total is 0)."""
+    area = 0.5 * norm3(cross)
+    return area / max(area.sum(), 1e-300)
+
+
+def _edge_lengths(v: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    return norm3(v[edges[:, 0]] - v[edges[:, 1]])
+
+
 def flipped_face_fraction(v_ref: np.ndarray, v: np.ndarray, faces: np.ndarray) -> float:
     """Fraction of faces whose normal turned by more than 90 degrees from ``v_ref`` to ``v``.
 
     Used between consecutive frames: a face that reverses within one step has folded
     over. Faces of zero area in either state count as flipped.
     """
-    n0, n1 = _normals(v_ref, faces), _normals(v, faces)
-    dot = np.einsum("ij,ij->i", n0, n1)
-    return float(np.mean(dot <= 0.0))
+    return _turned_share(_normals(v_ref, faces), _normals(v, faces))
 
 
 def area_change_fraction(
@@ -107,11 +129,32 @@ def area_change_fraction(
     Areas are divided by the total surface area first, so a uniform scaling changes
     nothing.
     """
-    a0, a1 = face_areas(v_ref, faces), face_areas(v, faces)
-    a0, a1 = a0 / a0.sum(), a1 / max(a1.sum(), 1e-300)
-    tiny = 1e-300
-    ratio = (a1 + tiny) / (a0 + tiny)
-    return float(np.mean((ratio > factor) | (ratio < 1.0 / factor)))
+    a0 = face_areas(v_ref, faces)
+    return _grown_share(a0 / a0.sum(), _area_share(_normals(v, faces)), factor)
+
+
+def frame_distortions(source: np.ndarray, frames: np.ndarray, faces: np.ndarray, factor: float = 10.0
+                      ) -> tuple[list[float], list[float], list[float]]:
+    """For each of ``frames (T, V, 3)``: :func:`flipped_face_fraction` since the previous frame
+    (the first: since ``source (V, 3)``), :func:`area_change_fraction` and
+    :func:`edge_distortion` since the source. The same values as those functions', from one
+    cross product and one set of edge lengths a frame instead of two of each (1.86 -> 0.70 s
+    over 8 frames of 327,680 faces)."""
+    edges = unique_edges(faces)
+    cross = _normals(source, faces)
+    a0 = 0.5 * norm3(cross)
+    share0 = a0 / a0.sum()
+    l0 = _edge_lengths(source, edges)
+    ok = l0 > 0
+    l0 = l0[ok]
+    flipped, area, dist = [], [], []
+    for f in frames:
+        n = _normals(f, faces)
+        flipped.append(_turned_share(cross, n))
+        area.append(_grown_share(share0, _area_share(n), factor))
+        dist.append(float(np.mean(np.abs(_edge_lengths(f, edges)[ok] / l0 - 1.0))))
+        cross = n
+    return flipped, area, dist
 
 
 def folded_share(source: np.ndarray, frames: np.ndarray, faces: np.ndarray, factor: float = 10.0) -> float:
@@ -122,15 +165,12 @@ def folded_share(source: np.ndarray, frames: np.ndarray, faces: np.ndarray, fact
     functions', from one cross product a face and frame instead of four (0.6 s instead of 1.2 s
     over 7 frames of 327,680 faces)."""
     cross = _normals(source, faces)
-    area0 = 0.5 * norm3(cross)
-    area0 = area0 / area0.sum()
-    worst, tiny = 0.0, 1e-300
+    a0 = 0.5 * norm3(cross)
+    share0 = a0 / a0.sum()
+    worst = 0.0
     for f in frames[:-1]:
         n = _normals(f, faces)
-        turned = float(np.mean(np.einsum("ij,ij->i", cross, n) <= 0.0))
-        area = 0.5 * norm3(n)
-        ratio = (area / max(area.sum(), tiny) + tiny) / (area0 + tiny)
-        worst = max(worst, turned, float(np.mean((ratio > factor) | (ratio < 1.0 / factor))))
+        worst = max(worst, _turned_share(cross, n), _grown_share(share0, _area_share(n), factor))
         cross = n
     return worst
 
@@ -162,7 +202,6 @@ def unique_edges(faces: np.ndarray) -> np.ndarray:
 
 def edge_distortion(v_ref: np.ndarray, v: np.ndarray, edges: np.ndarray) -> float:
     """Mean ``|l / l0 - 1|`` over ``edges (E, 2)``, lengths ``l0`` in ``v_ref``, ``l`` in ``v``."""
-    l0 = norm3(v_ref[edges[:, 0]] - v_ref[edges[:, 1]])
-    l1 = norm3(v[edges[:, 0]] - v[edges[:, 1]])
+    l0, l1 = _edge_lengths(v_ref, edges), _edge_lengths(v, edges)
     ok = l0 > 0
     return float(np.mean(np.abs(l1[ok] / l0[ok] - 1.0)))

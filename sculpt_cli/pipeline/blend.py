@@ -24,16 +24,9 @@ import torch
 
 from ..config import BlendConfig
 from ..errors import InputError, UsageError
-from ..geometry import (
-    area_change_fraction,
-    edge_distortion,
-    flipped_face_fraction,
-    load_mesh,
-    normalize_frame,
-    surface_chamfer,
-)
+from ..geometry import load_mesh, normalize_frame, surface_chamfer
 from ..geometry.io import STDIN, StagedFiles, check_input_path, check_writable_dir
-from ..geometry.metrics import SurfaceReference, folded_share, unique_edges
+from ..geometry.metrics import SurfaceReference, folded_share, frame_distortions
 from ..printable import check_solid, make_printable, place_on_bed
 from ..printable.export import mesh_bytes
 from ..printable.repair import place_repaired
@@ -141,14 +134,7 @@ def frame_metrics(source: np.ndarray, frames: np.ndarray, faces: np.ndarray) -> 
     The ``*_intermediate`` maxima leave out the last frame, which must take the target's
     shape (a thin chair leg that becomes a wide wing has to grow).
     """
-    edges = unique_edges(faces)
-    flipped, area, dist = [], [], []
-    prev = source
-    for f in frames:
-        flipped.append(flipped_face_fraction(prev, f, faces))
-        area.append(area_change_fraction(source, f, faces))
-        dist.append(edge_distortion(source, f, edges))
-        prev = f
+    flipped, area, dist = frame_distortions(source, frames, faces)
     total = float(np.linalg.norm(frames[-1] - source, axis=1).mean()) if len(frames) else 0.0
     even = [(t + 1) / len(frames) for t in range(len(frames))]
     progress = [float(np.linalg.norm(f - source, axis=1).mean()) / total for f in frames] if total > 0 else even
