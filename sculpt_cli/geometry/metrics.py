@@ -12,9 +12,12 @@ from ._arrays import norm3, unique_ints
 from .sampling import face_areas, sample_surface
 
 
-def _reference_tree(points: np.ndarray) -> cKDTree:
-    # an unbalanced, uncompacted tree builds in half the time (0.057 s against 0.12 s for
-    # 200k surface samples) and answers the same exact nearest distances
+def point_tree(points: np.ndarray) -> cKDTree:
+    """A KD-tree of ``points (N, 3)`` for exact nearest-neighbour queries, unbalanced and
+    uncompacted: it builds in half the time of scipy's default (0.057 s against 0.12 s for 200k
+    surface samples) and answers the same nearest points, and where the queries lie far from
+    a surface's samples (a source inside the target's box, a rebuild's grid) the default
+    visits nearly every leaf: 60 us a query against 160k samples, ~7 us with this one."""
     return cKDTree(points, balanced_tree=False, compact_nodes=False)
 
 
@@ -34,7 +37,7 @@ class SurfaceReference:
                  reference_samples: int = 200_000, seed: int = 0):
         self.key = (samples, reference_samples, seed)
         self.points = sample_surface(vertices, faces, samples, seed)
-        self.tree = _reference_tree(sample_surface(vertices, faces, reference_samples, seed + 2))
+        self.tree = point_tree(sample_surface(vertices, faces, reference_samples, seed + 2))
         self.diagonal = float(np.linalg.norm(np.ptp(np.asarray(vertices)[unique_ints(faces)], axis=0)))
 
 
@@ -133,6 +136,19 @@ def area_change_fraction(
     return _grown_share(a0 / a0.sum(), _area_share(_normals(v, faces)), factor)
 
 
+def _turned_and_grown(source: np.ndarray, frames, faces: np.ndarray, factor: float):
+    """For each of ``frames``: ``(turned, grown)``, the share of faces turned over since the
+    previous frame (the first: since ``source``) and the share whose area share changed over
+    ``factor`` times since the source, from one cross product a face and frame."""
+    cross = _normals(source, faces)
+    a0 = 0.5 * norm3(cross)
+    share0 = a0 / a0.sum()
+    for f in frames:
+        n = _normals(f, faces)
+        yield _turned_share(cross, n), _grown_share(share0, _area_share(n), factor)
+        cross = n
+
+
 def frame_distortions(source: np.ndarray, frames: np.ndarray, faces: np.ndarray, factor: float = 10.0
                       ) -> tuple[list[float], list[float], list[float]]:
     """For each of ``frames (T, V, 3)``: :func:`flipped_face_fraction` since the previous frame
@@ -141,20 +157,12 @@ def frame_distortions(source: np.ndarray, frames: np.ndarray, faces: np.ndarray,
     cross product and one set of edge lengths a frame instead of two of each (1.86 -> 0.70 s
     over 8 frames of 327,680 faces)."""
     edges = unique_edges(faces)
-    cross = _normals(source, faces)
-    a0 = 0.5 * norm3(cross)
-    share0 = a0 / a0.sum()
     l0 = _edge_lengths(source, edges)
     ok = l0 > 0
     l0 = l0[ok]
-    flipped, area, dist = [], [], []
-    for f in frames:
-        n = _normals(f, faces)
-        flipped.append(_turned_share(cross, n))
-        area.append(_grown_share(share0, _area_share(n), factor))
-        dist.append(float(np.mean(np.abs(_edge_lengths(f, edges)[ok] / l0 - 1.0))))
-        cross = n
-    return flipped, area, dist
+    shares = list(_turned_and_grown(source, frames, faces, factor))
+    dist = [float(np.mean(np.abs(_edge_lengths(f, edges)[ok] / l0 - 1.0))) for f in frames]
+    return [t for t, _ in shares], [g for _, g in shares], dist
 
 
 def folded_share(source: np.ndarray, frames: np.ndarray, faces: np.ndarray, factor: float = 10.0) -> float:
@@ -164,15 +172,7 @@ def folded_share(source: np.ndarray, frames: np.ndarray, faces: np.ndarray, fact
     which must take the target's shape; 0 for a single frame. The same counts as those
     functions', from one cross product a face and frame instead of four (0.6 s instead of 1.2 s
     over 7 frames of 327,680 faces)."""
-    cross = _normals(source, faces)
-    a0 = 0.5 * norm3(cross)
-    share0 = a0 / a0.sum()
-    worst = 0.0
-    for f in frames[:-1]:
-        n = _normals(f, faces)
-        worst = max(worst, _turned_share(cross, n), _grown_share(share0, _area_share(n), factor))
-        cross = n
-    return worst
+    return max((max(pair) for pair in _turned_and_grown(source, frames[:-1], faces, factor)), default=0.0)
 
 
 def corner_set_keys(faces: np.ndarray, n_vertices: int) -> np.ndarray:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
-from scipy.spatial import cKDTree
 
+from ..geometry.metrics import point_tree
 from ..geometry.sampling import sample_surface
 
 #: Largest vertex count for which the optimal (Hungarian) pairing is computed.
@@ -24,11 +24,9 @@ def naive_pairing(source_vertices: np.ndarray, target_vertices: np.ndarray, targ
     n = len(source_vertices)
     samples = sample_surface(target_vertices, target_faces, n, seed)
     if method == "nearest":
-        # unbalanced and uncompacted: the same exact nearest samples, but a source far from the
-        # target (a 655k-vertex sphere inside a chair) queried a compacted tree at ~60 us a
-        # vertex, 214 s in all, and this one at ~7 us (the fit's pool tree is built alike)
-        tree = cKDTree(samples, balanced_tree=False, compact_nodes=False)
-        return samples[tree.query(source_vertices, workers=1)[1]]
+        # point_tree: a source far from the target (a 655k-vertex sphere inside a chair) queried
+        # scipy's default tree for 214 s
+        return samples[point_tree(samples).query(source_vertices, workers=1)[1]]
     if method == "assignment":
         if n > ASSIGNMENT_LIMIT:
             raise ValueError(f"optimal assignment is limited to {ASSIGNMENT_LIMIT} vertices, got {n}")

@@ -175,8 +175,8 @@ def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: flo
     the newly near points. Returns ``(values (N,), exact (N,) bool)``.
     """
     import point_cloud_utils as pcu
-    from scipy.spatial import cKDTree
 
+    from ..geometry.metrics import point_tree
     from ..geometry.sampling import SurfaceSampler
 
     points = np.ascontiguousarray(points, dtype=np.float64)
@@ -198,10 +198,8 @@ def _signed_distance(v: np.ndarray, f: np.ndarray, points: np.ndarray, band: flo
         # those are queried (a third of a cow's rebuild grid: 0.51 -> 0.2 s)
         approx = np.full(len(points), np.inf)
         maybe = _beside_samples(points, samples, band)
-        # unbalanced and uncompacted (as the report's reference trees): the same distances, the
-        # kiva shelf's 1.09 s of these trees and queries 0.66 s
-        tree = cKDTree(samples, balanced_tree=False, compact_nodes=False)
-        approx[maybe] = tree.query(points[maybe], distance_upper_bound=band, workers=1)[0]
+        # point_tree: the kiva shelf's 1.09 s of these trees and queries 0.66 s
+        approx[maybe] = point_tree(samples).query(points[maybe], distance_upper_bound=band, workers=1)[0]
         near = np.isfinite(approx)
         approx = np.where(near, approx, band)
     else:
