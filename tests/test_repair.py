@@ -812,6 +812,41 @@ def test_overlapping_bodies_with_a_cavity_are_joined_keeping_the_cavity():
         assert len(f) < 100
 
 
+def test_a_body_inside_another_wound_the_same_way_is_not_printable_and_repair_joins_them():
+    """A ball inside a ball, both wound outward, crosses nothing and passed the check as two
+    bodies of 4.67 mm3 (the material between counted twice; slicers print it solid or hollow,
+    each their own way). It is refused with a note, and repair keeps the outer ball alone: its
+    own volume, one body. A hollow ball (the inner wall wound inward) and a ball loose in that
+    hollow (winding number 0 around it) are not nested, and stay printable as they are."""
+    outer, inner, core = _sphere(3, 1.0), _sphere(3, 0.5), _sphere(3, 0.25)
+    nested = _cat(outer, inner)
+    check = check_solid(nested.vertices, nested.faces)
+    assert check.closed_outward and check.self_intersections == 0
+    assert check.nested_bodies == 1 and not check.printable
+    v, f, rec = make_printable(nested.vertices, nested.faces, 20_000)
+    assert rec.actions[0].startswith("joined 2 overlapping bodies"), rec.actions
+    after = check_solid(v, f)
+    assert after.printable and after.bodies == 1 and after.nested_bodies == 0
+    assert after.volume == pytest.approx(outer.volume, rel=1e-6)  # manifold3d: float32
+    hollow = _cat(outer, trimesh.Trimesh(inner.vertices, inner.faces[:, ::-1], process=False))
+    captive = _cat(hollow, core)
+    for mesh, volume, bodies in ((hollow, outer.volume - inner.volume, 1),
+                                 (captive, outer.volume - inner.volume + core.volume, 2)):
+        c = check_solid(mesh.vertices, mesh.faces)
+        assert c.printable and c.nested_bodies == 0 and c.bodies == bodies
+        assert c.volume == pytest.approx(volume, rel=1e-9)
+        v, f, rec = make_printable(mesh.vertices, mesh.faces, 20_000)
+        assert rec.actions == [] and len(f) == len(mesh.faces)
+
+
+def test_check_names_a_body_inside_another(tmp_path):
+    path = tmp_path / "nested.stl"
+    _cat(_sphere(3, 10.0), _sphere(3, 5.0)).export(path)
+    report = check_file(path)
+    assert not report["printable"]
+    assert any(n.startswith("1 body inside another, wound the same way") for n in report["notes"]), report["notes"]
+
+
 def test_repair_searches_crossings_only_where_they_decide_the_repair():
     """An open or inside-out mesh is rebuilt whatever crosses, so repair's first check skips
     the crossing search (the dearest part of a check on a large scan) and says so with None;

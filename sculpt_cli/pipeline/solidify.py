@@ -121,6 +121,11 @@ def _what_repair_does(c, v: np.ndarray, f: np.ndarray) -> str:
         return "not a closed solid (holes, or loose triangles): `sculpt repair` rebuilds it as one"
     if c.self_intersections:
         return f"{c.self_intersections} crossing triangle pair(s): `sculpt repair` mends them"
+    if c.nested_bodies:
+        n = c.nested_bodies
+        return (f"{n} bod{'y' if n == 1 else 'ies'} inside another, wound the same way (the material between "
+                "is enclosed twice, which slicers print solid or hollow, each their own way): `sculpt repair` "
+                "joins them into one solid; if a hollow is meant, the inner wall's faces need flipping")
     return "not a printable solid: `sculpt repair` rebuilds it as one"
 
 

@@ -39,6 +39,9 @@ class SolidCheck:
             overlapping triangles than it holds in memory, so surely crossings; not printable.
         surfaces: vertex-connected closed surfaces of a watertight mesh (a hollow ball's two
             count; 0 when not watertight or not known); not in ``as_dict``.
+        nested_bodies: bodies lying wholly inside another body's material (a ball inside a
+            ball, both wound outward): the space between is enclosed twice, which slicers read
+            as solid or as hollow, each their own way; not printable (:func:`_nested_parts`).
     """
 
     status: str
@@ -52,6 +55,7 @@ class SolidCheck:
     crossing_pairs: np.ndarray | None = field(default=None, repr=False, compare=False)
     crossings_uncounted: bool = False
     surfaces: int = field(default=0, repr=False, compare=False)
+    nested_bodies: int = 0
 
     @property
     def closed_outward(self) -> bool:
@@ -60,8 +64,9 @@ class SolidCheck:
 
     @property
     def printable(self) -> bool:
-        """Closed, oriented, every body with positive volume, no crossing triangles."""
-        return self.closed_outward and self.self_intersections == 0
+        """Closed, oriented, every body with positive volume, none inside another, no crossing
+        triangles."""
+        return self.closed_outward and self.self_intersections == 0 and self.nested_bodies == 0
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -208,9 +213,11 @@ def inspect_solid(vertices: np.ndarray, faces: np.ndarray, *, intersections: boo
         bodies = len(solids) or len(parts)
         genus, surfaces = _surface_genus(m)
         min_body = float(min(solids or body_volumes)) if volume > 0 else -abs(volume)
+        nested = _nested_parts(parts, body_volumes) if volume > 0 and solids else 0
     else:
-        bodies, genus, min_body, surfaces = 0, 0, 0.0, 0
-    check = SolidCheck(status, ok, volume, bodies, min_body, genus, int(len(faces)), 0, surfaces=surfaces)
+        bodies, genus, min_body, surfaces, nested = 0, 0, 0.0, 0, 0
+    check = SolidCheck(status, ok, volume, bodies, min_body, genus, int(len(faces)), 0, surfaces=surfaces,
+                       nested_bodies=nested)
     if intersections == "if_closed":
         check = with_crossings(check, vertices, faces)
     elif intersections:
@@ -263,6 +270,35 @@ def _without_cavities(parts: list, volumes: list[float]) -> list[float]:
             return []
         net[home] += volumes[c]
     return [net[i] for i in solid]
+
+
+def _nested_parts(parts: list, volumes: list[float]) -> int:
+    """How many of manifold3d's ``parts`` (each a body with the cavities it encloses, of
+    ``volumes``) lie inside another's material: one vertex of each, tested by the winding
+    number of every part whose box holds its box. One vertex decides for a body whose
+    surface crosses no other (a crossing one fails the check on its crossings anyway); a
+    body inside another's cavity has winding number 0 there and is not nested (a captive
+    part, which prints loose inside)."""
+    solid = [i for i, vol in enumerate(volumes) if vol > 0]
+    if len(solid) < 2:
+        return 0
+    from .repair import winding_number
+
+    boxes = np.array([parts[i].bounding_box() for i in solid], dtype=np.float64)  # (S, 6) min, max
+    inside = np.zeros(len(solid), dtype=bool)
+    for a, i in enumerate(solid):
+        holds = np.all(boxes[a, :3] <= boxes[:, :3], axis=1) & np.all(boxes[:, 3:] <= boxes[a, 3:], axis=1)
+        holds[a] = False
+        held = np.flatnonzero(holds & ~inside)
+        if len(held) == 0:
+            continue
+        mesh = parts[i].to_mesh()
+        mv = np.asarray(mesh.vert_properties[:, :3], dtype=np.float64)
+        mf = np.asarray(mesh.tri_verts, dtype=np.int64)
+        probes = np.stack([np.asarray(parts[solid[b]].to_mesh().vert_properties[0, :3], dtype=np.float64)
+                           for b in held])
+        inside[held[winding_number(mv, mf, probes) > 0.5]] = True
+    return int(inside.sum())
 
 
 def with_crossings(check: SolidCheck, vertices: np.ndarray, faces: np.ndarray, *,

@@ -20,13 +20,14 @@ from .solid import SolidCheck, is_valid, solid_of
 
 def may_overlap(check: SolidCheck) -> bool:
     """Whether ``check`` is of a closed outward mesh of several bodies with crossing triangles
-    (or too many to count): bodies that may overlap, the case for :func:`union_bodies`. Which
+    (or too many to count), or with a body inside another: bodies that may overlap, the case
+    for :func:`union_bodies`. Which
     crossings are between bodies is not asked: manifold3d's bodies are joined through edges
     only, so parts that share a vertex and cross each other count as one body of the mesh's
     faces (a 668-part soup read as 167), and a body that crosses only itself fails the check
     of the union instead, at the cost of one boolean (a few tenths of a second)."""
     return (check.closed_outward and check.bodies > 1
-            and (check.crossings_uncounted or bool(check.self_intersections)))
+            and (check.crossings_uncounted or bool(check.self_intersections) or check.nested_bodies > 0))
 
 
 def union_bodies(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict] | None:
