@@ -56,20 +56,21 @@ def _mesh(name: str):
     return np.asarray(m.vertices), np.asarray(m.faces)
 
 
-def _normalised(name):
-    """The mesh as ``sculpt blend`` fits it: refined if low-poly, in the common frame."""
+def _normalised(name, source: bool = True):
+    """The mesh in the common frame, as ``sculpt blend`` fits it as a source (refined if
+    low-poly, its long edges split); a target only refined if low-poly, as before the
+    thirty-second session (blend samples a target's surface, whatever its triangles)."""
     from sculpt_cli.config import BlendConfig
-    from sculpt_cli.printable import refine_to_faces
+    from sculpt_cli.pipeline.blend import refined_source
 
     v, f = _mesh(name)
-    if len(f) < BlendConfig.min_source_faces:
-        v, f, _ = refine_to_faces(v, f, BlendConfig.min_source_faces)
+    v, f, _ = refined_source(v, f, BlendConfig.min_source_faces, BlendConfig.long_edges if source else 0.0)
     return normalize_frame(v).to_normalized(v), f
 
 
 def evaluate(method: str, fn, sname: str, tname: str, steps: int, repair: bool) -> dict:
     sv, sf = _normalised(sname)
-    tv, tf = _normalised(tname)
+    tv, tf = _normalised(tname, source=False)
     t0 = time.perf_counter()
     frames, info = fn(sv, sf, tv, tf, steps)
     seconds = time.perf_counter() - t0
@@ -100,7 +101,7 @@ def evaluate(method: str, fn, sname: str, tname: str, steps: int, repair: bool) 
 
 
 def noise_floor() -> float:
-    tv, tf = _normalised("chair")
+    tv, tf = _normalised("chair", source=False)
     return surface_chamfer(tv, tf, tv, tf, seed=11)["chamfer"]
 
 

@@ -177,6 +177,10 @@ def blend(
     min_source_faces: int = typer.Option(
         BlendConfig.min_source_faces, "--min-source-faces",
         help="Refine sources with fewer triangles to about this many first (0 = never)."),
+    long_edges: float = typer.Option(
+        BlendConfig.long_edges, "--long-edges",
+        help="Split a source's edges longer than this many times an even --min-source-faces mesh's "
+             "first (0 = never)."),
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON on stdout."),
     preview: bool = typer.Option(False, "--preview", help="Also write OUT/sheet.png of the frames."),
@@ -202,7 +206,7 @@ def blend(
             export=ExportConfig(size_mm=size, faces=faces, format=fmt, force=force, min_wall_mm=min_wall,
                                 same_scale=same_scale),
             max_faces=max_faces, model=str(model) if model else None, refine=refine, baseline=baseline,
-            min_source_faces=min_source_faces, tries=tries, refit_volume_weight=refit_volume_weight,
+            min_source_faces=min_source_faces, long_edges=long_edges, tries=tries, refit_volume_weight=refit_volume_weight,
             far_refit=far_refit, fold_retries=fold_retries,
         )
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),

@@ -510,6 +510,12 @@ class BlendConfig:
     a low-poly part (a CAD cube has 12 triangles) has the vertices to take the target's
     shape. Its frames reuse the refined triangles. 0 = never refine."""
 
+    long_edges: float = 1.5
+    """A source of ``min_source_faces`` or more triangles with edges longer than this many
+    times the edge of an even ``min_source_faces``-triangle mesh of its area has those edges
+    split first (on its own surface, as ``min_source_faces`` does): a few large triangles
+    stay flat in every frame however the flow bends them, and they hold the fit back. 0 = never."""
+
     def validate(self) -> "BlendConfig":
         self.fit.validate()
         self.export.validate()
@@ -518,6 +524,8 @@ class BlendConfig:
         if self.tries > 1 and self.model and self.refine <= 0:
             raise UsageError("--tries needs a fit: a trained --model used zero-shot gives the same frames "
                              "every time (add --refine N to fine-tune it on the pair)")
+        if self.long_edges < 0 or 0 < self.long_edges < 1:
+            raise UsageError(f"--long-edges must be 0 (never) or at least 1, got {self.long_edges}")
         if self.min_source_faces < 0:
             raise UsageError(f"--min-source-faces must be >= 0, got {self.min_source_faces}")
         if self.refine < 0:

@@ -166,6 +166,36 @@ def test_low_poly_source_is_refined_so_it_can_take_the_targets_shape(tmp_path):
     assert chamfer[2000] < 0.5 * chamfer[0]
 
 
+def test_a_sources_few_large_triangles_are_split_before_fitting(tmp_path):
+    """A box with a fine ball on one face: over ``min_source_faces`` triangles, but the box's
+    twelve are far longer than the rest, and a flat triangle stays flat in every frame. Its
+    edges over ``long_edges`` times the even mesh's are split first, on its own surface (the
+    volume unchanged), and every frame reuses the split triangles; 0 leaves it as it is."""
+    import manifold3d
+
+    from .conftest import write_obj
+
+    box = manifold3d.Manifold.cube([2.0, 2.0, 2.0], center=True)
+    ball = manifold3d.Manifold.sphere(0.6, 96).translate([0.0, 0.0, 1.0])
+    out = (box + ball).to_mesh()
+    v, f = np.asarray(out.vert_properties[:, :3], dtype=np.float64), np.asarray(out.tri_verts, dtype=np.int64)
+    assert len(f) > 1000
+    src = write_obj(tmp_path / "lump.obj", v, f)
+    target = trimesh.creation.icosphere(subdivisions=3)
+    tgt = write_obj(tmp_path / "ball.obj", target.vertices, target.faces)
+    for k in (1.5, 0.0):
+        cfg = BlendConfig(fit=FitConfig(steps=2, iterations=30), baseline=False, min_source_faces=1000, long_edges=k)
+        r = blend(src, tgt, tmp_path / f"out{k}", cfg)
+        refined = r.report["inputs"]["source_refined"]
+        if k:
+            assert refined["from_faces"] == len(f) and refined["to_faces"] > len(f) and refined["long_edges"] == k
+            kept = [fr for fr in r.report["frames"] if fr["source_faces_kept"]]
+            assert kept and all(fr["faces"] == refined["to_faces"] for fr in kept)
+        else:
+            assert refined is None
+        assert all(fr["check"]["printable"] for fr in r.report["frames"])
+
+
 def test_frames_rebuilt_with_a_wall_are_still_size_mm_long(tmp_path):
     """A flat target: the last frames are paper-thin, rebuilt thickened by half the minimum
     wall on each side, and scaled back so every file is exactly --size long."""

@@ -199,6 +199,8 @@ def test_blend_cli_writes_frames_and_json(tmp_path, sphere_obj, box_obj, monkeyp
     assert written["fit"]["iterations"] == 5
     r4 = runner.invoke(app, ["blend", str(sphere_obj), str(box_obj), "--far-refit", "1", "--out", str(out), "--force"])
     assert r4.exit_code == 2 and "--far-refit must be 0" in r4.output and len(r4.output.strip().splitlines()) == 1
+    r5 = runner.invoke(app, ["blend", str(sphere_obj), str(box_obj), "--long-edges", "0.5", "--out", str(out), "--force"])
+    assert r5.exit_code == 2 and "--long-edges must be 0" in r5.output and len(r5.output.strip().splitlines()) == 1
     assert fit["threads"] == 1 and written["fit"]["threads"] == 1
     assert r3.stdout.split() == [str(out / f"frame_0{i}.obj") for i in (1, 2, 3)]
 

@@ -450,6 +450,25 @@ def test_refinement_keeps_shape_and_volume_far_from_the_origin():
     np.testing.assert_allclose(v.max(axis=0), box.bounds[1], rtol=0, atol=1e-6)
 
 
+def test_only_long_edges_are_split_with_longer_than():
+    """``longer_than``: only edges over that many times the even mesh's edge are split, the
+    surface unchanged; a mesh with none is returned as it came, without a round trip."""
+    from sculpt_cli.printable import refine_to_faces
+
+    box = trimesh.creation.box(extents=[40.0, 20.0, 5.0])
+    full = refine_to_faces(box.vertices, box.faces, 2000)[1]
+    v, f, length = refine_to_faces(box.vertices, box.faces, 2000, longer_than=3.0)
+    edges = np.linalg.norm(v[f] - v[f[:, [1, 2, 0]]], axis=2)
+    # manifold3d splits each long edge into equal pieces under the length; the new edges inside
+    # a split triangle can be somewhat longer (the diagonal of a 40 x 20 box face: 44.7 before)
+    assert length > 0 and edges.max() <= 1.5 * length and 12 < len(f) < len(full) / 3
+    c = check_solid(v, f)
+    assert c.printable and c.volume == pytest.approx(4000.0, rel=1e-6)
+    ball = _sphere(3, 10.0)
+    v2, f2, length2 = refine_to_faces(ball.vertices, ball.faces, 200, longer_than=3.0)
+    assert length2 == 0.0 and v2 is ball.vertices and f2 is ball.faces
+
+
 def test_a_rebuild_that_cannot_be_simplified_is_redone_on_a_coarser_grid(monkeypatch):
     """An open scan-like sheet rebuilds two-sided, about twice the faces its grid was sized
     for; when decimation cannot keep that a solid (seen on a real range scan: 162k faces

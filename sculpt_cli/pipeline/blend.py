@@ -679,6 +679,31 @@ def _export_frame(frame: np.ndarray, faces: np.ndarray, path: Path, step: int, c
     }
 
 
+def refined_source(vertices: np.ndarray, faces: np.ndarray, min_faces: int, long_edges: float
+                   ) -> tuple[np.ndarray, np.ndarray, dict | None]:
+    """The source ``vertices (V, 3)``, ``faces (F, 3)`` as blend fits it: with fewer than
+    ``min_faces`` triangles, refined to about that many; else with edges over ``long_edges``
+    times the edge of an even ``min_faces``-triangle mesh of its area, those split (see
+    :attr:`BlendConfig.long_edges`); new vertices lie on its own surface either way.
+
+    Returns:
+        ``(vertices (V', 3), faces (F', 3), record)``, ``record`` ``None`` where nothing was
+        split, else ``from_faces``, ``to_faces``, ``edge_length`` (and ``long_edges``).
+    """
+    from ..printable import refine_to_faces
+
+    n0 = len(faces)
+    if 0 < n0 < min_faces:
+        vertices, faces, edge = refine_to_faces(vertices, faces, min_faces)
+        return vertices, faces, {"from_faces": int(n0), "to_faces": int(len(faces)), "edge_length": round(edge, 6)}
+    if n0 and min_faces > 0 and long_edges > 0:
+        v, f, edge = refine_to_faces(vertices, faces, min_faces, longer_than=long_edges)
+        if edge > 0:
+            return v, f, {"from_faces": int(n0), "to_faces": int(len(f)), "edge_length": round(edge, 6),
+                          "long_edges": float(long_edges)}
+    return vertices, faces, None
+
+
 def _blend(source, target, out_dir: Path, config: BlendConfig, progress, staging: StagedFiles) -> BlendResult:
     notify = progress or (lambda *a: None)
     timings: dict[str, float] = {}
@@ -725,14 +750,8 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress, staging
             raise InputError(f"{src.label}: not a closed solid and could not be rebuilt as one "
                              f"({rec.after.status}); a flat sheet or open surface encloses no volume"
                              + ("" if config.export.min_wall_mm > 0 else " (a --min-wall above 0 gives it one)"))
-    source_refined = None
-    if 0 < len(src_faces) < config.min_source_faces:
-        from ..printable import refine_to_faces
-
-        n0 = len(src_faces)
-        src_vertices, src_faces, edge = refine_to_faces(src_vertices, src_faces, config.min_source_faces)
-        source_refined = {"from_faces": int(n0), "to_faces": int(len(src_faces)),
-                          "edge_length": round(edge, 6)}
+    src_vertices, src_faces, source_refined = refined_source(src_vertices, src_faces, config.min_source_faces,
+                                                             config.long_edges)
     notify("load", 2, 2, {})
     timings["load"] = time.perf_counter() - t0
 

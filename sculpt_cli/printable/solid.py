@@ -317,24 +317,31 @@ def with_crossings(check: SolidCheck, vertices: np.ndarray, faces: np.ndarray, *
     return replace(check, self_intersections=int(len(pairs)), crossing_pairs=pairs)
 
 
-def refine_to_faces(vertices: np.ndarray, faces: np.ndarray, target_faces: int
+def refine_to_faces(vertices: np.ndarray, faces: np.ndarray, target_faces: int, longer_than: float = 1.0
                     ) -> tuple[np.ndarray, np.ndarray, float]:
-    """Split the edges of a closed solid until it has about ``target_faces`` triangles.
+    """Split the edges of a closed solid until it has about ``target_faces`` triangles, or
+    with ``longer_than`` above 1, only its edges over that many times the length that gives so many.
 
-    manifold3d splits every edge longer than ``L``, with ``L`` the edge of an equilateral
-    triangle of area ``surface area / target_faces``; new vertices lie on the old faces, so
-    the shape and volume do not change. Long thin triangles (CAD exports) are split along
-    their length first, so the result can have more triangles than asked.
+    manifold3d splits every edge longer than ``longer_than * L``, with ``L`` the edge of an
+    equilateral triangle of area ``surface area / target_faces``; new vertices lie on the
+    old faces, so the shape and volume do not change. Long thin triangles (CAD exports) are
+    split along their length first, so the result can have more triangles than asked.
 
     Returns:
-        ``(vertices (V', 3) float64, faces (F', 3) int64, L)``; the input unchanged (and
-        ``L = 0``) when manifold3d does not accept it as a solid.
+        ``(vertices (V', 3) float64, faces (F', 3) int64, longer_than * L)``; the input
+        unchanged (and ``0``) when manifold3d does not accept it as a solid, or when no edge
+        is over the length.
     """
     centre = np.asarray(vertices, dtype=np.float64).mean(axis=0)  # float32 inside manifold3d:
     m = solid_of(vertices - centre, faces)  # centred, a part far from the origin keeps its detail
     if m is None:
         return vertices, faces, 0.0
-    length = float(np.sqrt(m.surface_area() / (target_faces * np.sqrt(3) / 4)))
+    length = longer_than * float(np.sqrt(m.surface_area() / (target_faces * np.sqrt(3) / 4)))
+    if longer_than > 1.0:
+        v = np.asarray(vertices, dtype=np.float64)
+        f = np.asarray(faces, dtype=np.int64)
+        if float(norm3((v[f] - v[f[:, [1, 2, 0]]]).reshape(-1, 3)).max()) <= length:
+            return vertices, faces, 0.0
     out = m.refine_to_length(length).to_mesh()
     return (np.asarray(out.vert_properties[:, :3], dtype=np.float64) + centre,
             np.asarray(out.tri_verts, dtype=np.int64), length)
