@@ -511,10 +511,12 @@ class BlendConfig:
     shape. Its frames reuse the refined triangles. 0 = never refine."""
 
     long_edges: float = 1.5
-    """A source of ``min_source_faces`` or more triangles with edges longer than this many
-    times the edge of an even ``min_source_faces``-triangle mesh of its area has those edges
-    split first (on its own surface, as ``min_source_faces`` does): a few large triangles
-    stay flat in every frame however the flow bends them, and they hold the fit back. 0 = never."""
+    """A source of ``min_source_faces`` or more triangles that holds much of its area (45 %,
+    :data:`~sculpt_cli.pipeline.blend.LONG_EDGE_SHARE`) in triangles with edges longer than
+    this many times the edge of an even ``min_source_faces``-triangle mesh of its area has
+    those edges split first (on its own surface, as ``min_source_faces`` does): a large
+    triangle stays flat in every frame however the flow bends round it, and many of them
+    hold the fit back (CAD exports, decimated print files). 0 = never."""
 
     def validate(self) -> "BlendConfig":
         self.fit.validate()

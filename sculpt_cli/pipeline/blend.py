@@ -679,11 +679,41 @@ def _export_frame(frame: np.ndarray, faces: np.ndarray, path: Path, step: int, c
     }
 
 
+#: A source is split (:func:`refined_source`) only where at least this share of its area lies
+#: in triangles with an edge over ``long_edges`` times the even mesh's. Measured at 1.5 times,
+#: all 12 benchmark pairs and 27 downloaded blends split against none: the sources with most of
+#: their area in such triangles (CAD exports, decimated print files: mini_body 0.73, the frog
+#: 0.82, Sponza 0.52, the cow 0.54, the duck 0.66) came out closer or in one fit instead of two
+#: (mini_body -> spot 0.0095 in 51 s -> 0.0081 in 21 s, Sponza -> Suzanne 0.0087 -> 0.0072 with 6
+#: frames of 8 keeping their triangles instead of 2); the examples' fairly even meshes (the
+#: airplane 0.27, the chair 0.39) only changed seed to seed, their frames crossing themselves
+#: more (21 of 96 before repair against 15; the README pair's last frame rebuilt). The share
+#: sits between the two groups.
+LONG_EDGE_SHARE = 0.45
+
+
+def long_edge_share(vertices: np.ndarray, faces: np.ndarray, min_faces: int, long_edges: float) -> float:
+    """The share of the surface ``vertices (V, 3)``, ``faces (F, 3)`` in triangles with an edge
+    longer than ``long_edges`` times that of an even ``min_faces``-triangle mesh of its area."""
+    from ..geometry._arrays import norm3
+
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    areas = 0.5 * norm3(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]))
+    total = float(areas.sum())
+    if not total > 0:
+        return 0.0
+    even = np.sqrt(total / (min_faces * np.sqrt(3) / 4))
+    longest = norm3((v[f] - v[f[:, [1, 2, 0]]]).reshape(-1, 3)).reshape(-1, 3).max(axis=1)
+    return float(areas[longest > long_edges * even].sum() / total)
+
+
 def refined_source(vertices: np.ndarray, faces: np.ndarray, min_faces: int, long_edges: float
                    ) -> tuple[np.ndarray, np.ndarray, dict | None]:
     """The source ``vertices (V, 3)``, ``faces (F, 3)`` as blend fits it: with fewer than
-    ``min_faces`` triangles, refined to about that many; else with edges over ``long_edges``
-    times the edge of an even ``min_faces``-triangle mesh of its area, those split (see
+    ``min_faces`` triangles, refined to about that many; else, where at least
+    :data:`LONG_EDGE_SHARE` of its area lies in triangles with edges over ``long_edges`` times
+    the edge of an even ``min_faces``-triangle mesh of its area, those edges split (see
     :attr:`BlendConfig.long_edges`); new vertices lie on its own surface either way.
 
     Returns:
@@ -696,7 +726,8 @@ def refined_source(vertices: np.ndarray, faces: np.ndarray, min_faces: int, long
     if 0 < n0 < min_faces:
         vertices, faces, edge = refine_to_faces(vertices, faces, min_faces)
         return vertices, faces, {"from_faces": int(n0), "to_faces": int(len(faces)), "edge_length": round(edge, 6)}
-    if n0 and min_faces > 0 and long_edges > 0:
+    if n0 and min_faces > 0 and long_edges > 0 and long_edge_share(vertices, faces, min_faces, long_edges) \
+            >= LONG_EDGE_SHARE:
         v, f, edge = refine_to_faces(vertices, faces, min_faces, longer_than=long_edges)
         if edge > 0:
             return v, f, {"from_faces": int(n0), "to_faces": int(len(f)), "edge_length": round(edge, 6),
