@@ -452,7 +452,7 @@ def test_refinement_keeps_shape_and_volume_far_from_the_origin():
 
 def test_only_long_edges_are_split_with_longer_than():
     """``longer_than``: only edges over that many times the even mesh's edge are split, the
-    surface unchanged; a mesh with none is returned as it came, without a round trip."""
+    surface unchanged; a mesh with none keeps its triangles."""
     from sculpt_cli.printable import refine_to_faces
 
     box = trimesh.creation.box(extents=[40.0, 20.0, 5.0])
@@ -466,7 +466,7 @@ def test_only_long_edges_are_split_with_longer_than():
     assert c.printable and c.volume == pytest.approx(4000.0, rel=1e-6)
     ball = _sphere(3, 10.0)
     v2, f2, length2 = refine_to_faces(ball.vertices, ball.faces, 200, longer_than=3.0)
-    assert length2 == 0.0 and v2 is ball.vertices and f2 is ball.faces
+    assert length2 > 0 and len(f2) == len(ball.faces)
 
 
 def test_a_rebuild_that_cannot_be_simplified_is_redone_on_a_coarser_grid(monkeypatch):

@@ -696,10 +696,11 @@ def long_edge_share(vertices: np.ndarray, faces: np.ndarray, min_faces: int, lon
     """The share of the surface ``vertices (V, 3)``, ``faces (F, 3)`` in triangles with an edge
     longer than ``long_edges`` times that of an even ``min_faces``-triangle mesh of its area."""
     from ..geometry._arrays import norm3
+    from ..geometry.sampling import face_areas
 
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
-    areas = 0.5 * norm3(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]))
+    areas = face_areas(v, f)
     total = float(areas.sum())
     if not total > 0:
         return 0.0

@@ -329,19 +329,13 @@ def refine_to_faces(vertices: np.ndarray, faces: np.ndarray, target_faces: int, 
 
     Returns:
         ``(vertices (V', 3) float64, faces (F', 3) int64, longer_than * L)``; the input
-        unchanged (and ``0``) when manifold3d does not accept it as a solid, or when no edge
-        is over the length.
+        unchanged (and ``0``) when manifold3d does not accept it as a solid.
     """
     centre = np.asarray(vertices, dtype=np.float64).mean(axis=0)  # float32 inside manifold3d:
     m = solid_of(vertices - centre, faces)  # centred, a part far from the origin keeps its detail
     if m is None:
         return vertices, faces, 0.0
     length = longer_than * float(np.sqrt(m.surface_area() / (target_faces * np.sqrt(3) / 4)))
-    if longer_than > 1.0:
-        v = np.asarray(vertices, dtype=np.float64)
-        f = np.asarray(faces, dtype=np.int64)
-        if float(norm3((v[f] - v[f[:, [1, 2, 0]]]).reshape(-1, 3)).max()) <= length:
-            return vertices, faces, 0.0
     out = m.refine_to_length(length).to_mesh()
     return (np.asarray(out.vert_properties[:, :3], dtype=np.float64) + centre,
             np.asarray(out.tri_verts, dtype=np.int64), length)
