@@ -180,7 +180,7 @@ def blend(
     long_edges: float = typer.Option(
         BlendConfig.long_edges, "--long-edges",
         help="Split a source's edges longer than this many times an even --min-source-faces mesh's "
-             "first (0 = never)."),
+             "first, where such triangles hold 45% of its area or more (0 = never)."),
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON on stdout."),
     preview: bool = typer.Option(False, "--preview", help="Also write OUT/sheet.png of the frames."),

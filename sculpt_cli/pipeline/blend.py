@@ -684,7 +684,7 @@ def _export_frame(frame: np.ndarray, faces: np.ndarray, path: Path, step: int, c
 #: all 12 benchmark pairs and 27 downloaded blends split against none: the sources with most of
 #: their area in such triangles (CAD exports, decimated print files: mini_body 0.73, the frog
 #: 0.82, Sponza 0.52, the cow 0.54, the duck 0.66) came out closer or in one fit instead of two
-#: (mini_body -> spot 0.0095 in 51 s -> 0.0081 in 21 s, Sponza -> Suzanne 0.0087 -> 0.0072 with 6
+#: (mini_body -> spot 0.0095 in 51 s -> 0.0081 in 19 s, Sponza -> Suzanne 0.0087 -> 0.0072 with 6
 #: frames of 8 keeping their triangles instead of 2); the examples' fairly even meshes (the
 #: airplane 0.27, the chair 0.39) only changed seed to seed, their frames crossing themselves
 #: more (21 of 96 before repair against 15; the README pair's last frame rebuilt). The share
