@@ -169,8 +169,8 @@ def test_low_poly_source_is_refined_so_it_can_take_the_targets_shape(tmp_path):
 def test_a_sources_few_large_triangles_are_split_before_fitting(tmp_path):
     """A box with a fine ball on one face: over ``min_source_faces`` triangles, but the box's
     twelve are far longer than the rest, and a flat triangle stays flat in every frame. Its
-    edges over ``long_edges`` times the even mesh's are split first, on its own surface (the
-    volume unchanged), and every frame reuses the split triangles; 0 leaves it as it is."""
+    edges over ``long_edges`` times the even mesh's are split first, on its own surface, and
+    every frame reuses the split triangles; 0 leaves it as it is."""
     import manifold3d
 
     from .conftest import write_obj
