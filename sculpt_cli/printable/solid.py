@@ -286,6 +286,13 @@ def _nested_parts(parts: list, volumes: list[float]) -> int:
 
     boxes = np.array([parts[i].bounding_box() for i in solid], dtype=np.float64)  # (S, 6) min, max
     inside = np.zeros(len(solid), dtype=bool)
+    probe: dict[int, np.ndarray] = {}  # one vertex of each solid part, taken once
+
+    def vertex_of(b: int) -> np.ndarray:
+        if b not in probe:
+            probe[b] = np.asarray(parts[solid[b]].to_mesh().vert_properties[0, :3], dtype=np.float64)
+        return probe[b]
+
     for a, i in enumerate(solid):
         holds = np.all(boxes[a, :3] <= boxes[:, :3], axis=1) & np.all(boxes[:, 3:] <= boxes[a, 3:], axis=1)
         holds[a] = False
@@ -295,8 +302,7 @@ def _nested_parts(parts: list, volumes: list[float]) -> int:
         mesh = parts[i].to_mesh()
         mv = np.asarray(mesh.vert_properties[:, :3], dtype=np.float64)
         mf = np.asarray(mesh.tri_verts, dtype=np.int64)
-        probes = np.stack([np.asarray(parts[solid[b]].to_mesh().vert_properties[0, :3], dtype=np.float64)
-                           for b in held])
+        probes = np.stack([vertex_of(b) for b in held])
         inside[held[winding_number(mv, mf, probes) > 0.5]] = True
     return int(inside.sum())
 
