@@ -88,16 +88,33 @@ def evaluate(method: str, fn, sname: str, tname: str, steps: int, repair: bool) 
     if repair:
         t1 = time.perf_counter()
         ok = kept = 0
+        offsets = []
         for f in frames:
             v_mm = place_on_bed(f, 100.0)
-            _, f_out, rec = make_printable(v_mm, sf, min(50_000, max(2 * len(sf), 10_000)),
-                                           thicken=0.5, thicken_cells=0.5)
+            v_out, f_out, rec = make_printable(v_mm, sf, min(50_000, max(2 * len(sf), 10_000)),
+                                               thicken=0.5, thicken_cells=0.5, settle=True)
             ok += bool(rec.after.printable)
             kept += bool(np.array_equal(f_out, sf))
+            if any(a.startswith("remeshed") for a in rec.actions):  # rebuilt (not kept or only decimated)
+                offsets.append(_mean_offset(v_out, v_mm, sf))
         row["printable_after_repair"] = ok / len(frames)
         row["frames_keeping_source_faces"] = kept
+        row["frames_rebuilt"] = len(offsets)
+        row["rebuilt_offset_mm"] = round(float(np.mean(offsets)), 3) if offsets else "-"
         row["repair_seconds"] = round(time.perf_counter() - t1, 2)
     return row
+
+
+def _mean_offset(points: np.ndarray, v: np.ndarray, f: np.ndarray) -> float:
+    """Mean distance, mm, of a rebuilt frame's vertices ``points`` from the fitted frame's
+    surface ``v``, ``f`` (both 100 mm parts): how far the rebuild's walls grew past it (0.5 mm is
+    the wall asked, half of ``--min-wall``)."""
+    import point_cloud_utils as pcu
+
+    d, _, _ = pcu.closest_points_on_mesh(np.ascontiguousarray(points, dtype=np.float64),
+                                         np.ascontiguousarray(v, dtype=np.float64),
+                                         np.ascontiguousarray(f, dtype=np.int64))
+    return float(np.mean(d))
 
 
 def noise_floor() -> float:
@@ -188,7 +205,7 @@ def printable_bench() -> list[dict]:
     for name, (v, f), kw in (("overlapping bodies 164k faces", (soup.vertices, soup.faces), {}),
                              ("folded frame 82k faces", (folded, s.faces), {}),
                              ("folded frame 82k faces, as blend repairs frames", (folded, s.faces),
-                              {"thicken": 0.5, "thicken_cells": 0.5}),
+                              {"thicken": 0.5, "thicken_cells": 0.5, "settle": True}),
                              ("100 x 100 x 1 mm plate with a hole", holed, {})):
         t = time.perf_counter()
         v2, f2, rec = make_printable(v, f, 50_000, **kw)
@@ -204,6 +221,14 @@ def scale_row(n: int) -> dict:
     row = json.loads(out.stdout.strip().splitlines()[-1])
     print(json.dumps(row), file=sys.stderr, flush=True)
     return row
+
+
+def _pooled_offset(rows: list[dict]):
+    """:func:`_mean_offset` over every rebuilt frame of ``rows`` (each row's mean weighted by
+    its rebuilt frames), or ``"-"`` where none was rebuilt."""
+    pairs = [(r["rebuilt_offset_mm"], r["frames_rebuilt"]) for r in rows if r.get("frames_rebuilt")]
+    n = sum(k for _, k in pairs)
+    return round(sum(x * k for x, k in pairs) / n, 3) if n else "-"
 
 
 def _table(rows: list[dict], cols: list[str]) -> str:
@@ -278,6 +303,7 @@ def main() -> int:
             "frames_self_intersecting": int(sum(r["frames_self_intersecting"] for r in rs)),
             "printable_after_repair": float(np.mean([r["printable_after_repair"] for r in rs])),
             "frames_keeping_source_faces": int(sum(r["frames_keeping_source_faces"] for r in rs)),
+            "rebuilt_offset_mm": _pooled_offset(rs),
             "mean_max_progress_lag": float(np.mean([r["max_progress_lag"] for r in rs])),
         })
     cpu = platform.processor() or platform.machine()
@@ -301,7 +327,9 @@ frames, leaving out the last, which must take the target's shape); edge distorti
 frames. Self-intersections are counted before repair; "printable" is the fraction of frames
 that pass `check` after sculpt's repair stage (100 mm parts, as `blend` repairs frames);
 "keeping source faces" counts frames written with the source's own triangles (valid as they
-were, or with a small fold smoothed or pushed apart in place) rather than rebuilt. Methods other than sculpt and
+were, or with a small fold smoothed or pushed apart in place) rather than rebuilt, and
+"rebuilt offset" is how far the rebuilt frames' surfaces lie from the frames as fitted (mean
+vertex distance, mm; the wall asked is 0.5 a side). Methods other than sculpt and
 naive produce only a final shape; their frames are straight lines from the source to it.
 
 ## Summary (mean over pairs)
@@ -313,7 +341,7 @@ naive produce only a final shape; their frames are straight lines from the sourc
 {_table(rows, ["pair", "method", "source_vertices", "seconds", "chamfer", "hausdorff95", "edge_distortion",
                "max_flipped", "max_area_10x", "max_flipped_mid", "max_area_10x_mid", "self_intersections_max",
                "frames_self_intersecting", "printable_after_repair", "frames_keeping_source_faces",
-               "repair_seconds", "max_progress_lag"])}
+               "rebuilt_offset_mm", "repair_seconds", "max_progress_lag"])}
 
 ## Printable stage (targets: validate a clean 100k-face frame <= 0.5 s; repair + simplify a broken one <= 5 s)
 

@@ -1571,3 +1571,65 @@ def test_a_decimation_that_closes_holes_says_so():
     _, _, kept = make_printable(v, f, 15_000)
     assert kept.after.genus == 5 and "genus_from" not in kept.simplify
     assert not any("genus" in a for a in kept.actions)
+
+
+def _surface_distances(points, v, f):
+    import point_cloud_utils as pcu
+
+    d, _, _ = pcu.closest_points_on_mesh(np.asarray(points, dtype=np.float64), np.asarray(v, dtype=np.float64),
+                                         np.asarray(f, dtype=np.int64))
+    return d
+
+
+def test_a_rebuild_the_grid_thickened_is_settled_back_to_the_wall_asked():
+    """A 60 x 60 x 2 mm plate rebuilt on a 2,000-face budget's grid (4.5 mm cells) is pushed
+    out by half a cell, 2.2 mm a side, where 0.5 was asked; settled, every vertex is 0.5 mm
+    from the plate and the volume that of the plate grown by a 0.5 mm ball (its Minkowski
+    sum: 7,200 + 0.5 x 7,680 of faces + 488 mm of edges x pi 0.5^2 / 4 + a ball's, 11,136 mm3)."""
+    plate = trimesh.creation.box((60, 60, 2))
+    kw = dict(keep_if_valid=False, thicken=0.5, thicken_cells=0.5)
+    _, _, thick = make_printable(plate.vertices, plate.faces, 2000, **kw)
+    v, f, rec = make_printable(plate.vertices, plate.faces, 2000, settle=True, **kw)
+    assert thick.after.printable and thick.after.volume > 2 * 11_136
+    assert rec.after.printable and rec.after.genus == 0 and rec.after.bodies == 1
+    assert rec.after.volume == pytest.approx(11_136, rel=0.02)
+    assert check_solid(v, f).printable
+    d = _surface_distances(v, plate.vertices, plate.faces)
+    assert d.max() <= 0.5 + 1e-6 and np.median(d) == pytest.approx(0.5, abs=1e-6)
+    assert rec.actions[-1].startswith("settled ")
+
+
+def test_settling_keeps_a_washer_s_hole_and_a_folded_ball_a_solid():
+    """The genus survives settling (the level set's triangles are kept), and a ball folded
+    through itself, rebuilt as blend rebuilds a frame, comes out a printable solid with the
+    same genus, nearer to the folded surface and enclosing less than unsettled."""
+    ring = trimesh.creation.annulus(r_min=15, r_max=30, height=2, sections=64)
+    _, _, rec = make_printable(ring.vertices, ring.faces, 3000, keep_if_valid=False, thicken=0.5,
+                               thicken_cells=0.5, settle=True)
+    assert rec.after.printable and rec.after.genus == 1 and rec.actions[-1].startswith("settled ")
+    v, f = broken_cases()["self_intersecting_deformation"]
+    v = v * 50.0  # a 100 mm ball, as a frame is placed
+    kw = dict(thicken=0.5, thicken_cells=0.5)
+    v0, f0, plain = make_printable(v, f, 10_000, **kw)
+    v1, f1, settled = make_printable(v, f, 10_000, settle=True, **kw)
+    assert plain.after.printable and settled.after.printable and check_solid(v1, f1).printable
+    assert settled.after.genus == plain.after.genus and np.array_equal(f0, f1)
+    assert settled.after.volume < 0.7 * plain.after.volume
+    assert np.median(_surface_distances(v1, v, f)) == pytest.approx(0.5, abs=1e-3)
+    assert np.median(_surface_distances(v0, v, f)) > 2.0
+
+
+def test_settling_moves_nothing_it_would_collapse():
+    """A 10 mm ball settled onto a 1 mm cube would shrink every face over tenfold: each one
+    keeps the rebuild's position. Onto a 3 mm ball (faces 0.12 of their area) every vertex
+    lands at 3.5 mm, the offset asked."""
+    from sculpt_cli.printable.repair import settle_onto_offset
+
+    big = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
+    cube = trimesh.creation.box((1, 1, 1))
+    out, moved = settle_onto_offset(big.vertices, big.faces, cube.vertices, cube.faces, 0.5)
+    assert moved == 0 and np.array_equal(out, big.vertices)
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=3.0)
+    out, moved = settle_onto_offset(big.vertices, big.faces, ball.vertices, ball.faces, 0.5)
+    assert moved == len(big.vertices)
+    np.testing.assert_allclose(np.linalg.norm(out, axis=1), 3.5, atol=1e-9)

@@ -662,7 +662,7 @@ def _export_frame(frame: np.ndarray, faces: np.ndarray, path: Path, step: int, c
     v_mm = place_on_bed(frame, size_mm)
     budget = min(config.export.faces, max(2 * len(faces), 10_000))
     v_out, f_out, rec = make_printable(v_mm, faces, budget, thicken=config.export.min_wall_mm / 2,
-                                       thicken_cells=0.5, keep_up_to=keep_up_to)
+                                       thicken_cells=0.5, keep_up_to=keep_up_to, settle=True)
     v_out = place_repaired(v_out, rec, size_mm, f_out)  # a thickened rebuild grew by its wall
     path = staging.write_bytes(path, mesh_bytes(v_out, f_out, config.export.format))
     return path, {

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..geometry._arrays import any3, norm3, unique_ints
 from ..geometry.sampling import (SHEET_WINDING, drop_small_bodies, face_areas, keep_faces, mostly_flat_sheet,
-                                 sheet_windings)
+                                 sheet_windings, unit_normals)
 from .solid import (MEND_MAX_MOVE, MEND_PAIRS, TINY_BODY_SIDE, SolidCheck, check_solid, drop_tiny_bodies,
                     simplify_checked, solid_of, with_crossings, without_degenerates)
 from .union import may_overlap, union_bodies
@@ -852,6 +852,7 @@ def drop_specks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np
 def make_printable(
     vertices: np.ndarray, faces: np.ndarray, target_faces: int = 50_000, *, keep_if_valid: bool = True,
     thicken: float = 0.0, thicken_cells: float = 0.0, before: SolidCheck | None = None, keep_up_to: int = 0,
+    settle: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, RepairRecord]:
     """A printable solid from any mesh, at most about ``target_faces`` triangles.
 
@@ -872,6 +873,10 @@ def make_printable(
     this many (over that, to ``target_faces`` as ever). Blend passes the face count its
     source's rebuild could not be simplified below, so that each frame does not try again
     (Sponza's 115k faces: 8-17 s a frame, ending at 98-107k).
+    ``settle``: a rebuild on the face budget's grid that the grid pushed out further than
+    ``thicken`` is settled back onto ``thicken`` (:func:`settle_onto_offset`) where that keeps
+    it a printable solid of the same genus (blend frames: their folds print as walls
+    ``thicken`` a side, not half a grid cell).
 
     Returns:
         ``(vertices, faces, record)``; ``record.after.printable`` tells whether it worked.
@@ -995,6 +1000,8 @@ def make_printable(
         elif abandoned:  # the coarser grid did not give a solid either: finish the first after all
             v, f, rec.actions, rec.after, rec.simplify = _rebuild(v0, f0, target_faces, grid_faces, thicken,
                                                                   thicken_cells)
+    if settle and not fine and thicken > 0 and rec.after.printable:
+        v = _settle(v, f, v0, f0, thicken, rec)
     return v, f, rec
 
 
@@ -1130,6 +1137,105 @@ def _rebuild(v0: np.ndarray, f0: np.ndarray, target_faces: int, grid_faces: int,
         attempt += 1
         if after.printable or attempt == len(ladder):
             return v, f, actions, after, simplify
+
+
+#: :func:`settle_onto_offset`: rounds of putting back the vertices around faces that settling
+#: made cross or turn over.
+SETTLE_ROUNDS = 8
+#: :func:`settle_onto_offset`: a face settled to under this share of its area counts as collapsed,
+#: and two vertices settled within this fraction of the diagonal of each other as welded.
+SETTLE_SHRINK = 0.1
+SETTLE_NEAR = 1e-5
+#: :func:`settle_onto_offset` leaves a rebuild whose median vertex lies within this many times
+#: the offset from the surface as it is (its grid was fine enough for the wall asked).
+SETTLE_WORTH = 1.1
+
+
+def settle_onto_offset(vertices: np.ndarray, faces: np.ndarray, surface_vertices: np.ndarray,
+                       surface_faces: np.ndarray, offset: float) -> tuple[np.ndarray, int] | None:
+    """A rebuild's vertices ``(V, 3)`` (faces ``(F, 3)``) moved back towards the surface it
+    was rebuilt from (``surface_vertices (V', 3)``, ``surface_faces (F', 3)``): each one
+    farther than ``offset`` from it slides along the line to its nearest surface point until
+    it is ``offset`` away.
+
+    A level set on a grid of cell ``h`` loses sheets thinner than about a cell, so a folded
+    frame is rebuilt pushed out by half a cell at least, often more than the wall asked for:
+    thin plates on a 2.9 mm grid came out 1.45 mm thicker a side where 0.5 was asked, and the
+    frame with over twice its volume. Settling keeps the level set's triangles (so its
+    topology, and the grid's fusing of near-coincident sheets) and puts its surface back at
+    the asked offset. Where that makes faces cross or turn over (more than 90 degrees), the
+    vertices of those faces and their neighbours keep the rebuild's positions, for up to
+    :data:`SETTLE_ROUNDS` rounds.
+
+    A rebuild whose median vertex is within :data:`SETTLE_WORTH` times ``offset`` of the
+    surface is returned unmoved.
+
+    Returns:
+        ``(settled vertices, vertices moved)``, or ``None`` when faces still cross or turn
+        over after the last round (the rebuild is then kept as it is).
+    """
+    import point_cloud_utils as pcu
+    from scipy.spatial import cKDTree
+
+    from .intersect import self_intersections
+
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    sv = np.ascontiguousarray(surface_vertices, dtype=np.float64)
+    sf = np.ascontiguousarray(surface_faces, dtype=np.int64)
+    _, fi, bc = pcu.closest_points_on_mesh(np.ascontiguousarray(v), sv, sf)
+    nearest = np.einsum("nk,nkd->nd", bc, sv[sf[fi]])
+    away = v - nearest
+    dist = norm3(away)
+    if np.median(dist) <= SETTLE_WORTH * offset:  # the rebuild is at the offset already (a fine grid)
+        return v.copy(), 0
+    far = dist > offset * (1.0 + 1e-6)
+    settled = v.copy()
+    settled[far] = nearest[far] + away[far] * (offset / dist[far])[:, None]
+    normals, areas = unit_normals(v, f), face_areas(v, f)
+    near = SETTLE_NEAR * float(np.linalg.norm(np.ptp(v, axis=0)))
+    for rounds in range(SETTLE_ROUNDS + 1):
+        turned = np.einsum("fd,fd->f", unit_normals(settled, f), normals) <= 0.0
+        shrunk = face_areas(settled, f) < SETTLE_SHRINK * areas
+        pairs = self_intersections(settled, f)
+        bad = turned | shrunk
+        bad[pairs.ravel()] = True
+        # vertices brought within a rounding of each other weld in the file (a pinch's two
+        # copies, or two sides of a crease meeting), which changes the solid's topology
+        close = cKDTree(settled).query_pairs(near, output_type="ndarray")
+        if len(close):
+            close = close[norm3(v[close[:, 0]] - v[close[:, 1]]) >= near]  # not already so in the rebuild
+        if len(close):
+            hit = np.zeros(len(v), dtype=bool)
+            hit[close.ravel()] = True
+            bad |= hit[f].any(axis=1)
+        if not bad.any():
+            return settled, int(np.any(settled != v, axis=1).sum())
+        if rounds < SETTLE_ROUNDS:
+            # the bad faces' vertices and every face around them go back to the rebuild's positions
+            hit = np.zeros(len(v), dtype=bool)
+            hit[f[bad].ravel()] = True
+            ring = f[hit[f].any(axis=1)].ravel()
+            settled[ring] = v[ring]
+    return None
+
+
+def _settle(v: np.ndarray, f: np.ndarray, v0: np.ndarray, f0: np.ndarray, offset: float,
+            rec: RepairRecord) -> np.ndarray:
+    """A printable rebuild ``v``, ``f`` of ``v0``, ``f0`` settled onto ``offset``
+    (:func:`settle_onto_offset`) if that keeps it a printable solid of the same genus and
+    bodies; ``rec`` says so. Otherwise ``v`` as it is."""
+    out = settle_onto_offset(v, f, v0, f0, offset)
+    if out is None or out[1] == 0:
+        return v
+    settled, moved = out
+    check = check_solid(settled, f)
+    if not (check.printable and check.genus == rec.after.genus and check.bodies == rec.after.bodies):
+        return v
+    rec.actions.append(f"settled {moved} vertices back to {offset:.3g} from the surface (the grid had "
+                       f"pushed it out further than the wall asked)")
+    rec.after = check
+    return settled
 
 
 def place_repaired(vertices: np.ndarray, record: RepairRecord, size_mm: float,
