@@ -1633,3 +1633,47 @@ def test_settling_moves_nothing_it_would_collapse():
     out, moved = settle_onto_offset(big.vertices, big.faces, ball.vertices, ball.faces, 0.5)
     assert moved == len(big.vertices)
     np.testing.assert_allclose(np.linalg.norm(out, axis=1), 3.5, atol=1e-9)
+
+
+def _split_edge(v, f, a, c, t):
+    """``v``, ``f`` with edge (a, c) split at ``a + t (c - a)``: its two faces become four."""
+    b = len(v)
+    v = np.vstack([v, v[a] + t * (v[c] - v[a])])
+    out = []
+    for tri in f:
+        k = [list(tri).index(i) if i in tri else -1 for i in (a, c)]
+        if min(k) < 0:
+            out.append(tri)
+            continue
+        i, j = (k[0], k[1]) if (k[1] - k[0]) % 3 == 1 else (k[1], k[0])  # i -> j in the face's order
+        o = tri[3 - i - j]
+        out += [[tri[i], b, o], [b, tri[j], o]]
+    return v, np.asarray(out)
+
+
+def test_settling_keeps_a_short_edge_from_shrinking_into_a_weld():
+    """Two rebuild vertices already closer than 1e-5 of the diagonal (a level set's sliver)
+    that settling would bring closer than half that, towards the 1e-6 within which a reader of
+    the file welds them (a chair -> airplane frame came out with collapsed faces that way),
+    keep their places; the rest of the plate settles. The sliver is made here by splitting an
+    edge across the plate's rounded rim just beside one end, where settling shrinks every
+    distance to about 0.5 / 2.2 of itself."""
+    from sculpt_cli.printable.repair import settle_onto_offset
+
+    plate = trimesh.creation.box((60, 60, 2))
+    v, f, _ = make_printable(plate.vertices, plate.faces, 2000, keep_if_valid=False, thicken=0.5,
+                             thicken_cells=0.5)
+    x, y, z = v.T
+    on_rim = (x > 30.3) & (z < -1.3) & (np.abs(y) < 20)  # nearest the plate's edge x = 30, z = -1
+    edges = np.vstack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    edges = edges[on_rim[edges[:, 0]]]
+    d = v[edges[:, 1]] - v[edges[:, 0]]
+    a, c = edges[np.argmin(np.abs(d[:, 1]) / np.linalg.norm(d, axis=1))]  # from the rim, most across it
+    diag = float(np.linalg.norm(np.ptp(v, axis=0)))
+    v2, f2 = _split_edge(v, f, a, c, 5e-6 * diag / float(np.linalg.norm(v[c] - v[a])))
+    assert check_solid(v2, f2).printable
+    b = len(v)
+    out, moved = settle_onto_offset(v2, f2, plate.vertices, plate.faces, 0.5)
+    assert np.array_equal(out[[a, b]], v2[[a, b]])
+    assert moved > 0.9 * len(v2)
+    assert np.median(_surface_distances(out, plate.vertices, plate.faces)) == pytest.approx(0.5, abs=1e-6)

@@ -1204,7 +1204,10 @@ def settle_onto_offset(vertices: np.ndarray, faces: np.ndarray, surface_vertices
         # copies, or two sides of a crease meeting), which changes the solid's topology
         close = cKDTree(settled).query_pairs(near, output_type="ndarray")
         if len(close):
-            close = close[norm3(v[close[:, 0]] - v[close[:, 1]]) >= near]  # not already so in the rebuild
+            # not pairs already so close in the rebuild (a pinch's copies), unless settling halved it
+            was = norm3(v[close[:, 0]] - v[close[:, 1]])
+            now = norm3(settled[close[:, 0]] - settled[close[:, 1]])
+            close = close[(was >= near) | (now < 0.5 * was)]
         if len(close):
             hit = np.zeros(len(v), dtype=bool)
             hit[close.ravel()] = True
