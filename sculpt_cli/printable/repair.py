@@ -1140,7 +1140,7 @@ def _rebuild(v0: np.ndarray, f0: np.ndarray, target_faces: int, grid_faces: int,
 
 
 #: :func:`settle_onto_offset`: rounds of putting back the vertices around faces that settling
-#: made cross or turn over.
+#: made cross, turn over or collapse.
 SETTLE_ROUNDS = 8
 #: :func:`settle_onto_offset`: a face settled to under this share of its area counts as collapsed,
 #: and two vertices settled within this fraction of the diagonal of each other as welded.
@@ -1163,9 +1163,11 @@ def settle_onto_offset(vertices: np.ndarray, faces: np.ndarray, surface_vertices
     thin plates on a 2.9 mm grid came out 1.45 mm thicker a side where 0.5 was asked, and the
     frame with over twice its volume. Settling keeps the level set's triangles (so its
     topology, and the grid's fusing of near-coincident sheets) and puts its surface back at
-    the asked offset. Where that makes faces cross or turn over (more than 90 degrees), the
-    vertices of those faces and their neighbours keep the rebuild's positions, for up to
-    :data:`SETTLE_ROUNDS` rounds.
+    the asked offset. Where that makes faces cross, turn over (more than 90 degrees) or shrink
+    under :data:`SETTLE_SHRINK` of their area, or brings two vertices within
+    :data:`SETTLE_NEAR` of the diagonal of each other (a reader of the file would weld them),
+    the vertices of those faces and of the faces around them keep the rebuild's positions, for
+    up to :data:`SETTLE_ROUNDS` rounds.
 
     A rebuild whose median vertex is within :data:`SETTLE_WORTH` times ``offset`` of the
     surface is returned unmoved.
