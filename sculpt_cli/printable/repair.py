@@ -1179,7 +1179,7 @@ def settle_onto_offset(vertices: np.ndarray, faces: np.ndarray, surface_vertices
     import point_cloud_utils as pcu
     from scipy.spatial import cKDTree
 
-    from .intersect import self_intersections
+    from .intersect import crossings_near, self_intersections
 
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
@@ -1196,10 +1196,12 @@ def settle_onto_offset(vertices: np.ndarray, faces: np.ndarray, surface_vertices
     settled[far] = nearest[far] + away[far] * (offset / dist[far])[:, None]
     normals, areas = unit_normals(v, f), face_areas(v, f)
     near = SETTLE_NEAR * float(np.linalg.norm(np.ptp(v, axis=0)))
+    reverted = None  # the faces whose corners the last round put back
     for rounds in range(SETTLE_ROUNDS + 1):
         turned = np.einsum("fd,fd->f", unit_normals(settled, f), normals) <= 0.0
         shrunk = face_areas(settled, f) < SETTLE_SHRINK * areas
-        pairs = self_intersections(settled, f)
+        # every pair that crossed had its faces put back, so a crossing left involves one of them
+        pairs = self_intersections(settled, f) if reverted is None else crossings_near(settled, f, reverted)
         bad = turned | shrunk
         bad[pairs.ravel()] = True
         # vertices brought within a rounding of each other weld in the file (a pinch's two
@@ -1220,8 +1222,12 @@ def settle_onto_offset(vertices: np.ndarray, faces: np.ndarray, surface_vertices
             # the bad faces' vertices and every face around them go back to the rebuild's positions
             hit = np.zeros(len(v), dtype=bool)
             hit[f[bad].ravel()] = True
-            ring = f[hit[f].any(axis=1)].ravel()
+            around = hit[f].any(axis=1)
+            ring = f[around].ravel()
             settled[ring] = v[ring]
+            moved_back = np.zeros(len(v), dtype=bool)
+            moved_back[ring] = True
+            reverted = np.flatnonzero(moved_back[f].any(axis=1))
     return None
 
 
@@ -1234,7 +1240,8 @@ def _settle(v: np.ndarray, f: np.ndarray, v0: np.ndarray, f0: np.ndarray, offset
     if out is None or out[1] == 0:
         return v
     settled, moved = out
-    check = check_solid(settled, f)
+    # settle_onto_offset's last round found no crossing pair, so the check's search is left out
+    check = replace(check_solid(settled, f, intersections=False), self_intersections=0)
     if not (check.printable and check.genus == rec.after.genus and check.bodies == rec.after.bodies):
         return v
     rec.actions.append(f"settled {moved} vertices back to {offset:.3g} from the surface (the grid had "
