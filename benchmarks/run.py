@@ -109,12 +109,9 @@ def _mean_offset(points: np.ndarray, v: np.ndarray, f: np.ndarray) -> float:
     """Mean distance, mm, of a rebuilt frame's vertices ``points`` from the fitted frame's
     surface ``v``, ``f`` (both 100 mm parts): how far the rebuild's walls grew past it (0.5 mm is
     the wall asked, half of ``--min-wall``)."""
-    import point_cloud_utils as pcu
+    from sculpt_cli.geometry.metrics import nearest_on_surface
 
-    d, _, _ = pcu.closest_points_on_mesh(np.ascontiguousarray(points, dtype=np.float64),
-                                         np.ascontiguousarray(v, dtype=np.float64),
-                                         np.ascontiguousarray(f, dtype=np.int64))
-    return float(np.mean(d))
+    return float(np.mean(nearest_on_surface(points, v, f)[0]))
 
 
 def noise_floor() -> float:

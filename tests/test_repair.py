@@ -1574,11 +1574,9 @@ def test_a_decimation_that_closes_holes_says_so():
 
 
 def _surface_distances(points, v, f):
-    import point_cloud_utils as pcu
+    from sculpt_cli.geometry.metrics import nearest_on_surface
 
-    d, _, _ = pcu.closest_points_on_mesh(np.asarray(points, dtype=np.float64), np.asarray(v, dtype=np.float64),
-                                         np.asarray(f, dtype=np.int64))
-    return d
+    return nearest_on_surface(points, v, f)[0]
 
 
 def test_a_rebuild_the_grid_thickened_is_settled_back_to_the_wall_asked():

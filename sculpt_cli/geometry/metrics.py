@@ -21,6 +21,18 @@ def point_tree(points: np.ndarray) -> cKDTree:
     return cKDTree(points, balanced_tree=False, compact_nodes=False)
 
 
+def nearest_on_surface(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The exact nearest points on the triangles ``vertices (V, 3)``, ``faces (F, 3)`` to
+    ``points (N, 3)`` (point-cloud-utils' closest points on a mesh): ``(N,) float64``
+    distances and ``(N, 3) float64`` the nearest points."""
+    import point_cloud_utils as pcu
+
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    d, fi, bc = pcu.closest_points_on_mesh(np.ascontiguousarray(points, dtype=np.float64), v, f)
+    return np.asarray(d, dtype=np.float64).reshape(-1), np.einsum("nk,nkd->nd", bc, v[f[fi]])
+
+
 class SurfaceReference:
     """One mesh's side of :func:`surface_chamfer`, built once and reused against many meshes.
 

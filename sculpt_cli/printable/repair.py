@@ -1176,19 +1176,15 @@ def settle_onto_offset(vertices: np.ndarray, faces: np.ndarray, surface_vertices
         ``(settled vertices, vertices moved)``, or ``None`` when faces still cross or turn
         over after the last round (the rebuild is then kept as it is).
     """
-    import point_cloud_utils as pcu
     from scipy.spatial import cKDTree
 
+    from ..geometry.metrics import nearest_on_surface
     from .intersect import crossings_near, self_intersections
 
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
-    sv = np.ascontiguousarray(surface_vertices, dtype=np.float64)
-    sf = np.ascontiguousarray(surface_faces, dtype=np.int64)
-    _, fi, bc = pcu.closest_points_on_mesh(np.ascontiguousarray(v), sv, sf)
-    nearest = np.einsum("nk,nkd->nd", bc, sv[sf[fi]])
+    dist, nearest = nearest_on_surface(v, surface_vertices, surface_faces)
     away = v - nearest
-    dist = norm3(away)
     if np.median(dist) <= SETTLE_WORTH * offset:  # the rebuild is at the offset already (a fine grid)
         return v.copy(), 0
     far = dist > offset * (1.0 + 1e-6)
@@ -1212,23 +1208,22 @@ def settle_onto_offset(vertices: np.ndarray, faces: np.ndarray, surface_vertices
             was = norm3(v[close[:, 0]] - v[close[:, 1]])
             now = norm3(settled[close[:, 0]] - settled[close[:, 1]])
             close = close[(was >= near) | (now < 0.5 * was)]
-        if len(close):
-            hit = np.zeros(len(v), dtype=bool)
-            hit[close.ravel()] = True
-            bad |= hit[f].any(axis=1)
+        bad |= _touching(f, close.ravel(), len(v))
         if not bad.any():
             return settled, int(np.any(settled != v, axis=1).sum())
         if rounds < SETTLE_ROUNDS:
             # the bad faces' vertices and every face around them go back to the rebuild's positions
-            hit = np.zeros(len(v), dtype=bool)
-            hit[f[bad].ravel()] = True
-            around = hit[f].any(axis=1)
-            ring = f[around].ravel()
+            ring = f[_touching(f, f[bad].ravel(), len(v))].ravel()
             settled[ring] = v[ring]
-            moved_back = np.zeros(len(v), dtype=bool)
-            moved_back[ring] = True
-            reverted = np.flatnonzero(moved_back[f].any(axis=1))
+            reverted = np.flatnonzero(_touching(f, ring, len(v)))
     return None
+
+
+def _touching(faces: np.ndarray, vertices: np.ndarray, n_vertices: int) -> np.ndarray:
+    """``(F,) bool``: the faces with a corner among ``vertices`` (indices, repeats allowed)."""
+    hit = np.zeros(n_vertices, dtype=bool)
+    hit[vertices] = True
+    return hit[faces].any(axis=1)
 
 
 def _settle(v: np.ndarray, f: np.ndarray, v0: np.ndarray, f0: np.ndarray, offset: float,

@@ -421,13 +421,9 @@ def _mend_crossings(v: np.ndarray, f: np.ndarray, check: SolidCheck,
 
 def _farthest(surface: tuple[np.ndarray, np.ndarray], points: np.ndarray) -> float:
     """The largest distance from ``points (N, 3)`` to the triangles of ``surface``."""
-    import point_cloud_utils as pcu
+    from ..geometry.metrics import nearest_on_surface
 
-    v, f = surface
-    d, _, _ = pcu.closest_points_on_mesh(np.ascontiguousarray(points, dtype=np.float64),
-                                         np.ascontiguousarray(v, dtype=np.float64),
-                                         np.ascontiguousarray(f, dtype=np.int64))
-    return float(np.max(d))
+    return float(np.max(nearest_on_surface(points, *surface)[0]))
 
 
 #: A body that a decimation leaves under this fraction of the input's smallest body (by
