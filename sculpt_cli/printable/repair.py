@@ -1186,7 +1186,7 @@ def settle_onto_offset(vertices: np.ndarray, faces: np.ndarray, surface_vertices
     dist, nearest = nearest_on_surface(v, surface_vertices, surface_faces)
     away = v - nearest
     if np.median(dist) <= SETTLE_WORTH * offset:  # the rebuild is at the offset already (a fine grid)
-        return v.copy(), 0
+        return v, 0
     far = dist > offset * (1.0 + 1e-6)
     settled = v.copy()
     settled[far] = nearest[far] + away[far] * (offset / dist[far])[:, None]
