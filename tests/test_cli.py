@@ -266,6 +266,11 @@ def _bad_inputs(tmp_path, sphere):
     data = (tmp_path / "cut.stl").read_bytes()
     (tmp_path / "cut.stl").write_bytes(data[: len(data) // 3])
     cases["truncated_stl"] = tmp_path / "cut.stl"
+    for ext in ("ply", "glb", "off"):  # cut off inside what their headers declare
+        data = sphere.export(file_type=ext)
+        data = data.encode("ascii") if isinstance(data, str) else data
+        (tmp_path / f"cut.{ext}").write_bytes(data[: len(data) // 2])
+        cases[f"truncated_{ext}"] = tmp_path / f"cut.{ext}"
     v = sphere.vertices.copy()
     v[0] = np.inf
     cases["inf"] = write_obj(tmp_path / "inf.obj", v, sphere.faces)

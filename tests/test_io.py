@@ -2,6 +2,7 @@
 
 import io
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -357,7 +358,7 @@ def test_ascii_ply_loads_as_trimesh_would(tmp_path, sphere, case):
 @pytest.mark.parametrize("fault, pattern", [
     ("index", "face indices out of range"),
     ("nan", "NaN or infinite coordinates"),
-    ("truncated", "not a readable PLY mesh|no faces"),
+    ("truncated", r"PLY declaring [\d,]+ (vertices|faces) holds [\d,]+ \(a truncated file\?\)"),
 ])
 def test_broken_ascii_ply_gets_a_one_line_error(tmp_path, sphere, fault, pattern):
     v, f = np.asarray(sphere.vertices, dtype=np.float64).copy(), np.asarray(sphere.faces).copy()
@@ -388,6 +389,49 @@ def _binary_ply(vertices, polygons, *, faces_first=False, endian="<"):
     return header.encode("ascii") + b"".join(body for _, body in parts)
 
 
+def _off(vertices, faces) -> bytes:
+    lines = [f"OFF\n{len(vertices)} {len(faces)} 0"] + [" ".join(f"{x:.6f}" for x in p) for p in vertices]
+    return ("\n".join(lines + ["3 " + " ".join(map(str, q)) for q in faces]) + "\n").encode("ascii")
+
+
+@pytest.mark.parametrize("kind, keep, pattern", [
+    ("binary ply", ("faces", 100), "PLY declaring 1,280 faces holds 100 (a truncated file?)"),
+    ("binary ply", ("vertices", 300), "PLY declaring 642 vertices holds 300 (a truncated file?)"),
+    ("off", ("faces", 100), "OFF declaring 642 vertices and 1,280 faces ends inside its faces (a truncated file?)"),
+    ("off", ("vertices", 300), "OFF declaring 642 vertices and 1,280 faces ends inside its vertices"),
+    ("glb", None, r"GLB declaring [\d,]+ bytes holds [\d,]+ \(a truncated file\?\)"),
+])
+def test_a_file_cut_short_of_what_its_header_declares_says_so(tmp_path, sphere, kind, keep, pattern):
+    """A download cut off: trimesh read the faces before the cut of an OFF file as if they were
+    all (an "open sheet" of 100 faces), none of an ASCII PLY's ("a point cloud?"), and failed on
+    a binary PLY or GLB with "PLY is unexpected length" or "chunk was not expected length". The
+    whole file loads as it was; each cut file is refused, saying what its header declares."""
+    v, f = np.asarray(sphere.vertices), np.asarray(sphere.faces)
+    if kind == "binary ply":
+        data = _binary_ply(v, f.tolist())
+        start = data.index(b"end_header\n") + len(b"end_header\n")
+        part, n = keep
+        cut = start + (12 * n + 5 if part == "vertices" else 12 * len(v) + 13 * n + 6)
+        ext = ".ply"
+    elif kind == "off":
+        data = _off(v, f)
+        lines = data.split(b"\n")
+        part, n = keep
+        whole = 2 + n + (len(v) if part == "faces" else 0)
+        cut = len(b"\n".join(lines[:whole])) + 4  # into the next line's first number
+        ext = ".off"
+    else:
+        data = sphere.export(file_type="glb")
+        cut = len(data) // 2
+        ext = ".glb"
+    whole_file = tmp_path / f"whole{ext}"
+    whole_file.write_bytes(data)
+    assert load_mesh(whole_file).raw_faces == len(f)
+    p = tmp_path / f"cut{ext}"
+    p.write_bytes(data[:cut])
+    _expect(p, re.escape(pattern) if kind != "glb" else pattern)
+
+
 @pytest.mark.parametrize("faces_first, endian", [(False, "<"), (True, "<"), (False, ">")])
 def test_binary_ply_of_quads_and_triangles_loads(tmp_path, faces_first, endian):
     """Modelling tools write binary PLY with quads beside triangles; trimesh's reader takes
@@ -409,7 +453,7 @@ def test_a_binary_ply_cut_short_still_gets_a_one_line_error(tmp_path):
     data = _binary_ply(corners, [[0, 1, 3, 2], [4, 6, 7, 5], [1, 5, 7]])
     p = tmp_path / "cut.ply"
     p.write_bytes(data[:-7])
-    _expect(p, "cut.ply: not a readable PLY mesh")
+    _expect(p, re.escape("cut.ply: PLY declaring 3 faces holds 2 (a truncated file?)"))
 
 
 @pytest.mark.parametrize("fmt", ["obj", "off", "stl_ascii", "ply_ascii", "ply_binary"])

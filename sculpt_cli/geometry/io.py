@@ -310,6 +310,55 @@ def _binary_stl_counted(name: str, data: bytes) -> bytes:
     return data
 
 
+def _glb_cut(name: str, data: bytes) -> None:
+    """Refuse a GLB shorter than the length its 12-byte header declares (a download cut
+    off), which trimesh reports as "chunk was not expected length"."""
+    if len(data) >= 12 and data[:4] == b"glTF":
+        declared = int.from_bytes(data[8:12], "little")
+        if len(data) < declared:
+            raise InputError(f"{name}: GLB declaring {declared:,} bytes holds {len(data):,} (a truncated file?)")
+
+
+def _ply_cut(data: bytes) -> str | None:
+    """How a PLY file ends before the rows its header declares, as plyfile finds it ("element
+    'face': row 335: ... early end-of-file": 335 whole faces), for an error message; ``None``
+    if it does not (or plyfile cannot read it for another reason)."""
+    from plyfile import PlyData
+
+    try:
+        PlyData.read(io.BytesIO(data))
+    except Exception as exc:  # plyfile raises its own errors, and others
+        text = str(exc)
+        if "early end-of-file" not in text:
+            return None
+        row = getattr(exc, "row", None)
+        element = getattr(exc, "element", None)
+        if element is None or row is None:
+            return "PLY that ends before the data its header declares (a truncated file?)"
+        what = {"vertex": "vertices", "face": "faces"}.get(element.name, f"'{element.name}' rows")
+        return f"PLY declaring {element.count:,} {what} holds {int(row):,} (a truncated file?)"
+    return None
+
+
+def _off_cut(data: bytes) -> str | None:
+    """Where an ASCII OFF file holds fewer numbers than its ``V F E`` line needs (3 a vertex,
+    at least 4 a face), for an error message; ``None`` if it holds enough (or is not one)."""
+    tokens = re.sub(rb"#[^\n]*", b"", data).split()
+    if len(tokens) < 3 or not tokens[0].endswith(b"OFF") or b"BINARY" in tokens[1:2]:
+        return None
+    if not set(tokens[0][:-3].decode("ascii", "replace")) <= set("STCN"):
+        return None  # "4OFF", "nOFF": other dimensions, read as they are
+    counts = tokens[1:4]
+    if len(counts) < 2 or not all(t.isdigit() for t in counts[:2]):
+        return None
+    n_vertices, n_faces = int(counts[0]), int(counts[1])
+    numbers = len(tokens) - 1 - len(counts)
+    if numbers >= 3 * n_vertices + 4 * n_faces:
+        return None
+    where = "its vertices" if numbers < 3 * n_vertices else "its faces"
+    return f"OFF declaring {n_vertices:,} vertices and {n_faces:,} faces ends inside {where} (a truncated file?)"
+
+
 def _gltf_json(ext: str, data: bytes) -> bytes:
     """The JSON part of a glTF file: all of a .gltf, the first chunk of a .glb (or ``b""``)."""
     if ext == ".gltf":
@@ -568,6 +617,8 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Tr
     data = _text_safe(ext, data)
     if ext == ".stl":
         data = _ascii_stl_ended(path, _binary_stl_counted(path, data))
+    if ext == ".glb":
+        _glb_cut(path, data)
     kwargs: dict = {"skip_materials": True} if ext == ".obj" else {}
     if ext == ".gltf":  # its buffers are usually separate .bin files beside it
         kwargs["resolver"] = resolver
@@ -585,6 +636,9 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Tr
         mixed = _ply_polygons(data) if ext == ".ply" else None
         if mixed is not None:
             return mixed
+        cut = _ply_cut(data) if ext == ".ply" else _off_cut(data) if ext == ".off" else None
+        if cut is not None:
+            raise InputError(f"{path}: {cut}") from exc
         detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         if ext == ".gltf" and isinstance(exc, FileNotFoundError):
             raise InputError(f"{path}: refers to {detail}, which is not beside it (copy the .gltf's "
@@ -602,6 +656,12 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Tr
         raise InputError(f"{path}: no faces; a point cloud or empty file cannot be used")
     if not isinstance(loaded, trimesh.Trimesh):
         raise InputError(f"{path}: holds a {type(loaded).__name__}, not a triangle mesh")
+    declared = _declared_faces(ext, data[:65536], len(data)) if ext in (".ply", ".off") else None
+    if declared is not None and len(loaded.faces) < declared:
+        # trimesh reads what is there of a cut-off OFF, or none of an ASCII PLY's faces
+        cut = _ply_cut(data) if ext == ".ply" else _off_cut(data)
+        if cut is not None:
+            raise InputError(f"{path}: {cut}")
     if draco and len(loaded.vertices) and not np.any(loaded.vertices):
         # a trimesh that cannot decode the extension leaves its placeholder zeros
         raise InputError(f"{path}: its Draco-compressed meshes could not be decoded (a damaged file, "
