@@ -271,6 +271,9 @@ def _bad_inputs(tmp_path, sphere):
         data = data.encode("ascii") if isinstance(data, str) else data
         (tmp_path / f"cut.{ext}").write_bytes(data[: len(data) // 2])
         cases[f"truncated_{ext}"] = tmp_path / f"cut.{ext}"
+    text = write_obj(tmp_path / "whole.obj", sphere.vertices, sphere.faces).read_bytes()
+    (tmp_path / "cut.obj").write_bytes(text[: text.rindex(b"\nf ") + 5])  # inside the last face
+    cases["truncated_obj"] = tmp_path / "cut.obj"
     v = sphere.vertices.copy()
     v[0] = np.inf
     cases["inf"] = write_obj(tmp_path / "inf.obj", v, sphere.faces)

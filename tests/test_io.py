@@ -432,6 +432,38 @@ def test_a_file_cut_short_of_what_its_header_declares_says_so(tmp_path, sphere, 
     _expect(p, re.escape(pattern) if kind != "glb" else pattern)
 
 
+@pytest.mark.parametrize("kind", ["obj face", "obj vertex", "gzip", "zip"])
+def test_a_cut_off_obj_gzip_or_zip_says_it_is_truncated(tmp_path, sphere, kind):
+    """An OBJ cut inside a face record read as the faces before the cut (an open sheet), a
+    gzip cut off was "not a readable gzip file (Compressed file ended before ...)" and a zip
+    cut off "File is not a zip file"; each now says it looks truncated. The whole OBJ without
+    its last newline, as some exporters end it, still loads."""
+    import gzip
+    import zipfile
+
+    from .conftest import write_obj
+
+    obj = write_obj(tmp_path / "whole.obj", sphere.vertices, sphere.faces).read_bytes().rstrip(b"\n")
+    (tmp_path / "whole.obj").write_bytes(obj)
+    assert load_mesh(tmp_path / "whole.obj").raw_faces == len(sphere.faces)
+    if kind.startswith("obj"):
+        record = b"\nf " if kind == "obj face" else b"\nv "
+        at = obj.index(record, len(obj) // 2 if kind == "obj face" else 0) + len(record)
+        data, name, pattern = obj[:at + obj[at:].index(b" ") + 2], "cut.obj", "OBJ whose last line stops part-way"
+    elif kind == "gzip":
+        packed = gzip.compress(obj)
+        data, name, pattern = packed[:len(packed) // 2], "cut.obj.gz", "gzip file that ends before its end-of-stream"
+    else:
+        buffer = io.BytesIO()
+        with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
+            archive.writestr("part.obj", obj)
+        packed = buffer.getvalue()
+        data, name, pattern = packed[:len(packed) // 2], "cut.zip", "zip archive without the directory that ends it"
+    p = tmp_path / name
+    p.write_bytes(data)
+    _expect(p, pattern + r".*\(a truncated file\?\)")
+
+
 @pytest.mark.parametrize("faces_first, endian", [(False, "<"), (True, "<"), (False, ">")])
 def test_binary_ply_of_quads_and_triangles_loads(tmp_path, faces_first, endian):
     """Modelling tools write binary PLY with quads beside triangles; trimesh's reader takes
@@ -761,9 +793,11 @@ def test_a_zip_without_exactly_one_mesh_says_what_it_holds(tmp_path, members, pa
 
 def test_damaged_or_oversized_archives_get_a_one_line_error(tmp_path, sphere):
     (tmp_path / "cut.zip").write_bytes(b"PK\x03\x04" + bytes(40))
-    _expect(tmp_path / "cut.zip", "not a readable zip archive")
+    _expect(tmp_path / "cut.zip", "zip archive without the directory that ends it")
+    (tmp_path / "bad.zip").write_bytes(b"PK\x03\x04" + bytes(40) + b"PK\x05\x06" + bytes(5))
+    _expect(tmp_path / "bad.zip", "not a readable zip archive")
     (tmp_path / "cut.stl.gz").write_bytes(b"\x1f\x8b\x08\x00" + bytes(12))
-    _expect(tmp_path / "cut.stl.gz", "not a readable gzip file")
+    _expect(tmp_path / "cut.stl.gz", "not a readable gzip file")  # damaged, not cut short
     # bytes lost before the directory: the member's recorded offset points before the start
     _zip(tmp_path / "whole.zip", {"part.stl": sphere.export(file_type="stl")})
     data = (tmp_path / "whole.zip").read_bytes()

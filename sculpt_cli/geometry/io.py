@@ -359,6 +359,20 @@ def _off_cut(data: bytes) -> str | None:
     return f"OFF declaring {n_vertices:,} vertices and {n_faces:,} faces ends inside {where} (a truncated file?)"
 
 
+def _obj_cut(name: str, data: bytes) -> None:
+    """Refuse an OBJ whose last line stops part-way through a vertex or face record ("f 38",
+    "v 0.5 1."): a download cut off, which trimesh would read as the part before the cut.
+    A cut that falls on a line's end cannot be told from a whole file."""
+    tail = data[-256:]
+    if not tail or tail.endswith((b"\n", b"\r")):
+        return
+    last = tail.splitlines()[-1].split()
+    needs = {b"v": 3, b"f": 3, b"vt": 1, b"vn": 3}.get(last[0] if last else b"")
+    if needs is not None and len(last) - 1 < needs:
+        shown = b" ".join(last).decode("ascii", "replace")
+        raise InputError(f"{name}: OBJ whose last line stops part-way ({shown!r}) (a truncated file?)")
+
+
 def _gltf_json(ext: str, data: bytes) -> bytes:
     """The JSON part of a glTF file: all of a .gltf, the first chunk of a .glb (or ``b""``)."""
     if ext == ".gltf":
@@ -545,7 +559,10 @@ def _unpack(path: Path, label: str, ext: str, data: bytes,
         try:
             with gzip.GzipFile(fileobj=io.BytesIO(data)) as fh:
                 out = fh.read(max_bytes + 1)
-        except (OSError, EOFError, zlib.error) as exc:
+        except EOFError as exc:  # "Compressed file ended before the end-of-stream marker was reached"
+            raise InputError(f"{label}: gzip file that ends before its end-of-stream marker (a truncated "
+                             "file?)") from exc
+        except (OSError, zlib.error) as exc:
             raise InputError(f"{label}: not a readable gzip file ({exc})") from exc
         if len(out) > max_bytes:
             raise InputError(f"{label}: unpacks to over {max_bytes / 1e6:,.0f} MB, too large for the face limit; "
@@ -563,6 +580,10 @@ def _unpack(path: Path, label: str, ext: str, data: bytes,
         archive = zipfile.ZipFile(io.BytesIO(data))
         infos = [i for i in archive.infolist() if not i.is_dir()]
     except (zipfile.BadZipFile, OSError, ValueError) as exc:
+        if data[:4] == b"PK\x03\x04" and b"PK\x05\x06" not in data[-65558:]:
+            # a zip's directory is its last bytes: a download cut off loses it first
+            raise InputError(f"{label}: zip archive without the directory that ends it (a truncated "
+                             "file?)") from exc
         raise InputError(f"{label}: not a readable zip archive ({exc})") from exc
     meshes = [i for i in infos if Path(i.filename).suffix.lower() in SUPPORTED_INPUT
               and not i.filename.startswith("__MACOSX/") and not Path(i.filename).name.startswith("._")]
@@ -619,6 +640,8 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Tr
         data = _ascii_stl_ended(path, _binary_stl_counted(path, data))
     if ext == ".glb":
         _glb_cut(path, data)
+    if ext == ".obj":
+        _obj_cut(path, data)
     kwargs: dict = {"skip_materials": True} if ext == ".obj" else {}
     if ext == ".gltf":  # its buffers are usually separate .bin files beside it
         kwargs["resolver"] = resolver
