@@ -432,11 +432,11 @@ def test_a_file_cut_short_of_what_its_header_declares_says_so(tmp_path, sphere, 
     _expect(p, re.escape(pattern) if kind != "glb" else pattern)
 
 
-@pytest.mark.parametrize("kind", ["obj face", "obj vertex", "gzip", "zip"])
+@pytest.mark.parametrize("kind", ["obj face", "obj vertex", "gzip", "zip", "3mf"])
 def test_a_cut_off_obj_gzip_or_zip_says_it_is_truncated(tmp_path, sphere, kind):
     """An OBJ cut inside a face record read as the faces before the cut (an open sheet), a
     gzip cut off was "not a readable gzip file (Compressed file ended before ...)" and a zip
-    cut off "File is not a zip file"; each now says it looks truncated. The whole OBJ without
+    or 3MF cut off "File is not a zip file"; each now says it looks truncated. The whole OBJ without
     its last newline, as some exporters end it, still loads."""
     import gzip
     import zipfile
@@ -453,12 +453,17 @@ def test_a_cut_off_obj_gzip_or_zip_says_it_is_truncated(tmp_path, sphere, kind):
     elif kind == "gzip":
         packed = gzip.compress(obj)
         data, name, pattern = packed[:len(packed) // 2], "cut.obj.gz", "gzip file that ends before its end-of-stream"
-    else:
+    elif kind == "zip":
         buffer = io.BytesIO()
         with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
             archive.writestr("part.obj", obj)
         packed = buffer.getvalue()
         data, name, pattern = packed[:len(packed) // 2], "cut.zip", "zip archive without the directory that ends it"
+    else:  # a 3MF is a zip archive too; trimesh said "File is not a zip file"
+        packed = sphere.export(file_type="3mf")
+        (tmp_path / "whole.3mf").write_bytes(packed)
+        assert load_mesh(tmp_path / "whole.3mf").raw_faces == len(sphere.faces)
+        data, name, pattern = packed[:len(packed) // 2], "cut.3mf", "3MF .a zip archive. without the directory"
     p = tmp_path / name
     p.write_bytes(data)
     _expect(p, pattern + r".*\(a truncated file\?\)")

@@ -359,6 +359,13 @@ def _off_cut(data: bytes) -> str | None:
     return f"OFF declaring {n_vertices:,} vertices and {n_faces:,} faces ends inside {where} (a truncated file?)"
 
 
+def _zip_cut(data: bytes) -> bool:
+    """Whether ``data`` starts as a zip archive (a .zip or 3MF) but lacks the end record of
+    the directory a zip ends with (at most 65,557 bytes from its end): what a download cut
+    off loses first."""
+    return data[:4] == b"PK\x03\x04" and b"PK\x05\x06" not in data[-65558:]
+
+
 def _obj_cut(name: str, data: bytes) -> None:
     """Refuse an OBJ whose last line stops part-way through a vertex or face record ("f 38",
     "v 0.5 1."): a download cut off, which trimesh would read as the part before the cut.
@@ -580,8 +587,7 @@ def _unpack(path: Path, label: str, ext: str, data: bytes,
         archive = zipfile.ZipFile(io.BytesIO(data))
         infos = [i for i in archive.infolist() if not i.is_dir()]
     except (zipfile.BadZipFile, OSError, ValueError) as exc:
-        if data[:4] == b"PK\x03\x04" and b"PK\x05\x06" not in data[-65558:]:
-            # a zip's directory is its last bytes: a download cut off loses it first
+        if _zip_cut(data):
             raise InputError(f"{label}: zip archive without the directory that ends it (a truncated "
                              "file?)") from exc
         raise InputError(f"{label}: not a readable zip archive ({exc})") from exc
@@ -642,6 +648,8 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Tr
         _glb_cut(path, data)
     if ext == ".obj":
         _obj_cut(path, data)
+    if ext == ".3mf" and _zip_cut(data):
+        raise InputError(f"{path}: 3MF (a zip archive) without the directory that ends it (a truncated file?)")
     kwargs: dict = {"skip_materials": True} if ext == ".obj" else {}
     if ext == ".gltf":  # its buffers are usually separate .bin files beside it
         kwargs["resolver"] = resolver
