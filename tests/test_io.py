@@ -870,3 +870,23 @@ def test_a_3mf_s_declared_unit_is_converted_to_millimetres(tmp_path, unit, mm):
     report = check_file(tmp_path / "cube.3mf")
     assert report["bbox_mm"] == pytest.approx([mm] * 3) and report["units"] == (unit if mm != 1.0 else None)
 
+
+
+def test_stl_read_directly_gives_what_trimesh_load_gives(sphere):
+    """Binary and ASCII STL are read by trimesh's STL reader without trimesh.load's scene
+    (1.9 -> 0.4-0.6 s on a 1.3M-face file): the same vertices and faces, bit for bit; an ASCII
+    file of several solids still goes through trimesh.load, which joins them."""
+    import trimesh
+
+    from sculpt_cli.geometry.io import _stl_direct
+
+    for kind in ("stl", "stl_ascii"):
+        data = sphere.export(file_type=kind)
+        data = data.encode("ascii") if isinstance(data, str) else data
+        ref = trimesh.load(io.BytesIO(data), file_type="stl", force="mesh", process=False)
+        got = _stl_direct(data)
+        np.testing.assert_array_equal(np.asarray(got.vertices), np.asarray(ref.vertices))
+        np.testing.assert_array_equal(np.asarray(got.faces), np.asarray(ref.faces))
+    two = (trimesh.creation.box().export(file_type="stl_ascii") + sphere.export(file_type="stl_ascii")).encode()
+    assert _stl_direct(two) is None
+    assert len(trimesh.load(io.BytesIO(two), file_type="stl", force="mesh", process=False).faces) == 12 + len(sphere.faces)

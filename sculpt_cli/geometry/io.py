@@ -622,6 +622,20 @@ def _unpack(path: Path, label: str, ext: str, data: bytes,
     return name, inner, out, resolver, info.filename
 
 
+def _stl_direct(data: bytes) -> trimesh.Trimesh | None:
+    """An STL file of one solid through trimesh's own STL reader, without ``trimesh.load``'s
+    scene around it, which it then flattens again: the same vertices and faces, 1.86-1.93 s ->
+    0.41-0.62 s on a 1.3M-face binary STL. ``None`` (the caller goes through
+    ``trimesh.load``) for an ASCII file of several solids, or one the reader refuses."""
+    try:
+        kwargs = trimesh.exchange.stl.load_stl(io.BytesIO(data))
+    except Exception:  # the caller's trimesh.load reports it in its own words
+        return None
+    if not isinstance(kwargs, dict) or "vertices" not in kwargs or "faces" not in kwargs:
+        return None
+    return trimesh.Trimesh(vertices=kwargs["vertices"], faces=kwargs["faces"], process=False, validate=False)
+
+
 def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Trimesh:
     """Parse ``data``, a mesh file named ``path`` (for messages) of format ``ext``, into one
     concatenated triangle mesh; ``resolver`` finds a .gltf's buffer files."""
@@ -657,6 +671,10 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Tr
         fast = _ascii_ply_triangles(data)
         if fast is not None:
             return fast
+    if ext == ".stl":
+        direct = _stl_direct(data)
+        if direct is not None:
+            return direct
     try:
         loaded = trimesh.load(
             io.BytesIO(data), file_type=ext[1:], force="mesh", process=False, **kwargs
