@@ -310,13 +310,14 @@ def _binary_stl_counted(name: str, data: bytes) -> bytes:
     return data
 
 
-def _glb_cut(name: str, data: bytes) -> None:
-    """Refuse a GLB shorter than the length its 12-byte header declares (a download cut
-    off), which trimesh reports as "chunk was not expected length"."""
+def _glb_cut(data: bytes) -> str | None:
+    """Why a GLB is shorter than the length its 12-byte header declares (a download cut off,
+    which trimesh reports as "chunk was not expected length"), or ``None``."""
     if len(data) >= 12 and data[:4] == b"glTF":
         declared = int.from_bytes(data[8:12], "little")
         if len(data) < declared:
-            raise InputError(f"{name}: GLB declaring {declared:,} bytes holds {len(data):,} (a truncated file?)")
+            return f"GLB declaring {declared:,} bytes holds {len(data):,} (a truncated file?)"
+    return None
 
 
 def _ply_cut(data: bytes) -> str | None:
@@ -366,18 +367,36 @@ def _zip_cut(data: bytes) -> bool:
     return data[:4] == b"PK\x03\x04" and b"PK\x05\x06" not in data[-65558:]
 
 
-def _obj_cut(name: str, data: bytes) -> None:
-    """Refuse an OBJ whose last line stops part-way through a vertex or face record ("f 38",
-    "v 0.5 1."): a download cut off, which trimesh would read as the part before the cut.
-    A cut that falls on a line's end cannot be told from a whole file."""
+def _obj_cut(data: bytes) -> str | None:
+    """Why an OBJ's last line stops part-way through a vertex or face record ("f 38",
+    "v 0.5 1."): a download cut off, which trimesh would read as the part before the cut; or
+    ``None``. A cut that falls on a line's end cannot be told from a whole file."""
     tail = data[-256:]
     if not tail or tail.endswith((b"\n", b"\r")):
-        return
+        return None
     last = tail.splitlines()[-1].split()
     needs = {b"v": 3, b"f": 3, b"vt": 1, b"vn": 3}.get(last[0] if last else b"")
-    if needs is not None and len(last) - 1 < needs:
-        shown = b" ".join(last).decode("ascii", "replace")
-        raise InputError(f"{name}: OBJ whose last line stops part-way ({shown!r}) (a truncated file?)")
+    if needs is None or len(last) - 1 >= needs:
+        return None
+    return f"OBJ whose last line stops part-way ({b' '.join(last).decode('ascii', 'replace')!r}) (a truncated file?)"
+
+
+def _cut_before_parsing(ext: str, data: bytes) -> str | None:
+    """Why a GLB, OBJ or 3MF file looks cut off, from what is cheap to see before parsing it
+    (its declared length, its last line, a zip's closing directory), or ``None``."""
+    if ext == ".glb":
+        return _glb_cut(data)
+    if ext == ".obj":
+        return _obj_cut(data)
+    if ext == ".3mf" and _zip_cut(data):
+        return "3MF (a zip archive) without the directory that ends it (a truncated file?)"
+    return None
+
+
+def _counted_cut(ext: str, data: bytes) -> str | None:
+    """Why a PLY or OFF file holds less than its header's counts (:func:`_ply_cut`,
+    :func:`_off_cut`; a full read, so only asked once a parse failed or came out short)."""
+    return _ply_cut(data) if ext == ".ply" else _off_cut(data) if ext == ".off" else None
 
 
 def _gltf_json(ext: str, data: bytes) -> bytes:
@@ -658,12 +677,9 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Tr
     data = _text_safe(ext, data)
     if ext == ".stl":
         data = _ascii_stl_ended(path, _binary_stl_counted(path, data))
-    if ext == ".glb":
-        _glb_cut(path, data)
-    if ext == ".obj":
-        _obj_cut(path, data)
-    if ext == ".3mf" and _zip_cut(data):
-        raise InputError(f"{path}: 3MF (a zip archive) without the directory that ends it (a truncated file?)")
+    cut = _cut_before_parsing(ext, data)
+    if cut is not None:
+        raise InputError(f"{path}: {cut}")
     kwargs: dict = {"skip_materials": True} if ext == ".obj" else {}
     if ext == ".gltf":  # its buffers are usually separate .bin files beside it
         kwargs["resolver"] = resolver
@@ -685,7 +701,7 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Tr
         mixed = _ply_polygons(data) if ext == ".ply" else None
         if mixed is not None:
             return mixed
-        cut = _ply_cut(data) if ext == ".ply" else _off_cut(data) if ext == ".off" else None
+        cut = _counted_cut(ext, data)
         if cut is not None:
             raise InputError(f"{path}: {cut}") from exc
         detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
@@ -708,7 +724,7 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Tr
     declared = _declared_faces(ext, data[:65536], len(data)) if ext in (".ply", ".off") else None
     if declared is not None and len(loaded.faces) < declared:
         # trimesh reads what is there of a cut-off OFF, or none of an ASCII PLY's faces
-        cut = _ply_cut(data) if ext == ".ply" else _off_cut(data)
+        cut = _counted_cut(ext, data)
         if cut is not None:
             raise InputError(f"{path}: {cut}")
     if draco and len(loaded.vertices) and not np.any(loaded.vertices):
