@@ -370,8 +370,9 @@ def _check_table(out: Console, reports: list[dict]) -> None:
 
 
 def _mm(x: float) -> str:
-    """A length or volume for the table: one decimal, or significant figures when tiny."""
-    return f"{x:.1f}" if abs(x) >= 1 or x == 0 else f"{x:.3g}"
+    """A length or volume for the table: one decimal, or significant figures when tiny or
+    huge (a part in metres read as millimetres is 1e9 mm3 a cubic metre, not 10 digits)."""
+    return f"{x:.1f}" if 1 <= abs(x) < 1e9 or x == 0 else f"{x:.3g}"
 
 
 @app.command(

@@ -467,6 +467,18 @@ def test_check_says_a_part_two_metres_long_is_probably_in_other_units(tmp_path, 
     assert not any("units" in n for n in report["notes"])
 
 
+def test_check_prints_an_absurdly_large_part_s_size_in_significant_figures(tmp_path, sphere):
+    """A part 2e12 mm long (far past any printer, within the coordinate limit) printed its
+    volume as a 37-digit number; lengths and volumes from 1e9 up are in significant figures."""
+    from .conftest import write_obj
+
+    huge = write_obj(tmp_path / "huge.obj", sphere.vertices * 1e12, sphere.faces)
+    header, row = runner.invoke(app, ["check", str(huge)]).stdout.strip().splitlines()
+    fields = dict(zip(header.split("\t"), row.split("\t")))
+    assert fields["bbox mm"] == "2e+12 x 2e+12 x 2e+12"
+    assert fields["volume mm3"].startswith("4.") and fields["volume mm3"].endswith("e+36")
+
+
 def test_check_notes_a_wall_too_thin_to_print(tmp_path):
     import trimesh
 
