@@ -872,6 +872,25 @@ def test_a_3mf_s_declared_unit_is_converted_to_millimetres(tmp_path, unit, mm):
 
 
 
+@pytest.mark.parametrize("where", ["between vertices and faces", "after the first vertex"])
+def test_an_off_file_with_comments_after_its_data_begins_loads(tmp_path, sphere, where):
+    """trimesh's comment stripping repeats the text before a file's first "#" once more, so a
+    comment after the data begins ("# faces" between the sections, or "0.5 1 2  # tip") made it
+    fail ("invalid literal for int()") or read the count line as a vertex and no faces at all.
+    OFF has no text, so every comment is dropped before it reads the file."""
+    text = _off(np.asarray(sphere.vertices), np.asarray(sphere.faces)).decode("ascii").splitlines()
+    if where == "between vertices and faces":
+        text.insert(2 + len(sphere.vertices), "# faces")
+    else:
+        text[2] += "  # the first vertex"
+    p = tmp_path / "noted.off"
+    p.write_text("\n".join(text) + "\n")
+    got = load_mesh(p)
+    assert got.raw_faces == len(sphere.faces) and got.raw_vertices == len(sphere.vertices)
+    assert got.mesh.is_watertight
+    np.testing.assert_allclose(got.mesh.volume, sphere.volume, rtol=1e-5)
+
+
 def test_stl_read_directly_gives_what_trimesh_load_gives(sphere):
     """Binary and ASCII STL are read by trimesh's STL reader without trimesh.load's scene
     (1.9 -> 0.4-0.6 s on a 1.3M-face file): the same vertices and faces, bit for bit; an ASCII

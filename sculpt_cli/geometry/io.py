@@ -680,6 +680,10 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Tr
     cut = _cut_before_parsing(ext, data)
     if cut is not None:
         raise InputError(f"{path}: {cut}")
+    if ext == ".off" and b"#" in data:
+        # comments after a record's numbers ("0.5 1 2  # tip"), which trimesh's reader takes
+        # for numbers; OFF has no text fields, so every "#" starts a comment
+        data = re.sub(rb"#[^\r\n]*", b"", data)
     kwargs: dict = {"skip_materials": True} if ext == ".obj" else {}
     if ext == ".gltf":  # its buffers are usually separate .bin files beside it
         kwargs["resolver"] = resolver
