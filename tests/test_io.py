@@ -841,6 +841,15 @@ def test_a_file_named_as_another_format_says_what_it_is(tmp_path, sphere, fmt, n
     _expect(tmp_path / name, pattern)
 
 
+def test_a_modelnet_off_without_a_space_after_off_reads_with_no_extension(tmp_path, sphere):
+    """ModelNet's OFF files start "OFF216 183 0" (trimesh reads them); read with no extension
+    or from a pipe, its bytes were no format sculpt knew."""
+    data = _off(np.asarray(sphere.vertices), np.asarray(sphere.faces)).replace(b"OFF\n", b"OFF", 1)
+    (tmp_path / "chair_0001").write_bytes(data)
+    got = load_mesh(tmp_path / "chair_0001")
+    assert got.raw_faces == len(sphere.faces) and got.mesh.is_watertight
+
+
 @pytest.mark.parametrize("unit, mm", [("inch", 25.4), ("centimeter", 10.0), ("micron", 0.001), (None, 1.0)])
 def test_a_3mf_s_declared_unit_is_converted_to_millimetres(tmp_path, unit, mm):
     # a 1-inch cube 3MF was checked as a 1 mm one: the unit attribute was ignored

@@ -447,7 +447,7 @@ def _content_format(data: bytes, size: int | None = None) -> str | None:
         return "an ASCII STL file"
     head = data[:4096]
     if b"\0" not in head:
-        if re.match(rb"\s*(#[^\n]*\n\s*)*[CN]?OFF\b", head):
+        if re.match(rb"\s*(#[^\n]*\n\s*)*[CN]?OFF(\b|(?=\d))", head):  # ModelNet writes "OFF216 183 0"
             return "an OFF file"
         if re.search(rb"^v[ \t]+[-+.\d]", head, re.M) and not re.search(rb"^(ply|solid)\b", head.lstrip()):
             return "an OBJ file"
