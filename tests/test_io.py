@@ -399,6 +399,7 @@ def _off(vertices, faces) -> bytes:
     ("binary ply", ("vertices", 300), "PLY declaring 642 vertices holds 300 (a truncated file?)"),
     ("off", ("faces", 100), "OFF declaring 642 vertices and 1,280 faces ends inside its faces (a truncated file?)"),
     ("off", ("vertices", 300), "OFF declaring 642 vertices and 1,280 faces ends inside its vertices"),
+    ("modelnet off", ("faces", 100), "OFF declaring 642 vertices and 1,280 faces ends inside its faces"),
     ("glb", None, r"GLB declaring [\d,]+ bytes holds [\d,]+ \(a truncated file\?\)"),
 ])
 def test_a_file_cut_short_of_what_its_header_declares_says_so(tmp_path, sphere, kind, keep, pattern):
@@ -413,8 +414,8 @@ def test_a_file_cut_short_of_what_its_header_declares_says_so(tmp_path, sphere, 
         part, n = keep
         cut = start + (12 * n + 5 if part == "vertices" else 12 * len(v) + 13 * n + 6)
         ext = ".ply"
-    elif kind == "off":
-        data = _off(v, f)
+    elif kind.endswith("off"):
+        data = _off(v, f) if kind == "off" else _off(v, f).replace(b"OFF\n", b"OFF", 1)  # "OFF642 1280 0"
         lines = data.split(b"\n")
         part, n = keep
         whole = 2 + n + (len(v) if part == "faces" else 0)

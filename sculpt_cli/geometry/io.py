@@ -214,6 +214,11 @@ def _is_utf8(data: bytes) -> bool:
     return True
 
 
+#: A comment in an OBJ or OFF file: from "#" to the line's end (neither has text fields that
+#: could hold a "#").
+_COMMENT = re.compile(rb"#[^\r\n]*")
+
+
 def _text_safe(ext: str, data: bytes) -> bytes:
     """``data`` as trimesh's parsers read it: UTF-16 text re-encoded as UTF-8, a leading
     byte-order mark dropped, lines ended by CR alone (classic Mac OS) ended by LF, tabs in
@@ -242,7 +247,11 @@ def _text_safe(ext: str, data: bytes) -> bytes:
     if ext == ".obj" and b"\t" in data:
         data = data.replace(b"\t", b" ")  # tabs separate fields too; trimesh's parser wants spaces
     if ext == ".obj" and data.count(b"#") > data.count(b"\n#") + data.startswith(b"#"):  # a "#" inside a line
-        data = re.sub(rb"#[^\r\n]*", b"", data)  # "v 1 2 3 # corner": trimesh read no such file at all
+        data = _COMMENT.sub(b"", data)  # "v 1 2 3 # corner": trimesh read no such file at all
+    if ext == ".off" and b"#" in data:
+        # trimesh's comment stripping repeats the text before the first "#": a comment after
+        # the data begins ("# faces", "0.5 1 2  # tip") broke the read or shifted it silently
+        data = _COMMENT.sub(b"", data)
     if ext in (".obj", ".off") or (ext == ".stl" and not binary_stl and _stl_is_ascii(data)):
         return data if _is_utf8(data) else data.translate(_NON_ASCII_TO_QUESTION)
     if ext == ".ply":
@@ -341,19 +350,28 @@ def _ply_cut(data: bytes) -> str | None:
     return None
 
 
-def _off_cut(data: bytes) -> str | None:
-    """Where an ASCII OFF file holds fewer numbers than its ``V F E`` line needs (3 a vertex,
-    at least 4 a face), for an error message; ``None`` if it holds enough (or is not one)."""
-    tokens = re.sub(rb"#[^\n]*", b"", data).split()
-    if len(tokens) < 3 or not tokens[0].endswith(b"OFF") or b"BINARY" in tokens[1:2]:
+#: An ASCII OFF file's header: the keyword (with the ST, C and N prefixes of texture coordinates,
+#: colours and normals; not 4OFF or nOFF, of other dimensions, nor OFF BINARY), then the
+#: ``V F [E]`` count line, on the keyword's line (ModelNet's "OFF216 183 0") or a line of its own.
+_OFF_HEADER = re.compile(rb"\s*(?:ST)?C?N?OFF\s*(\d+)[ \t]+(\d+)(?:[ \t]+\d+)?[ \t]*(?:\r?\n|$)")
+
+
+def _off_header(text: bytes) -> tuple[int, int, int] | None:
+    """``(vertices, faces, end of the count line)`` that an ASCII OFF file's ``text``, its
+    comments dropped, declares; ``None`` if it is not one."""
+    match = _OFF_HEADER.match(text)
+    return (int(match.group(1)), int(match.group(2)), match.end()) if match else None
+
+
+def _off_cut(text: bytes) -> str | None:
+    """Where an ASCII OFF file, its comments dropped (as :func:`_text_safe` leaves it), holds
+    fewer numbers than its ``V F E`` line needs (3 a vertex, at least 4 a face), for an error
+    message; ``None`` if it holds enough (or is not one)."""
+    header = _off_header(text)
+    if header is None:
         return None
-    if not set(tokens[0][:-3].decode("ascii", "replace")) <= set("STCN"):
-        return None  # "4OFF", "nOFF": other dimensions, read as they are
-    counts = tokens[1:4]
-    if len(counts) < 2 or not all(t.isdigit() for t in counts[:2]):
-        return None
-    n_vertices, n_faces = int(counts[0]), int(counts[1])
-    numbers = len(tokens) - 1 - len(counts)
+    n_vertices, n_faces, end = header
+    numbers = len(text[end:].split())
     if numbers >= 3 * n_vertices + 4 * n_faces:
         return None
     where = "its vertices" if numbers < 3 * n_vertices else "its faces"
@@ -680,10 +698,6 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Tr
     cut = _cut_before_parsing(ext, data)
     if cut is not None:
         raise InputError(f"{path}: {cut}")
-    if ext == ".off" and b"#" in data:
-        # comments after a record's numbers ("0.5 1 2  # tip"), which trimesh's reader takes
-        # for numbers; OFF has no text fields, so every "#" starts a comment
-        data = re.sub(rb"#[^\r\n]*", b"", data)
     kwargs: dict = {"skip_materials": True} if ext == ".obj" else {}
     if ext == ".gltf":  # its buffers are usually separate .bin files beside it
         kwargs["resolver"] = resolver
@@ -754,9 +768,8 @@ def _declared_faces(ext: str, head: bytes, size: int) -> int | None:
         match = re.search(rb"\belement\s+face\s+(\d+)", head.split(b"end_header")[0])
         return int(match.group(1)) if match else None
     if ext == ".off":
-        tokens = re.sub(rb"#[^\n]*", b"", head).split()
-        if len(tokens) >= 3 and tokens[0].endswith(b"OFF") and tokens[2].isdigit():
-            return int(tokens[2])  # "OFF", then "V F E"
+        header = _off_header(_COMMENT.sub(b"", head))
+        return header[1] if header else None
     return None
 
 
