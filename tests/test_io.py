@@ -903,7 +903,7 @@ def test_an_off_file_with_comments_after_its_data_begins_loads(tmp_path, sphere,
 
 def test_stl_read_directly_gives_what_trimesh_load_gives(sphere):
     """Binary and ASCII STL are read by trimesh's STL reader without trimesh.load's scene
-    (1.9 -> 0.4-0.6 s on a 1.3M-face file): the same vertices and faces, bit for bit; an ASCII
+    (1.0-1.7 -> 0.06 s parsing a 1.3M-face file): the same vertices and faces, bit for bit; an ASCII
     file of several solids still goes through trimesh.load, which joins them."""
     import trimesh
 

@@ -661,8 +661,8 @@ def _unpack(path: Path, label: str, ext: str, data: bytes,
 
 def _stl_direct(data: bytes) -> trimesh.Trimesh | None:
     """An STL file of one solid through trimesh's own STL reader, without ``trimesh.load``'s
-    scene around it, which it then flattens again: the same vertices and faces, 1.86-1.93 s ->
-    0.41-0.62 s on a 1.3M-face binary STL. ``None`` (the caller goes through
+    scene around it, which it then flattens again: the same vertices and faces, 1.0-1.7 s ->
+    0.06 s parsing a 1.3M-face binary STL. ``None`` (the caller goes through
     ``trimesh.load``) for an ASCII file of several solids, or one the reader refuses."""
     try:
         kwargs = trimesh.exchange.stl.load_stl(io.BytesIO(data))
