@@ -163,19 +163,37 @@ def _ascii_ply_triangles(data: bytes) -> trimesh.Trimesh | None:
     return trimesh.Trimesh(vertices=xyz, faces=faces.astype(np.int64), process=False, validate=False)
 
 
-def _ply_polygons(data: bytes) -> trimesh.Trimesh | None:
-    """A PLY file read with plyfile, its polygons fanned into triangles, or ``None``.
+def _plyfile_read(data: bytes):
+    """A PLY file read with plyfile, once for both of its uses: ``(PlyData, None)``, or
+    ``(None, why it looks cut off)`` when plyfile finds it ending before the rows its header
+    declares ("element 'face': row 335: ... early end-of-file": 335 whole faces), or
+    ``(None, None)`` when it cannot read it for another reason."""
+    from plyfile import PlyData
+
+    try:
+        return PlyData.read(io.BytesIO(data)), None
+    except Exception as exc:  # plyfile raises its own errors, and others
+        if "early end-of-file" not in str(exc):
+            return None, None
+        row = getattr(exc, "row", None)
+        element = getattr(exc, "element", None)
+        if element is None or row is None:
+            return None, "PLY that ends before the data its header declares (a truncated file?)"
+        what = {"vertex": "vertices", "face": "faces"}.get(element.name, f"'{element.name}' rows")
+        return None, f"PLY declaring {element.count:,} {what} holds {int(row):,} (a truncated file?)"
+
+
+def _ply_polygons(ply) -> trimesh.Trimesh | None:
+    """A PLY file as plyfile read it (:func:`_plyfile_read`), its polygons fanned into
+    triangles, or ``None``.
 
     trimesh's binary PLY reader takes the corner count of the first face for every face, so
     it refuses a file that mixes triangles with quads or pentagons ("PLY is unexpected
     length"), which modelling tools write, and one whose faces come before its vertices
     (the order is the writer's choice). plyfile reads any element order and list lengths.
-    ``None`` where plyfile cannot read the file either, or it has no vertex or face element.
+    ``None`` where the file has no vertex or face element.
     """
-    from plyfile import PlyData
-
     try:
-        ply = PlyData.read(io.BytesIO(data))
         vertex, face = ply["vertex"], ply["face"]
         xyz = np.column_stack([np.asarray(vertex[axis], dtype=np.float64) for axis in ("x", "y", "z")])
         name = next(p.name for p in face.properties if p.name in ("vertex_indices", "vertex_index"))
@@ -329,27 +347,6 @@ def _glb_cut(data: bytes) -> str | None:
     return None
 
 
-def _ply_cut(data: bytes) -> str | None:
-    """How a PLY file ends before the rows its header declares, as plyfile finds it ("element
-    'face': row 335: ... early end-of-file": 335 whole faces), for an error message; ``None``
-    if it does not (or plyfile cannot read it for another reason)."""
-    from plyfile import PlyData
-
-    try:
-        PlyData.read(io.BytesIO(data))
-    except Exception as exc:  # plyfile raises its own errors, and others
-        text = str(exc)
-        if "early end-of-file" not in text:
-            return None
-        row = getattr(exc, "row", None)
-        element = getattr(exc, "element", None)
-        if element is None or row is None:
-            return "PLY that ends before the data its header declares (a truncated file?)"
-        what = {"vertex": "vertices", "face": "faces"}.get(element.name, f"'{element.name}' rows")
-        return f"PLY declaring {element.count:,} {what} holds {int(row):,} (a truncated file?)"
-    return None
-
-
 #: An ASCII OFF file's header: the keyword (with the ST, C and N prefixes of texture coordinates,
 #: colours and normals; not 4OFF or nOFF, of other dimensions, nor OFF BINARY), then the
 #: ``V F [E]`` count line, on the keyword's line (ModelNet's "OFF216 183 0") or a line of its own.
@@ -412,9 +409,9 @@ def _cut_before_parsing(ext: str, data: bytes) -> str | None:
 
 
 def _counted_cut(ext: str, data: bytes) -> str | None:
-    """Why a PLY or OFF file holds less than its header's counts (:func:`_ply_cut`,
+    """Why a PLY or OFF file holds less than its header's counts (:func:`_plyfile_read`,
     :func:`_off_cut`; a full read, so only asked once a parse failed or came out short)."""
-    return _ply_cut(data) if ext == ".ply" else _off_cut(data) if ext == ".off" else None
+    return _plyfile_read(data)[1] if ext == ".ply" else _off_cut(data) if ext == ".off" else None
 
 
 def _gltf_json(ext: str, data: bytes) -> bytes:
@@ -716,10 +713,13 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Tr
     except InputError:
         raise
     except Exception as exc:  # parsers raise anything from ValueError to IndexError
-        mixed = _ply_polygons(data) if ext == ".ply" else None
-        if mixed is not None:
-            return mixed
-        cut = _counted_cut(ext, data)
+        if ext == ".ply":  # plyfile reads it once, for its polygons or for where it ends
+            ply, cut = _plyfile_read(data)
+            mixed = _ply_polygons(ply) if ply is not None else None
+            if mixed is not None:
+                return mixed
+        else:
+            cut = _counted_cut(ext, data)
         if cut is not None:
             raise InputError(f"{path}: {cut}") from exc
         detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
