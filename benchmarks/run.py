@@ -68,6 +68,20 @@ def _normalised(name, source: bool = True):
     return normalize_frame(v).to_normalized(v), f
 
 
+#: Broad-phase candidates past which a frame's crossings are not counted (the search's default).
+_COUNT_LIMIT = 50_000_000
+
+
+def _crossing_pairs(vertices: np.ndarray, faces: np.ndarray) -> int:
+    """Crossing face pairs of a frame; a frame too crumpled for the search to count (its
+    broad phase over its limit: a collapsed flow of a swept setting) counts as one more than
+    the limit, so a sweep goes on and the frame counts as crossing."""
+    try:
+        return int(len(self_intersections(vertices, faces, max_pairs=_COUNT_LIMIT)))
+    except MemoryError:
+        return _COUNT_LIMIT + 1
+
+
 def evaluate(method: str, fn, sname: str, tname: str, steps: int, repair: bool) -> dict:
     sv, sf = _normalised(sname)
     tv, tf = _normalised(tname, source=False)
@@ -76,7 +90,7 @@ def evaluate(method: str, fn, sname: str, tname: str, steps: int, repair: bool) 
     seconds = time.perf_counter() - t0
     ch = surface_chamfer(frames[-1], sf, tv, tf)
     m = frame_metrics(sv, frames, sf)
-    si = [int(len(self_intersections(f, sf))) for f in frames]
+    si = [_crossing_pairs(f, sf) for f in frames]
     row = {
         "method": method, "pair": f"{sname} -> {tname}", "source_vertices": int(len(sv)),
         "seconds": round(seconds, 2), "chamfer": ch["chamfer"], "hausdorff95": ch["hausdorff95"],

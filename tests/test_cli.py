@@ -467,6 +467,19 @@ def test_check_says_a_part_two_metres_long_is_probably_in_other_units(tmp_path, 
     assert not any("units" in n for n in report["notes"])
 
 
+def test_check_asks_of_a_declared_unit_whether_the_coordinates_were_written_in_another(tmp_path, sphere):
+    """A glTF's coordinates are metres by its specification; an exporter that writes a 100 mm
+    model's numbers unscaled makes it 100 m long. The note named micrometres for it, a unit no
+    such file can be in; it now says the file was read in the unit it declares and asks whether
+    the coordinates were written in another (millimetres)."""
+    glb = tmp_path / "unscaled.glb"
+    glb.write_bytes((sphere.copy().apply_scale(50)).export(file_type="glb"))  # 100 "metres"
+    report = json.loads(runner.invoke(app, ["check", str(glb), "--json"]).stdout)[0]
+    note = [n for n in report["notes"] if "longest side" in n]
+    assert len(note) == 1 and "as the file declares" in note[0] and "millimetres" in note[0], report["notes"]
+    assert "micrometres" not in note[0] and "--size" in note[0]
+
+
 def test_check_prints_an_absurdly_large_part_s_size_in_significant_figures(tmp_path, sphere):
     """A part 2e12 mm long (far past any printer, within the coordinate limit) printed its
     volume as a 37-digit number; lengths and volumes from 1e9 up are in significant figures."""

@@ -56,13 +56,8 @@ def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict
     body_volumes = sorted((_sig(x) for x in seen.part_volumes), reverse=True)
     longest = float((hi - lo).max()) if len(v) else 0.0
     notes = []
-    declared = f" (read in {loaded.units}, as the file declares)" if loaded.units else ""
-    if 0 < longest < MIN_PLAUSIBLE_MM:
-        notes.append(f"longest side {longest:.3g} mm{declared}: is the file in metres or another unit? "
-                     "`sculpt repair --size MM` rescales it")
-    elif longest > MAX_PLAUSIBLE_MM:
-        notes.append(f"longest side {longest:.3g} mm{declared}: larger than any printer's build volume; is the "
-                     "file in micrometres or another unit? `sculpt repair --size MM` rescales it")
+    if 0 < longest < MIN_PLAUSIBLE_MM or longest > MAX_PLAUSIBLE_MM:
+        notes.append(_units_note(longest, loaded.units))
     if c.crossings_uncounted:
         notes.append("more overlapping triangles than sculpt can count crossings for (a triangle soup?); "
                      "`sculpt repair` rebuilds it as one solid")
@@ -127,6 +122,24 @@ def _what_repair_does(c, v: np.ndarray, f: np.ndarray) -> str:
                 "is enclosed twice, which slicers print solid or hollow, each their own way): `sculpt repair` "
                 "joins them into one solid; if a hollow is meant, the inner wall's faces need flipping")
     return "not a printable solid: `sculpt repair` rebuilds it as one"
+
+
+def _units_note(longest: float, declared: str | None) -> str:
+    """The note on a part ``longest`` mm long, too small or too large to be meant in
+    millimetres; ``declared``: the unit the file declares (its coordinates were read in it)."""
+    if longest > MAX_PLAUSIBLE_MM:
+        size = f"longest side {longest:.3g} mm: larger than any printer's build volume"
+    else:
+        size = f"longest side {longest:.3g} mm"
+    if declared:
+        # glTF's coordinates are metres by its specification, and exporters that write a
+        # model's millimetres into it unscaled make it a thousand times too large
+        question = (f"read in {declared}, as the file declares: were its coordinates written in another unit "
+                    "(millimetres, say)?")
+    else:
+        question = "is the file in metres or another unit?" if longest < MIN_PLAUSIBLE_MM else \
+            "is the file in micrometres or another unit?"
+    return f"{size}; {question} `sculpt repair --size MM` rescales it"
 
 
 #: A part whose longest side is under this many millimetres is most likely in other units.
