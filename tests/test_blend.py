@@ -80,6 +80,35 @@ def test_same_seed_gives_identical_files(sphere_to_box, tmp_path, monkeypatch):
     assert again.report["metrics"] == first.report["metrics"]
 
 
+def _cuda() -> bool:
+    import torch
+
+    return torch.cuda.is_available()
+
+
+@pytest.mark.skipif(not _cuda(), reason="needs a CUDA device")
+def test_a_blend_on_cuda_meets_the_same_bounds_and_reproduces(sphere_to_box, tmp_path):
+    """`--device cuda` end to end (no GPU is lent to most sessions, so this runs wherever the
+    suite meets one): the fit, the frames and the report on the GPU, the same quality bounds
+    as on the CPU, closeness within 0.002 of the CPU fit's, and the same seed giving the same
+    files again on the same device."""
+    src, tgt, _, on_cpu = sphere_to_box
+    cfg = BlendConfig(fit=FitConfig(steps=6, seed=1, device="cuda"))
+    first = blend(src, tgt, tmp_path / "gpu", cfg)
+    assert first.report["device"].startswith("cuda")
+    learned = first.report["metrics"]["learned"]
+    assert learned["final_chamfer"]["chamfer"] <= 0.01
+    assert learned["max_flipped"] < 0.01 and learned["max_area_10x"] < 0.01
+    cpu_chamfer = on_cpu.report["metrics"]["learned"]["final_chamfer"]["chamfer"]
+    assert abs(learned["final_chamfer"]["chamfer"] - cpu_chamfer) < 0.002
+    for f in first.files:
+        m = trimesh.load(f, force="mesh")
+        assert m.is_watertight and m.volume > 0
+    again = blend(src, tgt, tmp_path / "gpu_again", cfg)
+    for a, b in zip(first.files, again.files):
+        assert a.read_bytes() == b.read_bytes(), a.name
+
+
 def test_refuses_to_overwrite_without_force(sphere_to_box):
     src, tgt, d, _ = sphere_to_box
     before = {p: p.stat().st_mtime_ns for p in (d / "out").iterdir()}

@@ -1,6 +1,7 @@
 """The network: Deep Sets invariance, identity start, chunked application, our Adam."""
 
 import itertools
+import os
 
 import pytest
 import torch
@@ -225,3 +226,28 @@ def test_frame_area_settings_out_of_range_are_refused(field, value):
 
     with pytest.raises(UsageError, match=field):
         FitConfig(**{field: value}).validate()
+
+
+def test_a_cuda_fit_runs_with_deterministic_kernels_and_a_cpu_fit_as_it_was(monkeypatch):
+    """The same seed must give the same files on a GPU too: within a CUDA fit torch's
+    deterministic algorithms are on (warning, not failing, on an operation without one) and
+    cuBLAS has its fixed workspace; both are put back afterwards, and a CPU fit changes
+    neither (its kernels are deterministic already). A `torch.device("cuda")` is only a
+    name, so this runs without a GPU."""
+    from sculpt_cli.pipeline.device import reproducible_on
+
+    monkeypatch.delenv("CUBLAS_WORKSPACE_CONFIG", raising=False)
+    assert not torch.are_deterministic_algorithms_enabled()
+    with reproducible_on(torch.device("cpu")):
+        assert not torch.are_deterministic_algorithms_enabled()
+    assert "CUBLAS_WORKSPACE_CONFIG" not in os.environ
+    with reproducible_on(torch.device("cuda", 0)):
+        assert torch.are_deterministic_algorithms_enabled()
+        assert torch.is_deterministic_algorithms_warn_only_enabled()
+        assert os.environ["CUBLAS_WORKSPACE_CONFIG"] == ":4096:8"
+    assert not torch.are_deterministic_algorithms_enabled()
+    monkeypatch.setenv("CUBLAS_WORKSPACE_CONFIG", ":16:8")  # a user's own setting is kept
+    with pytest.raises(KeyError):
+        with reproducible_on(torch.device("cuda")):
+            raise KeyError("inside")
+    assert not torch.are_deterministic_algorithms_enabled() and os.environ["CUBLAS_WORKSPACE_CONFIG"] == ":16:8"

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import random
+from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -68,6 +69,29 @@ def resolve_device(name: str) -> "torch.device":
     if dev.type == "mps" and not torch.backends.mps.is_available():
         raise UsageError(f"--device {name}: MPS is not available on this machine")
     return dev
+
+
+@contextmanager
+def reproducible_on(device: "torch.device"):
+    """Within the block, a fit on ``device`` gives the same numbers at every run: on CUDA,
+    torch's deterministic algorithms (the gathers' backward adds its duplicates in a fixed
+    order instead of by atomics) and cuBLAS's fixed workspace (``CUBLAS_WORKSPACE_CONFIG``,
+    set where unset, as torch's reproducibility notes ask); an operation without a
+    deterministic kernel warns instead of failing. Nothing changes on the CPU, whose kernels
+    are deterministic for a given thread count already (and whose files must stay the same
+    bits)."""
+    import torch
+
+    if device.type != "cuda":
+        yield
+        return
+    os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+    before = torch.are_deterministic_algorithms_enabled(), torch.is_deterministic_algorithms_warn_only_enabled()
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    try:
+        yield
+    finally:
+        torch.use_deterministic_algorithms(before[0], warn_only=before[1])
 
 
 def seed_everything(seed: int) -> np.random.Generator:

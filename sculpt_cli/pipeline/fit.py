@@ -23,7 +23,7 @@ from ..geometry.sampling import (SurfaceSampler, draw_by_cdf, enclosed_volume, f
 from ..losses import chamfer_distance, fold_area_loss, neighbourhood_loss, pace_loss, volume_loss
 from ..model import InterpolationFlow
 from ..model.optim import Adam, RelativeGradClip
-from .device import fit_threads, resolve_device, seed_everything
+from .device import fit_threads, reproducible_on, resolve_device, seed_everything
 
 #: ``progress(iteration, max_iterations, loss)`` callback type.
 ProgressFn = Callable[[int, int, float], None]
@@ -124,8 +124,9 @@ def fit_flow(
     threads = fit_threads(config.threads)
     torch.set_num_threads(threads)
     try:
-        result = _fit(source_vertices, source_faces, target_vertices, target_faces, config, device, progress, init,
-                      source_stretch)
+        with reproducible_on(device):
+            result = _fit(source_vertices, source_faces, target_vertices, target_faces, config, device, progress,
+                          init, source_stretch)
         result.threads = threads
         return result
     finally:
