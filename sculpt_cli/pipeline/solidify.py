@@ -134,8 +134,8 @@ def _units_note(longest: float, declared: str | None) -> str:
     if declared:
         # glTF's coordinates are metres by its specification, and exporters that write a
         # model's millimetres into it unscaled make it a thousand times too large
-        question = (f"read in {declared}, as the file declares: were its coordinates written in another unit "
-                    "(millimetres, say)?")
+        question = (f"read in {declared}, as the file declares: were its coordinates written in another unit"
+                    + (" (millimetres, say)?" if longest > MAX_PLAUSIBLE_MM else "?"))
     else:
         question = "is the file in metres or another unit?" if longest < MIN_PLAUSIBLE_MM else \
             "is the file in micrometres or another unit?"

@@ -27,7 +27,7 @@ from ..geometry import load_mesh, normalize_frame, surface_chamfer
 from ..geometry.io import folder_meshes
 from ..model.checkpoint import load_checkpoint, save_checkpoint
 from ..model.optim import Adam, RelativeGradClip
-from .device import default_threads, resolve_device, seed_everything
+from .device import default_threads, reproducible_on, resolve_device, seed_everything
 from .fit import PairData, ShapeData, build_model, cosine_lr, pair_loss
 
 
@@ -188,7 +188,12 @@ def train(
     Returns a summary (iterations, seconds, final validation Chamfer, paths).
     """
     config = (config or TrainConfig()).validate()
-    out = Path(out)
+    with reproducible_on(resolve_device(config.fit.device)):
+        return _train(data_dir, Path(out), config, resume, extend_to, progress)
+
+
+def _train(data_dir, out: Path, config: TrainConfig, resume: bool, extend_to: int | None, progress) -> dict:
+    """:func:`train` with its configuration validated (and its device's kernels made reproducible)."""
     rank, world = _dist()
     device = resolve_device(config.fit.device)
     if device.type == "cuda" and world > 1:
