@@ -919,3 +919,74 @@ def test_stl_read_directly_gives_what_trimesh_load_gives(sphere):
     two = (trimesh.creation.box().export(file_type="stl_ascii") + sphere.export(file_type="stl_ascii")).encode()
     assert _stl_direct(two) is None
     assert len(trimesh.load(io.BytesIO(two), file_type="stl", force="mesh", process=False).faces) == 12 + len(sphere.faces)
+
+
+def test_parts_placed_by_a_glb_s_node_hierarchy_are_read_where_it_places_them(tmp_path):
+    """A viewer's GLB (a VR controller of 17 parts) places each part by a chain of node
+    transforms, and one mesh may be instanced at several places. The parts must be read where
+    the scene puts them, each instance its own copy, in millimetres: taking the meshes as
+    stored would stack every part at its own origin."""
+    import trimesh
+    from trimesh.transformations import rotation_matrix, scale_matrix, translation_matrix
+
+    box = trimesh.creation.box([0.01, 0.01, 0.01])  # metres, as glTF has them: 10 mm
+    scene = trimesh.Scene()
+    scene.add_geometry(box, node_name="base", geom_name="box")
+    scene.graph.update(frame_to="arm", frame_from="world",
+                       matrix=translation_matrix([0.05, 0, 0]) @ rotation_matrix(np.pi / 4, [0, 0, 1]))
+    scene.add_geometry(box, node_name="tip", geom_name="box", parent_node_name="arm",
+                       transform=translation_matrix([0, 0.02, 0]) @ scale_matrix(2.0))
+    path = tmp_path / "controller.glb"
+    path.write_bytes(scene.export(file_type="glb"))
+    m = load_mesh(path)
+    assert m.units == "meters" and len(m.mesh.faces) == 24
+    assert abs(m.mesh.volume - (1000 + 8000)) < 1e-6 * 9000  # two bodies: 10 mm and 20 mm cubes
+    tip = np.array([50.0, 0, 0]) + rotation_matrix(np.pi / 4, [0, 0, 1])[:3, :3] @ np.array([0, 20.0, 0])
+    centres = sorted(trimesh.Trimesh(m.mesh.vertices, m.mesh.faces).split(only_watertight=False),
+                     key=lambda b: b.volume)
+    assert np.allclose(centres[0].bounds.mean(axis=0), 0, atol=1e-6)
+    assert np.allclose(centres[1].bounds.mean(axis=0), tip, atol=1e-6)
+
+
+def test_a_slicer_project_3mf_reads_its_components_from_their_own_model_files(tmp_path):
+    """Bambu Studio and PrusaSlicer projects (MakerWorld's and Printables' downloads) keep
+    each object's mesh in its own part file (3MF's production extension: a component with a
+    ``p:path``) and place it by the component's and the build item's transforms. Both parts
+    must be read, each where the transforms put it."""
+    import zipfile
+
+    import trimesh
+
+    ball = trimesh.creation.icosphere(2, radius=10.0)
+    verts = "".join(f'<vertex x="{x:.6f}" y="{y:.6f}" z="{z:.6f}"/>' for x, y, z in ball.vertices)
+    tris = "".join(f'<triangle v1="{a}" v2="{b}" v3="{c}"/>' for a, b, c in ball.faces)
+    core = "http://schemas.microsoft.com/3dmanufacturing/core/2015/02"
+    prod = "http://schemas.microsoft.com/3dmanufacturing/production/2015/06"
+    head = f'<?xml version="1.0" encoding="UTF-8"?>\n<model unit="millimeter" xmlns="{core}" xmlns:p="{prod}" ' \
+           'requiredextensions="p">'
+    part = f'{head}<resources><object id="1" type="model"><mesh><vertices>{verts}</vertices>' \
+           f'<triangles>{tris}</triangles></mesh></object></resources><build/></model>'
+    main = (f'{head}<resources><object id="2" type="model"><components>'
+            '<component p:path="/3D/Objects/object_1.model" objectid="1" transform="1 0 0 0 1 0 0 0 1 0 0 0"/>'
+            '<component p:path="/3D/Objects/object_1.model" objectid="1" transform="1 0 0 0 1 0 0 0 1 30 0 0"/>'
+            '</components></object></resources><build><item objectid="2" '
+            'transform="1 0 0 0 1 0 0 0 1 128 128 10" printable="1"/></build></model>')
+    rel = '<?xml version="1.0" encoding="UTF-8"?>\n<Relationships ' \
+          'xmlns="http://schemas.openxmlformats.org/package/2006/relationships"><Relationship Target="{}" ' \
+          'Id="rel-1" Type="http://schemas.microsoft.com/3dmanufacturing/2013/01/3dmodel"/></Relationships>'
+    types = ('<?xml version="1.0" encoding="UTF-8"?>\n<Types xmlns="http://schemas.openxmlformats.org/package/'
+             '2006/content-types"><Default Extension="rels" ContentType="application/vnd.openxmlformats-package.'
+             'relationships+xml"/><Default Extension="model" ContentType="application/vnd.ms-package.'
+             '3dmanufacturing-3dmodel+xml"/></Types>')
+    path = tmp_path / "project.3mf"
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("[Content_Types].xml", types)
+        z.writestr("_rels/.rels", rel.format("/3D/3dmodel.model"))
+        z.writestr("3D/3dmodel.model", main)
+        z.writestr("3D/_rels/3dmodel.model.rels", rel.format("/3D/Objects/object_1.model"))
+        z.writestr("3D/Objects/object_1.model", part)
+        z.writestr("Metadata/project_settings.config", "{}")
+    m = load_mesh(path)
+    assert len(m.mesh.faces) == 2 * len(ball.faces) and m.units is None
+    assert np.allclose(m.mesh.bounds, [[118, 118, 0], [168, 138, 20]], atol=1e-4)
+    assert abs(m.mesh.volume - 2 * ball.volume) < 1e-6 * ball.volume
