@@ -127,18 +127,15 @@ def _what_repair_does(c, v: np.ndarray, f: np.ndarray) -> str:
 def _units_note(longest: float, declared: str | None) -> str:
     """The note on a part ``longest`` mm long, too small or too large to be meant in
     millimetres; ``declared``: the unit the file declares (its coordinates were read in it)."""
-    if longest > MAX_PLAUSIBLE_MM:
-        size = f"longest side {longest:.3g} mm: larger than any printer's build volume"
-    else:
-        size = f"longest side {longest:.3g} mm"
+    large = longest > MAX_PLAUSIBLE_MM
+    size = f"longest side {longest:.3g} mm" + (": larger than any printer's build volume" if large else "")
     if declared:
         # glTF's coordinates are metres by its specification, and exporters that write a
         # model's millimetres into it unscaled make it a thousand times too large
         question = (f"read in {declared}, as the file declares: were its coordinates written in another unit"
-                    + (" (millimetres, say)?" if longest > MAX_PLAUSIBLE_MM else "?"))
+                    + (" (millimetres, say)?" if large else "?"))
     else:
-        question = "is the file in metres or another unit?" if longest < MIN_PLAUSIBLE_MM else \
-            "is the file in micrometres or another unit?"
+        question = f"is the file in {'micrometres' if large else 'metres'} or another unit?"
     return f"{size}; {question} `sculpt repair --size MM` rescales it"
 
 

@@ -188,14 +188,14 @@ def train(
     Returns a summary (iterations, seconds, final validation Chamfer, paths).
     """
     config = (config or TrainConfig()).validate()
-    with reproducible_on(resolve_device(config.fit.device)):
-        return _train(data_dir, Path(out), config, resume, extend_to, progress)
-
-
-def _train(data_dir, out: Path, config: TrainConfig, resume: bool, extend_to: int | None, progress) -> dict:
-    """:func:`train` with its configuration validated (and its device's kernels made reproducible)."""
-    rank, world = _dist()
     device = resolve_device(config.fit.device)
+    with reproducible_on(device):
+        return _train(data_dir, Path(out), config, device, resume, extend_to, progress)
+
+
+def _train(data_dir, out: Path, config: TrainConfig, device, resume: bool, extend_to: int | None, progress) -> dict:
+    """:func:`train` with its configuration validated, on ``device`` (its kernels made reproducible)."""
+    rank, world = _dist()
     if device.type == "cuda" and world > 1:
         device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
     torch.set_num_threads(config.fit.threads or default_threads(unset=4))
