@@ -236,7 +236,8 @@ def test_a_cuda_fit_runs_with_deterministic_kernels_and_a_cpu_fit_as_it_was(monk
     name, so this runs without a GPU."""
     from sculpt_cli.pipeline.device import reproducible_on
 
-    monkeypatch.delenv("CUBLAS_WORKSPACE_CONFIG", raising=False)
+    monkeypatch.setenv("CUBLAS_WORKSPACE_CONFIG", "")  # so the variable's absence is what teardown restores
+    monkeypatch.delenv("CUBLAS_WORKSPACE_CONFIG")
     assert not torch.are_deterministic_algorithms_enabled()
     with reproducible_on(torch.device("cpu")):
         assert not torch.are_deterministic_algorithms_enabled()
