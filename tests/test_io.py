@@ -990,3 +990,30 @@ def test_a_slicer_project_3mf_reads_its_components_from_their_own_model_files(tm
     assert len(m.mesh.faces) == 2 * len(ball.faces) and m.units is None
     assert np.allclose(m.mesh.bounds, [[118, 118, 0], [168, 138, 20]], atol=1e-4)
     assert abs(m.mesh.volume - 2 * ball.volume) < 1e-6 * ball.volume
+
+
+def test_a_textured_glb_is_read_without_decoding_its_images(tmp_path, sphere, monkeypatch):
+    """sculpt reads geometry only. A GLB of textured parts had every image decoded and, as the
+    parts were joined, packed into one atlas: 8 parts with a 2048 px texture each took 13.4 s
+    and 3.0 GB to check. Its images must not be opened at all, and its geometry read as before."""
+    import PIL.Image
+    import trimesh
+
+    rng = np.random.default_rng(0)
+    scene = trimesh.Scene()
+    for k in range(3):
+        part = sphere.copy()
+        part.apply_translation([3.0 * k, 0, 0])
+        image = PIL.Image.fromarray((rng.random((64, 64, 3)) * 255).astype(np.uint8))
+        part.visual = trimesh.visual.TextureVisuals(uv=rng.random((len(part.vertices), 2)), image=image)
+        scene.add_geometry(part, geom_name=f"part{k}")
+    path = tmp_path / "textured.glb"
+    path.write_bytes(scene.export(file_type="glb"))
+
+    opened = []  # trimesh swallows a failing image read, so count the reads instead of failing them
+    real_open = PIL.Image.open
+    monkeypatch.setattr(PIL.Image, "open", lambda *a, **k: opened.append(1) or real_open(*a, **k))
+    m = load_mesh(path)
+    assert opened == []
+    assert len(m.mesh.faces) == 3 * len(sphere.faces)
+    assert np.allclose(m.mesh.bounds, [[-1000, -1000, -1000], [7000, 1000, 1000]], atol=1e-3)  # metres -> mm

@@ -695,7 +695,10 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Tr
     cut = _cut_before_parsing(ext, data)
     if cut is not None:
         raise InputError(f"{path}: {cut}")
-    kwargs: dict = {"skip_materials": True} if ext == ".obj" else {}
+    # sculpt reads geometry only: materials are skipped, so a textured model's images are never
+    # decoded (a GLB of 8 parts with a 2048 px texture each read in 13.4 s and 3.0 GB with them,
+    # trimesh packing every texture into one atlas as it joins the parts; 1.1 s and 0.4 GB without)
+    kwargs: dict = {"skip_materials": True} if ext in (".obj", ".glb", ".gltf") else {}
     if ext == ".gltf":  # its buffers are usually separate .bin files beside it
         kwargs["resolver"] = resolver
     if ext == ".ply":
