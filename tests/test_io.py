@@ -1017,3 +1017,73 @@ def test_a_textured_glb_is_read_without_decoding_its_images(tmp_path, sphere, mo
     assert opened == []
     assert len(m.mesh.faces) == 3 * len(sphere.faces)
     assert np.allclose(m.mesh.bounds, [[-1000, -1000, -1000], [7000, 1000, 1000]], atol=1e-3)  # metres -> mm
+
+
+def _instanced_glb(size, translations, rotations=None, scales=None, node_translation=(0.0, 0.0, 0.0)) -> bytes:
+    """A GLB of one box ``size`` (metres) drawn by EXT_mesh_gpu_instancing at each of
+    ``translations (N, 3)``, with ``rotations (N, 4)`` quaternions (x, y, z, w; a float32 array,
+    or int16 for normalized shorts) and ``scales (N, 3)``, under a node at ``node_translation``."""
+    import json
+    import struct
+
+    import trimesh
+
+    box = trimesh.creation.box(size)
+    n = len(translations)
+    rotations = np.tile(np.float32([0, 0, 0, 1]), (n, 1)) if rotations is None else rotations
+    scales = np.ones((n, 3), np.float32) if scales is None else scales
+    blobs = [box.faces.astype("<u4"), box.vertices.astype("<f4"), np.asarray(translations, "<f4"),
+             np.asarray(rotations, rotations.dtype.newbyteorder("<")), np.asarray(scales, "<f4")]
+    views, binary = [], b""
+    for b in blobs:
+        views.append({"buffer": 0, "byteOffset": len(binary), "byteLength": b.nbytes})
+        binary += b.tobytes() + b"\0" * (-b.nbytes % 4)
+    kinds = [(5125, "SCALAR", box.faces.size), (5126, "VEC3", len(box.vertices)), (5126, "VEC3", n),
+             (5126 if rotations.dtype.kind == "f" else 5122, "VEC4", n), (5126, "VEC3", n)]
+    accessors = [{"bufferView": i, "componentType": c, "type": t, "count": k} for i, (c, t, k) in enumerate(kinds)]
+    accessors[1].update(min=box.vertices.min(axis=0).tolist(), max=box.vertices.max(axis=0).tolist())
+    if rotations.dtype.kind != "f":
+        accessors[3]["normalized"] = True
+    node = {"mesh": 0, "translation": list(node_translation),
+            "extensions": {"EXT_mesh_gpu_instancing": {"attributes": {"TRANSLATION": 2, "ROTATION": 3, "SCALE": 4}}}}
+    doc = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [node],
+           "meshes": [{"primitives": [{"attributes": {"POSITION": 1}, "indices": 0}]}], "accessors": accessors,
+           "bufferViews": views, "buffers": [{"byteLength": len(binary)}],
+           "extensionsUsed": ["EXT_mesh_gpu_instancing"]}
+    head = json.dumps(doc).encode()
+    head += b" " * (-len(head) % 4)
+    body = struct.pack("<I4s", len(head), b"JSON") + head + struct.pack("<I4s", len(binary), b"BIN\0") + binary
+    return b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body
+
+
+def test_a_glb_s_gpu_instances_are_each_read_where_they_are_drawn(tmp_path):
+    """EXT_mesh_gpu_instancing draws one mesh at many places (per-instance translation,
+    rotation, scale under the node's transform). trimesh read the mesh once, at its node, and
+    dropped the other instances without a word; every instance must be read, placed as drawn."""
+    path = tmp_path / "posts.glb"
+    path.write_bytes(_instanced_glb([0.01, 0.01, 0.01], [[0, 0, 0], [0.03, 0, 0], [0, 0.03, 0]],
+                                    scales=np.float32([[1, 1, 1], [2, 2, 2], [1, 1, 1]]),
+                                    node_translation=(0, 0, 0.05)))
+    m = load_mesh(path).mesh
+    assert len(m.faces) == 36 and abs(m.volume - (1000 + 8000 + 1000)) < 1e-3  # mm3
+    assert np.allclose(m.bounds, [[-5, -10, 40], [40, 35, 60]], atol=1e-4)  # the 20 mm one spans y -10..10
+    # rotations as normalized 16-bit quaternions: a quarter turn about z swaps a bar's x and y
+    turn = np.int16([[0, 0, round(32767 * np.sqrt(0.5)), round(32767 * np.sqrt(0.5))]])
+    path.write_bytes(_instanced_glb([0.02, 0.01, 0.01], [[0.1, 0, 0]], rotations=turn))
+    m = load_mesh(path).mesh
+    assert np.allclose(m.bounds, [[95, -10, -5], [105, 10, 5]], atol=1e-2)
+
+
+def test_gpu_instances_over_the_face_limit_or_in_a_gltf_are_refused_with_one_line(tmp_path):
+    path = tmp_path / "forest.glb"
+    path.write_bytes(_instanced_glb([0.01, 0.01, 0.01], np.zeros((100, 3))))  # 100 x 12 triangles
+    _expect(path, r"GPU-instanced meshes .* hold over 1,000 faces, the limit; .* --max-faces", max_faces=1000)
+    assert len(load_mesh(path, max_faces=1200).mesh.faces) == 12  # 100 boxes in one place, welded into one
+    data = _instanced_glb([0.01, 0.01, 0.01], np.zeros((2, 3)))
+    import json
+    head = json.loads(data[20:20 + int.from_bytes(data[12:16], "little")])
+    binary = data[28 + int.from_bytes(data[12:16], "little"):]
+    (tmp_path / "forest.bin").write_bytes(binary)
+    head["buffers"][0]["uri"] = "forest.bin"
+    (tmp_path / "forest.gltf").write_text(json.dumps(head))
+    _expect(tmp_path / "forest.gltf", r"GPU-instanced \(EXT_mesh_gpu_instancing\), which sculpt reads in \.glb")

@@ -432,15 +432,138 @@ _DRACO = b"KHR_draco_mesh_compression"
 _UNDECODABLE_GLTF = ("EXT_meshopt_compression", "KHR_meshopt_compression")
 
 
-def _gltf_required(head: bytes) -> list[str]:
-    """The ``extensionsRequired`` of a glTF file's JSON ``head`` (empty if none, or if the JSON
-    is unreadable: the parser then reports the file)."""
+#: glTF's GPU instancing: one mesh drawn at many places by per-instance translations,
+#: rotations and scales, which trimesh does not read (it drew the mesh once, at its node, and
+#: dropped every other instance without a word). A GLB using it is rewritten first, each such
+#: node given one child node per instance (:func:`_glb_instances_expanded`).
+_INSTANCING = "EXT_mesh_gpu_instancing"
+
+#: numpy types of glTF accessor component types, and the component count of each accessor type.
+_GLTF_COMPONENTS = {5120: "<i1", 5121: "<u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
+_GLTF_WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
+
+
+def _glb_accessor(doc: dict, binary: bytes, index: int) -> np.ndarray:
+    """``(count, width) float64`` values of accessor ``index`` of a GLB whose JSON is ``doc``
+    and binary chunk ``binary`` (normalized integers mapped to [-1, 1] or [0, 1]). Raises
+    ``ValueError`` where the data is not in the binary chunk (another buffer, a sparse accessor)
+    or not where the accessor says."""
+    acc = doc["accessors"][index]
+    if "sparse" in acc or "bufferView" not in acc:
+        raise ValueError("a sparse or empty accessor")
+    view = doc["bufferViews"][acc["bufferView"]]
+    if view.get("buffer", 0) != 0 or "uri" in doc["buffers"][view.get("buffer", 0)]:
+        raise ValueError("data outside the file's binary chunk")
+    dtype = np.dtype(_GLTF_COMPONENTS[acc["componentType"]])
+    width, count = _GLTF_WIDTH[acc["type"]], int(acc["count"])
+    stride = int(view.get("byteStride") or dtype.itemsize * width)
+    start = int(view.get("byteOffset", 0)) + int(acc.get("byteOffset", 0))
+    if count < 0 or (count and start + stride * (count - 1) + dtype.itemsize * width > len(binary)):
+        raise ValueError("an accessor past the end of the binary chunk")
+    values = np.ndarray((count, width), dtype=dtype, buffer=binary, offset=start,
+                        strides=(stride, dtype.itemsize)).astype(np.float64)
+    if acc.get("normalized") and dtype.kind in "iu":
+        top = float(np.iinfo(dtype).max)
+        values = np.maximum(values / top, -1.0)
+    return values
+
+
+def _instance_matrices(t: np.ndarray, q: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """``(N, 4, 4)`` matrices ``T R S`` of translations ``t (N, 3)``, unit quaternions ``q (N,
+    4)`` (x, y, z, w, glTF's order) and scales ``s (N, 3)``."""
+    x, y, z, w = (q / np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-300)).T
+    r = np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=1),
+                  np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=1),
+                  np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=1)], axis=1)
+    m = np.tile(np.eye(4), (len(t), 1, 1))
+    m[:, :3, :3] = r * s[:, None, :]
+    m[:, :3, 3] = t
+    return m
+
+
+def _mesh_triangles(doc: dict, mesh: int) -> int:
+    """About how many triangles mesh ``mesh`` of a glTF document holds (for the face limit)."""
+    total = 0
+    for prim in doc["meshes"][mesh].get("primitives", []):
+        index = prim.get("indices", prim.get("attributes", {}).get("POSITION"))
+        count = int(doc["accessors"][index]["count"]) if index is not None else 0
+        total += count // 3 if prim.get("mode", 4) == 4 else max(count - 2, 0)
+    return total
+
+
+def _gltf_doc(head: bytes) -> dict:
+    """The parsed JSON ``head`` of a glTF file, ``{}`` where it does not parse (the file's
+    reader then says what is wrong with it)."""
     import json
 
     try:
-        required = json.loads(head.decode("utf-8", "replace")).get("extensionsRequired", []) if head else []
-    except (ValueError, AttributeError):
-        return []
+        doc = json.loads(head.decode("utf-8", "replace"))
+    except ValueError:
+        return {}
+    return doc if isinstance(doc, dict) else {}
+
+
+def _instanced_nodes(doc: dict) -> list[tuple[int, dict]]:
+    """``(index, node)`` of the nodes of a glTF document drawing their mesh by GPU instancing."""
+    nodes = doc.get("nodes", [])
+    return [(i, n) for i, n in enumerate(nodes if isinstance(nodes, list) else [])
+            if isinstance(n, dict) and "mesh" in n and _INSTANCING in (n.get("extensions") or {})]
+
+
+def _glb_instances_expanded(path: str, data: bytes, max_faces: int) -> bytes:
+    """``data``, a GLB, with every node drawn by GPU instancing (:data:`_INSTANCING`) replaced
+    by one child node per instance, each holding the node's mesh under the instance's matrix,
+    and the extension dropped; ``data`` itself where no node uses it. Raises ``InputError``
+    where the instances would hold more than ``max_faces`` triangles or their data cannot be
+    read."""
+    import json
+
+    head = _gltf_json(".glb", data)
+    doc = _gltf_doc(head)
+    drawn = _instanced_nodes(doc)
+    if not drawn:
+        return data
+    rest = data[20 + len(head):]
+    binary = rest[8:8 + int.from_bytes(rest[:4], "little")] if len(rest) >= 8 and rest[4:8] == b"BIN\0" else b""
+    nodes = doc["nodes"]
+    triangles = 0
+    for i, node in drawn:
+        attributes = node["extensions"][_INSTANCING].get("attributes", {})
+        try:
+            found = {k: _glb_accessor(doc, binary, attributes[k]) for k in ("TRANSLATION", "ROTATION", "SCALE")
+                     if k in attributes}
+        except (ValueError, KeyError, IndexError, TypeError) as exc:
+            raise InputError(f"{path}: its GPU-instanced meshes ({_INSTANCING}) cannot be read ({exc}); "
+                             "re-export it with the instances made real") from exc
+        count = min((len(v) for v in found.values()), default=0)
+        triangles += count * _mesh_triangles(doc, node["mesh"])
+        if triangles > max_faces:
+            raise InputError(f"{path}: its GPU-instanced meshes ({_INSTANCING}) hold over {max_faces:,} faces, "
+                             "the limit; simplify it first or raise --max-faces")
+        t = found.get("TRANSLATION", np.zeros((count, 3)))[:count]
+        q = found.get("ROTATION", np.tile([0.0, 0.0, 0.0, 1.0], (count, 1)))[:count]
+        s = found.get("SCALE", np.ones((count, 3)))[:count]
+        children = []
+        for m in _instance_matrices(t, q, s):
+            children.append(len(nodes))
+            nodes.append({"mesh": node["mesh"], "matrix": m.T.reshape(-1).tolist()})  # glTF: column-major
+        node["children"] = list(node.get("children", [])) + children
+        del node["mesh"], node["extensions"][_INSTANCING]
+        if not node["extensions"]:
+            del node["extensions"]
+    for key in ("extensionsUsed", "extensionsRequired"):
+        if key in doc:
+            doc[key] = [e for e in doc[key] if e != _INSTANCING]
+    head = json.dumps(doc).encode("utf-8")
+    head += b" " * (-len(head) % 4)
+    body = len(head).to_bytes(4, "little") + b"JSON" + head + rest
+    return b"glTF" + data[4:8] + (12 + len(body)).to_bytes(4, "little") + body
+
+
+def _gltf_required(head: bytes) -> list[str]:
+    """The ``extensionsRequired`` of a glTF file's JSON ``head`` (empty if none, or if the JSON
+    is unreadable: the parser then reports the file)."""
+    required = _gltf_doc(head).get("extensionsRequired", []) if head else []
     return [str(x) for x in required] if isinstance(required, list) else []
 
 
@@ -670,9 +793,11 @@ def _stl_direct(data: bytes) -> trimesh.Trimesh | None:
     return trimesh.Trimesh(vertices=kwargs["vertices"], faces=kwargs["faces"], process=False, validate=False)
 
 
-def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Trimesh:
+def _read_trimesh(path: str, ext: str, data: bytes, resolver=None,
+                  max_faces: int = DEFAULT_MAX_FACES) -> trimesh.Trimesh:
     """Parse ``data``, a mesh file named ``path`` (for messages) of format ``ext``, into one
-    concatenated triangle mesh; ``resolver`` finds a .gltf's buffer files."""
+    concatenated triangle mesh; ``resolver`` finds a .gltf's buffer files; ``max_faces``
+    bounds what a GLB's GPU instancing may expand to."""
     if _looks_like_text_document(data[:4096]):
         raise InputError(f"{path}: an HTML/XML document, not a {ext[1:].upper()} mesh")
     _refuse_other_format(path, ext, data)
@@ -695,6 +820,12 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None) -> trimesh.Tr
     cut = _cut_before_parsing(ext, data)
     if cut is not None:
         raise InputError(f"{path}: {cut}")
+    if _INSTANCING.encode() in head:  # named somewhere: drawn by a node?
+        if ext == ".glb":
+            data = _glb_instances_expanded(path, data, max_faces)
+        elif _instanced_nodes(_gltf_doc(head)):
+            raise InputError(f"{path}: its meshes are GPU-instanced ({_INSTANCING}), which sculpt reads in .glb "
+                             "files only; export it as .glb, or with the instances made real")
     # sculpt reads geometry only: materials are skipped, so a textured model's images are never
     # decoded (a GLB of 8 parts with a 2048 px texture each read in 13.4 s and 3.0 GB with them,
     # trimesh packing every texture into one atlas as it joins the parts; 1.1 s and 0.4 GB without)
@@ -945,7 +1076,7 @@ def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> Loade
     name, ext, body, resolver, member = _unpack(path, label, _input_format(path, label, data), data, max_bytes)
     if not body.strip():
         raise InputError(f"{name}: empty file")
-    raw = _read_trimesh(name, ext, body, resolver)
+    raw = _read_trimesh(name, ext, body, resolver, max_faces=limit)
     units = _declared_units(raw, ext)
     vertices = np.asarray(raw.vertices) * (_mm_per(units) if units else 1.0)
     faces = np.asarray(raw.faces)
