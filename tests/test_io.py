@@ -1087,3 +1087,58 @@ def test_gpu_instances_over_the_face_limit_or_in_a_gltf_are_refused_with_one_lin
     head["buffers"][0]["uri"] = "forest.bin"
     (tmp_path / "forest.gltf").write_text(json.dumps(head))
     _expect(tmp_path / "forest.gltf", r"GPU-instanced \(EXT_mesh_gpu_instancing\), which sculpt reads in \.glb")
+
+
+def _quantized_glb(mesh, dtype, normalized: bool, node_scale: float) -> bytes:
+    """A GLB of ``mesh`` (metres) whose positions are integers of ``dtype`` under a node
+    scaled by ``node_scale`` (KHR_mesh_quantization): normalized, ``value / max`` is the
+    coordinate; not, the integer itself is, both times the node's scale."""
+    import json
+    import struct
+
+    top = float(np.iinfo(dtype).max) if normalized else 1.0
+    q = np.round(mesh.vertices / node_scale * top).astype(np.dtype(dtype).newbyteorder("<"))
+    f = mesh.faces.astype("<u4")
+    binary = f.tobytes() + q.tobytes() + b"\0" * (-q.nbytes % 4)
+    code = {np.int8: 5120, np.uint8: 5121, np.int16: 5122, np.uint16: 5123}[dtype]
+    position = {"bufferView": 1, "componentType": code, "type": "VEC3", "count": len(q),
+                "min": q.min(axis=0).tolist(), "max": q.max(axis=0).tolist()}
+    if normalized:
+        position["normalized"] = True
+    doc = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}],
+           "nodes": [{"mesh": 0, "scale": [node_scale] * 3}],
+           "meshes": [{"primitives": [{"attributes": {"POSITION": 1}, "indices": 0}]}],
+           "accessors": [{"bufferView": 0, "componentType": 5125, "type": "SCALAR", "count": f.size}, position],
+           "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": f.nbytes},
+                           {"buffer": 0, "byteOffset": f.nbytes, "byteLength": q.nbytes}],
+           "buffers": [{"byteLength": len(binary)}],
+           "extensionsUsed": ["KHR_mesh_quantization"], "extensionsRequired": ["KHR_mesh_quantization"]}
+    head = json.dumps(doc).encode()
+    head += b" " * (-len(head) % 4)
+    body = struct.pack("<I4s", len(head), b"JSON") + head + struct.pack("<I4s", len(binary), b"BIN\0") + binary
+    return b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body
+
+
+@pytest.mark.parametrize("dtype,normalized,node_scale", [(np.int16, True, 1.0), (np.int16, True, 2.0),
+                                                         (np.int8, True, 1.5), (np.int16, False, 1e-3)])
+def test_a_quantized_glb_s_positions_are_read_at_their_size(tmp_path, sphere, dtype, normalized, node_scale):
+    """glTF-Transform's and gltfpack's quantization (KHR_mesh_quantization) stores positions as
+    small integers, normalized (value / max) or not, under a node scale. trimesh read normalized
+    ones as the raw integers: a 2 m ball came out 65.5 km across. Both kinds must read at size."""
+    path = tmp_path / "web.glb"
+    path.write_bytes(_quantized_glb(sphere, dtype, normalized, node_scale))
+    m = load_mesh(path).mesh
+    step = node_scale / (float(np.iinfo(dtype).max) if normalized else 1.0) * 1000  # mm per integer step
+    assert np.allclose(m.bounds, [[-1000, -1000, -1000], [1000, 1000, 1000]], atol=step)
+
+
+def test_quantized_positions_in_a_gltf_are_refused_with_one_line(tmp_path, sphere):
+    import json
+
+    data = _quantized_glb(sphere, np.int16, True, 1.0)
+    size = int.from_bytes(data[12:16], "little")
+    doc = json.loads(data[20:20 + size])
+    (tmp_path / "web.bin").write_bytes(data[28 + size:])
+    doc["buffers"][0]["uri"] = "web.bin"
+    (tmp_path / "web.gltf").write_text(json.dumps(doc))
+    _expect(tmp_path / "web.gltf", r"vertex positions are quantized .* which sculpt reads in \.glb files only")

@@ -435,7 +435,7 @@ _UNDECODABLE_GLTF = ("EXT_meshopt_compression", "KHR_meshopt_compression")
 #: glTF's GPU instancing: one mesh drawn at many places by per-instance translations,
 #: rotations and scales, which trimesh does not read (it drew the mesh once, at its node, and
 #: dropped every other instance without a word). A GLB using it is rewritten first, each such
-#: node given one child node per instance (:func:`_glb_instances_expanded`).
+#: node given one child node per instance (:func:`_glb_prepared`).
 _INSTANCING = "EXT_mesh_gpu_instancing"
 
 #: numpy types of glTF accessor component types, and the component count of each accessor type.
@@ -510,31 +510,83 @@ def _instanced_nodes(doc: dict) -> list[tuple[int, dict]]:
             if isinstance(n, dict) and "mesh" in n and _INSTANCING in (n.get("extensions") or {})]
 
 
-def _glb_instances_expanded(path: str, data: bytes, max_faces: int) -> bytes:
-    """``data``, a GLB, with every node drawn by GPU instancing (:data:`_INSTANCING`) replaced
-    by one child node per instance, each holding the node's mesh under the instance's matrix,
-    and the extension dropped; ``data`` itself where no node uses it. Raises ``InputError``
-    where the instances would hold more than ``max_faces`` triangles or their data cannot be
-    read."""
+def _normalized_positions(doc: dict) -> list[int]:
+    """The accessors of a glTF document's vertex positions stored as normalized integers
+    (``KHR_mesh_quantization``), which trimesh reads as the raw integers: a position of
+    0.5 m stored as 16,384 of 32,767 came out 16,384 m."""
+    found = set()
+    accessors = doc.get("accessors", [])
+    for mesh in doc.get("meshes", []):
+        for prim in mesh.get("primitives", []) if isinstance(mesh, dict) else []:
+            index = (prim.get("attributes") or {}).get("POSITION") if isinstance(prim, dict) else None
+            if isinstance(index, int) and 0 <= index < len(accessors):
+                acc = accessors[index]
+                if acc.get("normalized") and acc.get("componentType") != 5126 and "bufferView" in acc:
+                    found.add(index)
+    return sorted(found)
+
+
+def _glb_prepared(path: str, data: bytes, max_faces: int) -> bytes:
+    """``data``, a GLB, rewritten where trimesh would misread it, else ``data`` itself:
+
+    - every node drawn by GPU instancing (:data:`_INSTANCING`) gets one child node per
+      instance, each holding the node's mesh under the instance's matrix, and the extension
+      is dropped;
+    - vertex positions stored as normalized integers (:func:`_normalized_positions`) are
+      appended to the binary chunk as floats, and their accessors pointed there.
+
+    Raises ``InputError`` where the instances would hold more than ``max_faces`` triangles or
+    the data either needs cannot be read."""
     import json
 
     head = _gltf_json(".glb", data)
     doc = _gltf_doc(head)
-    drawn = _instanced_nodes(doc)
-    if not drawn:
+    drawn, quantized = _instanced_nodes(doc), _normalized_positions(doc)
+    if not drawn and not quantized:
         return data
     rest = data[20 + len(head):]
-    binary = rest[8:8 + int.from_bytes(rest[:4], "little")] if len(rest) >= 8 and rest[4:8] == b"BIN\0" else b""
-    nodes = doc["nodes"]
+    has_binary = len(rest) >= 8 and rest[4:8] == b"BIN\0"
+    binary = rest[8:8 + int.from_bytes(rest[:4], "little")] if has_binary else b""
+    after = rest[8 + len(binary):] if has_binary else rest  # any chunks after the binary one
+    try:
+        _expand_instances(path, doc, binary, drawn, max_faces)
+        floats = [_glb_accessor(doc, binary, i).astype("<f4") for i in quantized]
+    except (ValueError, KeyError, IndexError, TypeError) as exc:
+        raise InputError(f"{path}: its {'GPU-instanced meshes' if drawn else 'quantized vertex positions'} "
+                         f"cannot be read ({exc}); re-export it without them") from exc
+    if quantized:
+        binary = bytearray(binary) + b"\0" * (-len(binary) % 4)
+        for index, values in zip(quantized, floats):
+            doc["bufferViews"].append({"buffer": 0, "byteOffset": len(binary), "byteLength": values.nbytes})
+            acc = doc["accessors"][index]
+            acc.update(bufferView=len(doc["bufferViews"]) - 1, byteOffset=0, componentType=5126)
+            acc.pop("normalized", None)
+            if len(values):
+                acc.update(min=values.min(axis=0).tolist(), max=values.max(axis=0).tolist())
+            binary += values.tobytes()
+        binary = bytes(binary)
+        if not doc.get("buffers"):
+            doc["buffers"] = [{}]
+        doc["buffers"][0]["byteLength"] = len(binary)
+    head = json.dumps(doc).encode("utf-8")
+    head += b" " * (-len(head) % 4)
+    body = len(head).to_bytes(4, "little") + b"JSON" + head
+    if has_binary or quantized:
+        binary += b"\0" * (-len(binary) % 4)
+        body += len(binary).to_bytes(4, "little") + b"BIN\0" + binary
+    body += after
+    return b"glTF" + data[4:8] + (12 + len(body)).to_bytes(4, "little") + body
+
+
+def _expand_instances(path: str, doc: dict, binary: bytes, drawn: list[tuple[int, dict]], max_faces: int) -> None:
+    """In a GLB's JSON ``doc`` (binary chunk ``binary``), give each of the GPU-instanced nodes
+    ``drawn`` one child node per instance and drop the extension (see :func:`_glb_prepared`)."""
+    nodes = doc.get("nodes", [])
     triangles = 0
-    for i, node in drawn:
+    for _, node in drawn:
         attributes = node["extensions"][_INSTANCING].get("attributes", {})
-        try:
-            found = {k: _glb_accessor(doc, binary, attributes[k]) for k in ("TRANSLATION", "ROTATION", "SCALE")
-                     if k in attributes}
-        except (ValueError, KeyError, IndexError, TypeError) as exc:
-            raise InputError(f"{path}: its GPU-instanced meshes ({_INSTANCING}) cannot be read ({exc}); "
-                             "re-export it with the instances made real") from exc
+        found = {k: _glb_accessor(doc, binary, attributes[k]) for k in ("TRANSLATION", "ROTATION", "SCALE")
+                 if k in attributes}
         count = min((len(v) for v in found.values()), default=0)
         triangles += count * _mesh_triangles(doc, node["mesh"])
         if triangles > max_faces:
@@ -551,13 +603,10 @@ def _glb_instances_expanded(path: str, data: bytes, max_faces: int) -> bytes:
         del node["mesh"], node["extensions"][_INSTANCING]
         if not node["extensions"]:
             del node["extensions"]
-    for key in ("extensionsUsed", "extensionsRequired"):
-        if key in doc:
-            doc[key] = [e for e in doc[key] if e != _INSTANCING]
-    head = json.dumps(doc).encode("utf-8")
-    head += b" " * (-len(head) % 4)
-    body = len(head).to_bytes(4, "little") + b"JSON" + head + rest
-    return b"glTF" + data[4:8] + (12 + len(body)).to_bytes(4, "little") + body
+    if drawn:
+        for key in ("extensionsUsed", "extensionsRequired"):
+            if key in doc:
+                doc[key] = [e for e in doc[key] if e != _INSTANCING]
 
 
 def _gltf_required(head: bytes) -> list[str]:
@@ -820,12 +869,16 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None,
     cut = _cut_before_parsing(ext, data)
     if cut is not None:
         raise InputError(f"{path}: {cut}")
-    if _INSTANCING.encode() in head:  # named somewhere: drawn by a node?
+    if _INSTANCING.encode() in head or b"normalized" in head:  # named somewhere: used as trimesh misreads it?
         if ext == ".glb":
-            data = _glb_instances_expanded(path, data, max_faces)
+            data = _glb_prepared(path, data, max_faces)
         elif _instanced_nodes(_gltf_doc(head)):
             raise InputError(f"{path}: its meshes are GPU-instanced ({_INSTANCING}), which sculpt reads in .glb "
                              "files only; export it as .glb, or with the instances made real")
+        elif _normalized_positions(_gltf_doc(head)):
+            raise InputError(f"{path}: its vertex positions are quantized (normalized integers, "
+                             "KHR_mesh_quantization), which sculpt reads in .glb files only; export it as .glb, "
+                             "or without quantization")
     # sculpt reads geometry only: materials are skipped, so a textured model's images are never
     # decoded (a GLB of 8 parts with a 2048 px texture each read in 13.4 s and 3.0 GB with them,
     # trimesh packing every texture into one atlas as it joins the parts; 1.1 s and 0.4 GB without)
