@@ -1142,3 +1142,32 @@ def test_quantized_positions_in_a_gltf_are_refused_with_one_line(tmp_path, spher
     doc["buffers"][0]["uri"] = "web.bin"
     (tmp_path / "web.gltf").write_text(json.dumps(doc))
     _expect(tmp_path / "web.gltf", r"vertex positions are quantized .* which sculpt reads in \.glb files only")
+
+
+def test_a_glb_s_triangle_fans_are_read_as_their_triangles(tmp_path):
+    """glTF allows a primitive drawn as a triangle fan (mode 6), which trimesh read as no
+    triangles at all ("no faces"); its fan must come out as the triangles it draws, indexed
+    or not."""
+    import json
+    import struct
+
+    corners = np.float32([[0, 0, 0], [0.01, 0, 0], [0.01, 0.01, 0], [0, 0.01, 0]])
+    for indexed in (True, False):
+        order = np.uint32([0, 1, 2, 3]) if indexed else None
+        binary = (order.tobytes() if indexed else b"") + corners.tobytes()
+        views = ([{"buffer": 0, "byteOffset": 0, "byteLength": 16}] if indexed else []) + \
+            [{"buffer": 0, "byteOffset": 16 if indexed else 0, "byteLength": 48}]
+        accessors = ([{"bufferView": 0, "componentType": 5125, "type": "SCALAR", "count": 4}] if indexed else []) + \
+            [{"bufferView": len(views) - 1, "componentType": 5126, "type": "VEC3", "count": 4,
+              "min": [0, 0, 0], "max": [0.01, 0.01, 0]}]
+        prim = {"attributes": {"POSITION": len(accessors) - 1}, "mode": 6, **({"indices": 0} if indexed else {})}
+        doc = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
+               "meshes": [{"primitives": [prim]}], "accessors": accessors, "bufferViews": views,
+               "buffers": [{"byteLength": len(binary)}]}
+        head = json.dumps(doc).encode()
+        head += b" " * (-len(head) % 4)
+        body = struct.pack("<I4s", len(head), b"JSON") + head + struct.pack("<I4s", len(binary), b"BIN\0") + binary
+        path = tmp_path / f"fan_{indexed}.glb"
+        path.write_bytes(b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body)
+        m = load_mesh(path).mesh
+        assert len(m.faces) == 2 and abs(m.area - 100.0) < 1e-4, indexed  # a 10 mm square, mm2 (float32)

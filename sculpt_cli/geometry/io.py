@@ -526,6 +526,13 @@ def _normalized_positions(doc: dict) -> list[int]:
     return sorted(found)
 
 
+def _fan_primitives(doc: dict) -> list[dict]:
+    """The primitives of a glTF document drawn as triangle fans (mode 6), which trimesh reads as
+    no triangles at all."""
+    return [prim for mesh in doc.get("meshes", []) if isinstance(mesh, dict)
+            for prim in mesh.get("primitives", []) if isinstance(prim, dict) and prim.get("mode") == 6]
+
+
 def _glb_prepared(path: str, data: bytes, max_faces: int) -> bytes:
     """``data``, a GLB, rewritten where trimesh would misread it, else ``data`` itself:
 
@@ -533,7 +540,9 @@ def _glb_prepared(path: str, data: bytes, max_faces: int) -> bytes:
       instance, each holding the node's mesh under the instance's matrix, and the extension
       is dropped;
     - vertex positions stored as normalized integers (:func:`_normalized_positions`) are
-      appended to the binary chunk as floats, and their accessors pointed there.
+      appended to the binary chunk as floats, and their accessors pointed there;
+    - triangle fans (:func:`_fan_primitives`) get indices of the same triangles as a list,
+      appended there too.
 
     Raises ``InputError`` where the instances would hold more than ``max_faces`` triangles or
     the data either needs cannot be read."""
@@ -541,8 +550,8 @@ def _glb_prepared(path: str, data: bytes, max_faces: int) -> bytes:
 
     head = _gltf_json(".glb", data)
     doc = _gltf_doc(head)
-    drawn, quantized = _instanced_nodes(doc), _normalized_positions(doc)
-    if not drawn and not quantized:
+    drawn, quantized, fans = _instanced_nodes(doc), _normalized_positions(doc), _fan_primitives(doc)
+    if not drawn and not quantized and not fans:
         return data
     rest = data[20 + len(head):]
     has_binary = len(rest) >= 8 and rest[4:8] == b"BIN\0"
@@ -551,19 +560,30 @@ def _glb_prepared(path: str, data: bytes, max_faces: int) -> bytes:
     try:
         _expand_instances(path, doc, binary, drawn, max_faces)
         floats = [_glb_accessor(doc, binary, i).astype("<f4") for i in quantized]
+        fan_corners = [_fan_corners(doc, binary, prim) for prim in fans]
     except (ValueError, KeyError, IndexError, TypeError) as exc:
-        raise InputError(f"{path}: its {'GPU-instanced meshes' if drawn else 'quantized vertex positions'} "
-                         f"cannot be read ({exc}); re-export it without them") from exc
-    if quantized:
-        binary = bytearray(binary) + b"\0" * (-len(binary) % 4)
-        for index, values in zip(quantized, floats):
+        what = "GPU-instanced meshes" if drawn else "quantized vertex positions" if quantized else "triangle fans"
+        raise InputError(f"{path}: its {what} cannot be read ({exc}); re-export it without them") from exc
+    if quantized or fans:
+        binary = bytearray(binary)
+
+        def append(values: np.ndarray) -> int:
+            """A buffer view of ``values`` at the binary chunk's end, 4-byte aligned: its index."""
+            binary.extend(b"\0" * (-len(binary) % 4))
             doc["bufferViews"].append({"buffer": 0, "byteOffset": len(binary), "byteLength": values.nbytes})
+            binary.extend(values.tobytes())
+            return len(doc["bufferViews"]) - 1
+
+        for index, values in zip(quantized, floats):
             acc = doc["accessors"][index]
-            acc.update(bufferView=len(doc["bufferViews"]) - 1, byteOffset=0, componentType=5126)
+            acc.update(bufferView=append(values), byteOffset=0, componentType=5126)
             acc.pop("normalized", None)
             if len(values):
                 acc.update(min=values.min(axis=0).tolist(), max=values.max(axis=0).tolist())
-            binary += values.tobytes()
+        for prim, corners in zip(fans, fan_corners):
+            doc["accessors"].append({"bufferView": append(corners), "componentType": 5125, "type": "SCALAR",
+                                     "count": int(corners.size)})
+            prim.update(indices=len(doc["accessors"]) - 1, mode=4)
         binary = bytes(binary)
         if not doc.get("buffers"):
             doc["buffers"] = [{}]
@@ -571,11 +591,24 @@ def _glb_prepared(path: str, data: bytes, max_faces: int) -> bytes:
     head = json.dumps(doc).encode("utf-8")
     head += b" " * (-len(head) % 4)
     body = len(head).to_bytes(4, "little") + b"JSON" + head
-    if has_binary or quantized:
+    if has_binary or quantized or fans:
         binary += b"\0" * (-len(binary) % 4)
         body += len(binary).to_bytes(4, "little") + b"BIN\0" + binary
     body += after
     return b"glTF" + data[4:8] + (12 + len(body)).to_bytes(4, "little") + body
+
+
+def _fan_corners(doc: dict, binary: bytes, prim: dict) -> np.ndarray:
+    """``(3 (n - 2),) uint32`` the corners of a triangle fan primitive's triangles as a list:
+    ``(v0, v1, v2), (v0, v2, v3), ...`` of its ``n`` indices (or its vertices in order)."""
+    if "indices" in prim:
+        order = _glb_accessor(doc, binary, prim["indices"])[:, 0].astype(np.int64)
+    else:
+        order = np.arange(int(doc["accessors"][prim["attributes"]["POSITION"]]["count"]))
+    if len(order) < 3:
+        return np.empty(0, dtype="<u4")
+    k = np.arange(1, len(order) - 1)
+    return np.stack([np.full(len(k), order[0]), order[k], order[k + 1]], axis=1).reshape(-1).astype("<u4")
 
 
 def _expand_instances(path: str, doc: dict, binary: bytes, drawn: list[tuple[int, dict]], max_faces: int) -> None:
@@ -869,7 +902,7 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None,
     cut = _cut_before_parsing(ext, data)
     if cut is not None:
         raise InputError(f"{path}: {cut}")
-    if _INSTANCING.encode() in head or b"normalized" in head:  # named somewhere: used as trimesh misreads it?
+    if _INSTANCING.encode() in head or b"normalized" in head or b'"mode"' in head:  # used as trimesh misreads it?
         if ext == ".glb":
             data = _glb_prepared(path, data, max_faces)
         elif _instanced_nodes(_gltf_doc(head)):
@@ -879,6 +912,9 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None,
             raise InputError(f"{path}: its vertex positions are quantized (normalized integers, "
                              "KHR_mesh_quantization), which sculpt reads in .glb files only; export it as .glb, "
                              "or without quantization")
+        elif _fan_primitives(_gltf_doc(head)):
+            raise InputError(f"{path}: its meshes are triangle fans, which sculpt reads in .glb files only; "
+                             "export it as .glb")
     # sculpt reads geometry only: materials are skipped, so a textured model's images are never
     # decoded (a GLB of 8 parts with a 2048 px texture each read in 13.4 s and 3.0 GB with them,
     # trimesh packing every texture into one atlas as it joins the parts; 1.1 s and 0.4 GB without)
