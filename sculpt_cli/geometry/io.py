@@ -598,6 +598,18 @@ def _glb_prepared(path: str, data: bytes, max_faces: int) -> bytes:
     return b"glTF" + data[4:8] + (12 + len(body)).to_bytes(4, "little") + body
 
 
+def _refuse_misread_gltf(path: str, doc: dict) -> None:
+    """Raise ``InputError`` where a .gltf (JSON, its buffers in other files) uses what trimesh
+    misreads and only a .glb is rewritten for (see :func:`_glb_prepared`)."""
+    for used, what, instead in (
+            (_instanced_nodes, f"meshes are GPU-instanced ({_INSTANCING})", ", or with the instances made real"),
+            (_normalized_positions, "vertex positions are quantized (normalized integers, KHR_mesh_quantization)",
+             ", or without quantization"),
+            (_fan_primitives, "meshes are triangle fans", "")):
+        if used(doc):
+            raise InputError(f"{path}: its {what}, which sculpt reads in .glb files only; export it as .glb{instead}")
+
+
 def _fan_corners(doc: dict, binary: bytes, prim: dict) -> np.ndarray:
     """``(3 (n - 2),) uint32`` the corners of a triangle fan primitive's triangles as a list:
     ``(v0, v1, v2), (v0, v2, v3), ...`` of its ``n`` indices (or its vertices in order)."""
@@ -905,16 +917,8 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None,
     if _INSTANCING.encode() in head or b"normalized" in head or b'"mode"' in head:  # used as trimesh misreads it?
         if ext == ".glb":
             data = _glb_prepared(path, data, max_faces)
-        elif _instanced_nodes(_gltf_doc(head)):
-            raise InputError(f"{path}: its meshes are GPU-instanced ({_INSTANCING}), which sculpt reads in .glb "
-                             "files only; export it as .glb, or with the instances made real")
-        elif _normalized_positions(_gltf_doc(head)):
-            raise InputError(f"{path}: its vertex positions are quantized (normalized integers, "
-                             "KHR_mesh_quantization), which sculpt reads in .glb files only; export it as .glb, "
-                             "or without quantization")
-        elif _fan_primitives(_gltf_doc(head)):
-            raise InputError(f"{path}: its meshes are triangle fans, which sculpt reads in .glb files only; "
-                             "export it as .glb")
+        else:
+            _refuse_misread_gltf(path, _gltf_doc(head))
     # sculpt reads geometry only: materials are skipped, so a textured model's images are never
     # decoded (a GLB of 8 parts with a 2048 px texture each read in 13.4 s and 3.0 GB with them,
     # trimesh packing every texture into one atlas as it joins the parts; 1.1 s and 0.4 GB without)
