@@ -1171,3 +1171,31 @@ def test_a_glb_s_triangle_fans_are_read_as_their_triangles(tmp_path):
         path.write_bytes(b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body)
         m = load_mesh(path).mesh
         assert len(m.faces) == 2 and abs(m.area - 100.0) < 1e-4, indexed  # a 10 mm square, mm2 (float32)
+
+
+@pytest.mark.parametrize("fields", [
+    {"meshes": 5}, {"meshes": [{"primitives": 5}]}, {"meshes": [{"primitives": [{"mode": 6, "attributes": 5}]}]},
+    {"meshes": [{"primitives": [{"mode": 6, "indices": 99}]}]}, {"accessors": 5, "meshes": [{"primitives": [
+        {"attributes": {"POSITION": 0}}]}]}, {"nodes": [{"mesh": 0, "extensions": 5}]},
+    {"nodes": [{"mesh": 0, "extensions": {"EXT_mesh_gpu_instancing": 5}}]},
+    {"nodes": [{"mesh": 0, "extensions": {"EXT_mesh_gpu_instancing": {"attributes": {"TRANSLATION": 7}}}}]},
+    {"accessors": [{"normalized": True, "componentType": 5122, "bufferView": 9, "type": "VEC3", "count": 2}],
+     "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}]},
+])
+def test_a_glb_whose_json_is_not_laid_out_as_gltf_s_gets_one_line(tmp_path, fields):
+    """The GLB rewrite (instances, quantized positions, fans) reads the document before trimesh
+    does; a document with the wrong types in those places (a number where a list belongs) must
+    still end in the reader's one-line refusal, not an internal error."""
+    import json
+    import struct
+
+    doc = {"asset": {"version": "2.0"}, "bufferViews": [{"buffer": 0, "byteLength": 64}],
+           "buffers": [{"byteLength": 64}], "extensionsUsed": ["EXT_mesh_gpu_instancing"], **fields}
+    head = json.dumps({**doc, "extras": {"words": ["normalized", '"mode"']}}).encode()  # the pre-checks' words
+    head += b" " * (-len(head) % 4)
+    body = struct.pack("<I4s", len(head), b"JSON") + head + struct.pack("<I4s", 64, b"BIN\0") + bytes(64)
+    path = tmp_path / "odd.glb"
+    path.write_bytes(b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body)
+    with pytest.raises(InputError) as info:
+        load_mesh(path)
+    assert str(path) in str(info.value) and "\n" not in str(info.value)

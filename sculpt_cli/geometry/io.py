@@ -915,10 +915,13 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None,
     if cut is not None:
         raise InputError(f"{path}: {cut}")
     if _INSTANCING.encode() in head or b"normalized" in head or b'"mode"' in head:  # used as trimesh misreads it?
-        if ext == ".glb":
-            data = _glb_prepared(path, data, max_faces)
-        else:
-            _refuse_misread_gltf(path, _gltf_doc(head))
+        try:
+            if ext == ".glb":
+                data = _glb_prepared(path, data, max_faces)
+            else:
+                _refuse_misread_gltf(path, _gltf_doc(head))
+        except (TypeError, AttributeError, KeyError, IndexError, ValueError):
+            pass  # a document not laid out as glTF's: its reader below says what is wrong with it
     # sculpt reads geometry only: materials are skipped, so a textured model's images are never
     # decoded (a GLB of 8 parts with a 2048 px texture each read in 13.4 s and 3.0 GB with them,
     # trimesh packing every texture into one atlas as it joins the parts; 1.1 s and 0.4 GB without)
