@@ -533,8 +533,9 @@ def _fan_primitives(doc: dict) -> list[dict]:
             for prim in mesh.get("primitives", []) if isinstance(prim, dict) and prim.get("mode") == 6]
 
 
-def _glb_prepared(path: str, data: bytes, max_faces: int) -> bytes:
-    """``data``, a GLB, rewritten where trimesh would misread it, else ``data`` itself:
+def _glb_prepared(path: str, data: bytes, head: bytes, doc: dict, max_faces: int) -> bytes:
+    """``data``, a GLB whose JSON chunk is ``head``, parsed as ``doc`` (changed in place),
+    rewritten where trimesh would misread it, else ``data`` itself:
 
     - every node drawn by GPU instancing (:data:`_INSTANCING`) gets one child node per
       instance, each holding the node's mesh under the instance's matrix, and the extension
@@ -548,8 +549,6 @@ def _glb_prepared(path: str, data: bytes, max_faces: int) -> bytes:
     the data either needs cannot be read."""
     import json
 
-    head = _gltf_json(".glb", data)
-    doc = _gltf_doc(head)
     drawn, quantized, fans = _instanced_nodes(doc), _normalized_positions(doc), _fan_primitives(doc)
     if not drawn and not quantized and not fans:
         return data
@@ -654,10 +653,10 @@ def _expand_instances(path: str, doc: dict, binary: bytes, drawn: list[tuple[int
                 doc[key] = [e for e in doc[key] if e != _INSTANCING]
 
 
-def _gltf_required(head: bytes) -> list[str]:
-    """The ``extensionsRequired`` of a glTF file's JSON ``head`` (empty if none, or if the JSON
-    is unreadable: the parser then reports the file)."""
-    required = _gltf_doc(head).get("extensionsRequired", []) if head else []
+def _gltf_required(doc: dict) -> list[str]:
+    """The ``extensionsRequired`` of a glTF file's parsed JSON ``doc`` (empty if none, or if the
+    JSON was unreadable: the parser then reports the file)."""
+    required = doc.get("extensionsRequired", [])
     return [str(x) for x in required] if isinstance(required, list) else []
 
 
@@ -896,7 +895,8 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None,
         raise InputError(f"{path}: an HTML/XML document, not a {ext[1:].upper()} mesh")
     _refuse_other_format(path, ext, data)
     head = _gltf_json(ext, data) if ext in (".glb", ".gltf") else b""
-    required = _gltf_required(head)
+    doc = _gltf_doc(head) if head else {}  # parsed once for every check below
+    required = _gltf_required(doc)
     for name in required:
         if name in _UNDECODABLE_GLTF:
             raise InputError(f"{path}: its meshes are compressed with {name}, which sculpt cannot decode; "
@@ -917,9 +917,9 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None,
     if _INSTANCING.encode() in head or b"normalized" in head or b'"mode"' in head:  # used as trimesh misreads it?
         try:
             if ext == ".glb":
-                data = _glb_prepared(path, data, max_faces)
+                data = _glb_prepared(path, data, head, doc, max_faces)
             else:
-                _refuse_misread_gltf(path, _gltf_doc(head))
+                _refuse_misread_gltf(path, doc)
         except (TypeError, AttributeError, KeyError, IndexError, ValueError):
             pass  # a document not laid out as glTF's: its reader below says what is wrong with it
     # sculpt reads geometry only: materials are skipped, so a textured model's images are never
