@@ -1173,6 +1173,93 @@ def test_a_glb_s_triangle_fans_are_read_as_their_triangles(tmp_path):
         assert len(m.faces) == 2 and abs(m.area - 100.0) < 1e-4, indexed  # a 10 mm square, mm2 (float32)
 
 
+def _skinned_arm_glb(weights, *, quantize: float | None = None, bad_joint: bool = False) -> bytes:
+    """A GLB of an arm: two 1 m x 0.2 m x 0.2 m bars along x (x 0..1 and 1..2), skinned to two
+    joints (a shoulder at the origin, an elbow at x = 1 below it) bound straight, the file's
+    rest pose bending the elbow a quarter turn about z. ``weights (2, 2)``: each bar's weight on
+    the shoulder and on the elbow. The skinned mesh's node has its own translation and a parent
+    scaled 100x, both of which glTF says to ignore. ``quantize``: positions stored as normalized
+    int16 of ``position / quantize``, the inverse bind matrices scaling them back (glTF-Transform's
+    and gltfpack's layout); ``bad_joint``: a vertex names a joint the skin does not have."""
+    import trimesh
+
+    bars = [trimesh.creation.box([1.0, 0.2, 0.2], trimesh.transformations.translation_matrix([x, 0, 0]))
+            for x in (0.5, 1.5)]
+    v = np.vstack([b.vertices for b in bars])
+    f = np.vstack([bars[0].faces, bars[1].faces + 8]).astype("<u4")
+    joints = np.zeros((16, 4), "<u1")
+    joints[:, 1] = 5 if bad_joint else 1
+    w = np.zeros((16, 4), "<f4")
+    w[:8, :2], w[8:, :2] = weights[0], weights[1]
+    bind = [np.eye(4), trimesh.transformations.translation_matrix([1, 0, 0])]
+    unscale = np.diag([quantize] * 3 + [1.0]) if quantize else np.eye(4)
+    ibm = np.stack([np.linalg.inv(b) @ unscale for b in bind]).transpose(0, 2, 1).astype("<f4")  # column-major
+    pos = (np.round(v / quantize * 32767).astype("<i2") if quantize else v.astype("<f4"))
+    blobs = [f, pos, joints, w, ibm]
+    views, binary = [], b""
+    for b in blobs:
+        views.append({"buffer": 0, "byteOffset": len(binary), "byteLength": b.nbytes,
+                      **({"byteStride": 8} if b is pos and quantize else {})})
+        binary += b.tobytes() + b"\0" * (-b.nbytes % 4)
+        if b is pos and quantize:  # int16 VEC3 is padded to 8 bytes a vertex
+            padded = np.zeros((16, 4), "<i2")
+            padded[:, :3] = pos
+            binary = binary[:views[-1]["byteOffset"]] + padded.tobytes()
+            views[-1]["byteLength"] = padded.nbytes
+    accessors = [{"bufferView": 0, "componentType": 5125, "type": "SCALAR", "count": f.size},
+                 {"bufferView": 1, "componentType": 5122 if quantize else 5126, "type": "VEC3", "count": 16,
+                  "min": pos.min(axis=0).tolist(), "max": pos.max(axis=0).tolist(),
+                  **({"normalized": True} if quantize else {})},
+                 {"bufferView": 2, "componentType": 5121, "type": "VEC4", "count": 16},
+                 {"bufferView": 3, "componentType": 5126, "type": "VEC4", "count": 16},
+                 {"bufferView": 4, "componentType": 5126, "type": "MAT4", "count": 2}]
+    s = float(np.sqrt(0.5))
+    nodes = [{"name": "shoulder", "children": [1]},
+             {"name": "elbow", "translation": [1, 0, 0], "rotation": [0, 0, s, s]},
+             {"name": "rig", "scale": [100, 100, 100], "children": [0, 3]},
+             {"name": "arm", "mesh": 0, "skin": 0, "translation": [0, 5, 0]}]
+    doc = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [2]}], "nodes": nodes,
+           "skins": [{"joints": [0, 1], "inverseBindMatrices": 4}],
+           "meshes": [{"primitives": [{"attributes": {"POSITION": 1, "JOINTS_0": 2, "WEIGHTS_0": 3},
+                                       "indices": 0}]}],
+           "accessors": accessors, "bufferViews": views, "buffers": [{"byteLength": len(binary)}]}
+    if quantize:
+        doc["extensionsUsed"] = doc["extensionsRequired"] = ["KHR_mesh_quantization"]
+    return _glb(doc, binary)
+
+
+def test_a_skinned_glb_is_read_in_the_pose_its_skin_gives_it(tmp_path):
+    """glTF poses a skinned mesh by its joints (each vertex moved by its joints' world matrices
+    times their inverse bind matrices, blended by its weights) and ignores the transform of the
+    mesh's own node. trimesh ignored the skin and placed the mesh by its node: a character
+    posed in the file read in its bind pose (a T-pose), and under a rig's scale 100x too large."""
+    path = tmp_path / "arm.glb"
+    # the forearm fully on the bent elbow: it points along +y from x = 1 (rig scale 100 applies
+    # to the joints, which are under it: 100 m per unit, so 100,000 mm)
+    path.write_bytes(_skinned_arm_glb([[1, 0], [0, 1]]))
+    m = load_mesh(path).mesh
+    assert np.allclose(m.bounds / 1e5, [[0, -0.1, -0.1], [1.1, 1.0, 0.1]], atol=1e-5)
+    assert abs(m.volume / 1e15 - 2 * 0.04) < 1e-4  # both bars' volume, m3 at 100x: nothing stretched
+    # half on each joint: the forearm's vertices halfway between straight and bent
+    path.write_bytes(_skinned_arm_glb([[1, 0], [0.5, 0.5]]))
+    m = load_mesh(path).mesh
+    straight = np.array([2.0, 0.1, 0.1])
+    bent = np.array([0.9, 1.0, 0.1])  # the far top corner (2, 0.1, .1) turned about the elbow
+    assert np.any(np.all(np.isclose(m.vertices / 1e5, (straight + bent) / 2, atol=1e-5), axis=1))
+    # quantized positions whose inverse bind matrices scale them back (KHR_mesh_quantization):
+    # 2 m of arm, not the quantized units' 2 / 4 m
+    path.write_bytes(_skinned_arm_glb([[1, 0], [1, 0]], quantize=4.0))
+    m = load_mesh(path).mesh
+    assert np.allclose(m.bounds / 1e5, [[0, -0.1, -0.1], [2.0, 0.1, 0.1]], atol=1e-4)
+
+
+def test_a_skin_that_cannot_be_read_leaves_the_mesh_where_its_node_puts_it(tmp_path):
+    path = tmp_path / "arm.glb"
+    path.write_bytes(_skinned_arm_glb([[1, 0], [0, 1]], bad_joint=True))
+    m = load_mesh(path).mesh  # trimesh's placement: the node's translation under the rig's scale
+    assert np.allclose(m.bounds / 1e5, [[0, 4.9, -0.1], [2.0, 5.1, 0.1]], atol=1e-5)
+
+
 @pytest.mark.parametrize("fields", [
     {"meshes": 5}, {"meshes": [{"primitives": 5}]}, {"meshes": [{"primitives": [{"mode": 6, "attributes": 5}]}]},
     {"meshes": [{"primitives": [{"mode": 6, "indices": 99}]}]}, {"accessors": 5, "meshes": [{"primitives": [

@@ -440,7 +440,7 @@ _INSTANCING = "EXT_mesh_gpu_instancing"
 
 #: numpy types of glTF accessor component types, and the component count of each accessor type.
 _GLTF_COMPONENTS = {5120: "<i1", 5121: "<u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
-_GLTF_WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
+_GLTF_WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 
 
 def _glb_accessor(doc: dict, binary: bytes, index: int) -> np.ndarray:
@@ -533,6 +533,147 @@ def _fan_primitives(doc: dict) -> list[dict]:
             for prim in mesh.get("primitives", []) if isinstance(prim, dict) and prim.get("mode") == 6]
 
 
+def _skinned_nodes(doc: dict) -> list[tuple[int, dict]]:
+    """``(index, node)`` of the nodes of a glTF document drawing their mesh with a skin."""
+    nodes, skins = doc.get("nodes", []), doc.get("skins", [])
+    if not isinstance(nodes, list) or not isinstance(skins, list):
+        return []
+    return [(i, n) for i, n in enumerate(nodes) if isinstance(n, dict) and isinstance(n.get("mesh"), int)
+            and isinstance(n.get("skin"), int) and 0 <= n["skin"] < len(skins)]
+
+
+def _node_worlds(doc: dict) -> np.ndarray:
+    """``(K, 4, 4)`` the world matrix of each of a glTF document's ``K`` nodes (its own matrix,
+    or translation, rotation and scale, under every ancestor's). Raises ``ValueError`` where the
+    hierarchy is not a forest (a node with two parents, a cycle)."""
+    nodes = doc["nodes"]
+    local = np.empty((len(nodes), 4, 4))
+    parent = np.full(len(nodes), -1)
+    for i, node in enumerate(nodes):
+        if "matrix" in node:
+            local[i] = np.asarray(node["matrix"], dtype=np.float64).reshape(4, 4).T  # column-major
+        else:
+            local[i] = _instance_matrices(np.asarray([node.get("translation", [0.0, 0.0, 0.0])], np.float64),
+                                          np.asarray([node.get("rotation", [0.0, 0.0, 0.0, 1.0])], np.float64),
+                                          np.asarray([node.get("scale", [1.0, 1.0, 1.0])], np.float64))[0]
+        for child in node.get("children", []):
+            if parent[child] != -1 or child == i:
+                raise ValueError(f"node {child} has more than one parent")
+            parent[child] = i
+    world = np.full((len(nodes), 4, 4), np.nan)
+    for i in range(len(nodes)):
+        chain = [i]
+        while parent[chain[-1]] != -1 and np.isnan(world[chain[-1], 3, 3]):
+            chain.append(parent[chain[-1]])
+            if len(chain) > len(nodes):
+                raise ValueError("the node hierarchy has a cycle")
+        for k in reversed(chain):
+            if np.isnan(world[k, 3, 3]):
+                world[k] = local[k] if parent[k] == -1 else world[parent[k]] @ local[k]
+    return world
+
+
+def _skin_positions(doc: dict, binary: bytes, node: dict, prim: dict, world: np.ndarray,
+                    own: np.ndarray) -> np.ndarray | None:
+    """``(V, 3) float32`` the vertex positions of a skinned node's primitive ``prim`` as the file
+    poses them: each vertex moved by its joints' world matrices times their inverse bind matrices,
+    blended by its weights (linear blend skinning at the nodes' own transforms, as a glTF viewer
+    shows the model), or ``None`` where that is where trimesh puts them anyway: under ``own``,
+    the node's world matrix (``world`` is every node's). A vertex with no weight keeps ``own``."""
+    skin = doc["skins"][node["skin"]]
+    joints = [int(j) for j in skin["joints"]]
+    attributes = prim["attributes"]
+    position = _glb_accessor(doc, binary, attributes["POSITION"])
+    mats = world[joints]
+    if "inverseBindMatrices" in skin:
+        inverse = _glb_accessor(doc, binary, skin["inverseBindMatrices"])
+        if inverse.shape != (len(joints), 16):
+            raise ValueError("inverse bind matrices do not match the joints")
+        mats = mats @ inverse.reshape(-1, 4, 4).transpose(0, 2, 1)  # column-major
+    mats = mats[:, :3, :]  # (J, 3, 4): the bottom rows are (0, 0, 0, 1)
+    blend = np.zeros((len(position), 3, 4))
+    total = np.zeros(len(position))
+    for k in range(4):  # JOINTS_0 / WEIGHTS_0, JOINTS_1 / WEIGHTS_1, ...
+        if f"JOINTS_{k}" not in attributes or f"WEIGHTS_{k}" not in attributes:
+            break
+        index = _glb_accessor(doc, binary, attributes[f"JOINTS_{k}"]).astype(np.int64)
+        weight = _glb_accessor(doc, binary, attributes[f"WEIGHTS_{k}"])
+        if index.shape != (len(position), 4) or weight.shape != (len(position), 4):
+            raise ValueError("joints or weights do not match the vertices")
+        if index.min(initial=0) < 0 or index.max(initial=0) >= len(joints):
+            raise ValueError("a vertex names a joint the skin does not have")
+        weight = np.where(np.isfinite(weight), np.maximum(weight, 0.0), 0.0)
+        for c in range(4):  # one influence at a time: (V, 3, 4) temporaries, not (V, 4, 3, 4)
+            blend += weight[:, c, None, None] * mats[index[:, c]]
+        total += weight.sum(axis=1)
+    loose = total <= 1e-12
+    blend[loose] = own[:3]
+    blend[~loose] /= total[~loose, None, None]  # weights that do not sum to one, scaled to
+    posed = np.einsum("vij,vj->vi", blend[:, :3, :3], position) + blend[:, :3, 3]
+    rigid = position @ own[:3, :3].T + own[:3, 3]
+    if not np.all(np.isfinite(posed)):
+        raise ValueError("the skinned positions are not finite")
+    extent = float(np.ptp(rigid, axis=0).max(initial=0.0)) if len(rigid) else 0.0
+    if len(posed) == 0 or np.abs(posed - rigid).max() <= 1e-6 * max(extent, 1e-12):
+        return None
+    return posed.astype("<f4")
+
+
+def _pose_skins(doc: dict, binary: bytes, skinned: list[tuple[int, dict]]) -> list[tuple[dict, np.ndarray]]:
+    """In a GLB's JSON ``doc`` (binary chunk ``binary``), move each of the skinned nodes
+    ``skinned`` whose skin poses its mesh elsewhere than its node places it out of the node
+    hierarchy: a new root node, in every scene that drew the node, draws a copy of its mesh whose
+    positions are the posed ones (glTF: a skinned mesh's node transform is ignored, its joints
+    place it). Returns ``(primitive, (V, 3) float32 positions)`` for the caller to store. A skin
+    whose data cannot be read leaves its node as trimesh places it."""
+    try:
+        with np.errstate(all="ignore"):  # a file's overflowing matrices end as not finite, below
+            world = _node_worlds(doc)
+    except (ValueError, KeyError, IndexError, TypeError):
+        return []
+    posed_all = []
+    for index, node in skinned:
+        try:
+            mesh = doc["meshes"][node["mesh"]]
+            with np.errstate(all="ignore"):
+                posed = [_skin_positions(doc, binary, node, prim, world, world[index])
+                         for prim in mesh["primitives"]]
+        except (ValueError, KeyError, IndexError, TypeError):
+            continue
+        if all(p is None for p in posed):
+            continue
+        own = world[index]
+        copy = {k: v for k, v in mesh.items() if k != "primitives"}
+        copy["primitives"] = []
+        for prim, p in zip(mesh["primitives"], posed):
+            prim = {**prim, "attributes": dict(prim["attributes"])}
+            if p is None:  # posed where its node is: stored so, placed at the root
+                p = (_glb_accessor(doc, binary, prim["attributes"]["POSITION"]) @ own[:3, :3].T
+                     + own[:3, 3]).astype("<f4")
+            copy["primitives"].append(prim)
+            posed_all.append((prim, p))
+        doc["meshes"].append(copy)
+        doc["nodes"].append({"mesh": len(doc["meshes"]) - 1, "name": f"{node.get('name', index)} (posed)"})
+        for scene in doc.get("scenes", []):
+            if _reaches(doc["nodes"], scene.get("nodes", []), index):
+                scene["nodes"] = list(scene["nodes"]) + [len(doc["nodes"]) - 1]
+        del node["mesh"], node["skin"]
+    return posed_all
+
+
+def _reaches(nodes: list, roots: list, target: int) -> bool:
+    """Whether node ``target`` is one of ``roots`` or below one of them."""
+    seen, todo = set(), list(roots)
+    while todo:
+        i = todo.pop()
+        if i == target:
+            return True
+        if i not in seen:
+            seen.add(i)
+            todo.extend(nodes[i].get("children", []))
+    return False
+
+
 def _glb_prepared(path: str, data: bytes, head: bytes, doc: dict, max_faces: int) -> bytes:
     """``data``, a GLB whose JSON chunk is ``head``, parsed as ``doc`` (changed in place),
     rewritten where trimesh would misread it, else ``data`` itself:
@@ -543,14 +684,17 @@ def _glb_prepared(path: str, data: bytes, head: bytes, doc: dict, max_faces: int
     - vertex positions stored as normalized integers (:func:`_normalized_positions`) are
       appended to the binary chunk as floats, and their accessors pointed there;
     - triangle fans (:func:`_fan_primitives`) get indices of the same triangles as a list,
-      appended there too.
+      appended there too;
+    - a skinned mesh is posed as its skin poses it, at the root (:func:`_pose_skins`), where
+      that is not where its node places it, as trimesh would.
 
     Raises ``InputError`` where the instances would hold more than ``max_faces`` triangles or
     the data either needs cannot be read."""
     import json
 
     drawn, quantized, fans = _instanced_nodes(doc), _normalized_positions(doc), _fan_primitives(doc)
-    if not drawn and not quantized and not fans:
+    skinned = _skinned_nodes(doc)
+    if not drawn and not quantized and not fans and not skinned:
         return data
     rest = data[20 + len(head):]
     has_binary = len(rest) >= 8 and rest[4:8] == b"BIN\0"
@@ -563,7 +707,10 @@ def _glb_prepared(path: str, data: bytes, head: bytes, doc: dict, max_faces: int
     except (ValueError, KeyError, IndexError, TypeError) as exc:
         what = "GPU-instanced meshes" if drawn else "quantized vertex positions" if quantized else "triangle fans"
         raise InputError(f"{path}: its {what} cannot be read ({exc}); re-export it without them") from exc
-    if quantized or fans:
+    posed = _pose_skins(doc, binary, skinned) if skinned else []
+    if not drawn and not quantized and not fans and not posed:
+        return data
+    if quantized or fans or posed:
         binary = bytearray(binary)
 
         def append(values: np.ndarray) -> int:
@@ -583,6 +730,11 @@ def _glb_prepared(path: str, data: bytes, head: bytes, doc: dict, max_faces: int
             doc["accessors"].append({"bufferView": append(corners), "componentType": 5125, "type": "SCALAR",
                                      "count": int(corners.size)})
             prim.update(indices=len(doc["accessors"]) - 1, mode=4)
+        for prim, values in posed:
+            doc["accessors"].append({"bufferView": append(values), "componentType": 5126, "type": "VEC3",
+                                     "count": len(values), **({"min": values.min(axis=0).tolist(),
+                                                               "max": values.max(axis=0).tolist()} if len(values) else {})})
+            prim["attributes"]["POSITION"] = len(doc["accessors"]) - 1
         binary = bytes(binary)
         if not doc.get("buffers"):
             doc["buffers"] = [{}]
@@ -590,7 +742,7 @@ def _glb_prepared(path: str, data: bytes, head: bytes, doc: dict, max_faces: int
     head = json.dumps(doc).encode("utf-8")
     head += b" " * (-len(head) % 4)
     body = len(head).to_bytes(4, "little") + b"JSON" + head
-    if has_binary or quantized or fans:
+    if has_binary or quantized or fans or posed:
         binary += b"\0" * (-len(binary) % 4)
         body += len(binary).to_bytes(4, "little") + b"BIN\0" + binary
     body += after
@@ -914,7 +1066,8 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None,
     cut = _cut_before_parsing(ext, data)
     if cut is not None:
         raise InputError(f"{path}: {cut}")
-    if _INSTANCING.encode() in head or b"normalized" in head or b'"mode"' in head:  # used as trimesh misreads it?
+    # used as trimesh misreads it (instances, quantized positions, fans, skins)?
+    if _INSTANCING.encode() in head or b"normalized" in head or b'"mode"' in head or b'"skin"' in head:
         try:
             if ext == ".glb":
                 data = _glb_prepared(path, data, head, doc, max_faces)
