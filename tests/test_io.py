@@ -1074,19 +1074,40 @@ def test_a_glb_s_gpu_instances_are_each_read_where_they_are_drawn(tmp_path):
     assert np.allclose(m.bounds, [[95, -10, -5], [105, 10, 5]], atol=1e-2)
 
 
-def test_gpu_instances_over_the_face_limit_or_in_a_gltf_are_refused_with_one_line(tmp_path):
+def _as_gltf(data: bytes, folder, name: str, data_uri: bool = False):
+    """The GLB ``data`` split into ``folder / name.gltf`` and its buffer, ``name.bin`` beside it
+    (or a base64 ``data:`` URI inside it); returns the .gltf's path."""
+    import base64
+    import json
+
+    size = int.from_bytes(data[12:16], "little")
+    doc = json.loads(data[20:20 + size])
+    binary = data[28 + size:]
+    if data_uri:
+        doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(binary).decode()
+    else:
+        (folder / f"{name}.bin").write_bytes(binary)
+        doc["buffers"][0]["uri"] = f"{name}.bin"
+    (folder / f"{name}.gltf").write_text(json.dumps(doc))
+    return folder / f"{name}.gltf"
+
+
+def test_gpu_instances_over_the_face_limit_are_refused_and_a_gltf_s_are_read(tmp_path):
     path = tmp_path / "forest.glb"
     path.write_bytes(_instanced_glb([0.01, 0.01, 0.01], np.zeros((100, 3))))  # 100 x 12 triangles
     _expect(path, r"GPU-instanced meshes .* hold over 1,000 faces, the limit; .* --max-faces", max_faces=1000)
     assert len(load_mesh(path, max_faces=1200).mesh.faces) == 12  # 100 boxes in one place, welded into one
-    data = _instanced_glb([0.01, 0.01, 0.01], np.zeros((2, 3)))
-    import json
-    head = json.loads(data[20:20 + int.from_bytes(data[12:16], "little")])
-    binary = data[28 + int.from_bytes(data[12:16], "little"):]
-    (tmp_path / "forest.bin").write_bytes(binary)
-    head["buffers"][0]["uri"] = "forest.bin"
-    (tmp_path / "forest.gltf").write_text(json.dumps(head))
-    _expect(tmp_path / "forest.gltf", r"GPU-instanced \(EXT_mesh_gpu_instancing\), which sculpt reads in \.glb")
+    # a .gltf's instances are read as a .glb's, its buffer beside it or inside it
+    data = _instanced_glb([0.01, 0.01, 0.01], [[0, 0, 0], [0.03, 0, 0]])
+    path.write_bytes(data)
+    want = load_mesh(path).mesh
+    for inline in (False, True):
+        got = load_mesh(_as_gltf(data, tmp_path, "forest", data_uri=inline)).mesh
+        assert len(got.faces) == 24 and np.array_equal(got.vertices, want.vertices), inline
+    _expect(_as_gltf(_instanced_glb([0.01] * 3, np.zeros((100, 3))), tmp_path, "forest"),
+            r"GPU-instanced meshes .* hold over 1,000 faces", max_faces=1000)
+    (tmp_path / "forest.bin").unlink()
+    _expect(tmp_path / "forest.gltf", r"refers to forest\.bin, which is not beside it")
 
 
 def _quantized_glb(mesh, dtype, normalized: bool, node_scale: float) -> bytes:
@@ -1132,16 +1153,10 @@ def test_a_quantized_glb_s_positions_are_read_at_their_size(tmp_path, sphere, dt
     assert np.allclose(m.bounds, [[-1000, -1000, -1000], [1000, 1000, 1000]], atol=step)
 
 
-def test_quantized_positions_in_a_gltf_are_refused_with_one_line(tmp_path, sphere):
-    import json
-
+def test_quantized_positions_in_a_gltf_are_read_as_in_a_glb(tmp_path, sphere):
     data = _quantized_glb(sphere, np.int16, True, 1.0)
-    size = int.from_bytes(data[12:16], "little")
-    doc = json.loads(data[20:20 + size])
-    (tmp_path / "web.bin").write_bytes(data[28 + size:])
-    doc["buffers"][0]["uri"] = "web.bin"
-    (tmp_path / "web.gltf").write_text(json.dumps(doc))
-    _expect(tmp_path / "web.gltf", r"vertex positions are quantized .* which sculpt reads in \.glb files only")
+    m = load_mesh(_as_gltf(data, tmp_path, "web")).mesh
+    assert np.allclose(m.bounds, [[-1000, -1000, -1000], [1000, 1000, 1000]], atol=1 / 32.767)
 
 
 def test_a_glb_s_triangle_fans_are_read_as_their_triangles(tmp_path):
@@ -1251,6 +1266,26 @@ def test_a_skinned_glb_is_read_in_the_pose_its_skin_gives_it(tmp_path):
     path.write_bytes(_skinned_arm_glb([[1, 0], [1, 0]], quantize=4.0))
     m = load_mesh(path).mesh
     assert np.allclose(m.bounds / 1e5, [[0, -0.1, -0.1], [2.0, 0.1, 0.1]], atol=1e-4)
+
+
+def test_a_skinned_gltf_in_a_zip_is_posed_as_a_glb_is(tmp_path):
+    """Sketchfab's glTF download: a zip of scene.gltf, scene.bin and textures/. Its skinned
+    meshes are posed as a .glb's are, the buffer read from the archive."""
+    import zipfile
+
+    data = _skinned_arm_glb([[1, 0], [0, 1]])
+    (tmp_path / "arm.glb").write_bytes(data)
+    want = load_mesh(tmp_path / "arm.glb").mesh
+    folder = tmp_path / "unpacked"
+    folder.mkdir()
+    _as_gltf(data, folder, "scene")
+    with zipfile.ZipFile(tmp_path / "arm.zip", "w") as z:
+        z.write(folder / "scene.gltf", "scene.gltf")
+        z.write(folder / "scene.bin", "scene.bin")
+        z.writestr("textures/skin_baseColor.png", b"\x89PNG not decoded")
+    got = load_mesh(tmp_path / "arm.zip").mesh
+    assert np.array_equal(got.vertices, want.vertices) and np.array_equal(got.faces, want.faces)
+    assert np.allclose(got.bounds / 1e5, [[0, -0.1, -0.1], [1.1, 1.0, 0.1]], atol=1e-5)
 
 
 def test_a_skin_that_cannot_be_read_leaves_the_mesh_where_its_node_puts_it(tmp_path):

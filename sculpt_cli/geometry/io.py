@@ -749,16 +749,47 @@ def _glb_prepared(path: str, data: bytes, head: bytes, doc: dict, max_faces: int
     return b"glTF" + data[4:8] + (12 + len(body)).to_bytes(4, "little") + body
 
 
-def _refuse_misread_gltf(path: str, doc: dict) -> None:
-    """Raise ``InputError`` where a .gltf (JSON, its buffers in other files) uses what trimesh
-    misreads and only a .glb is rewritten for (see :func:`_glb_prepared`)."""
-    for used, what, instead in (
-            (_instanced_nodes, f"meshes are GPU-instanced ({_INSTANCING})", ", or with the instances made real"),
-            (_normalized_positions, "vertex positions are quantized (normalized integers, KHR_mesh_quantization)",
-             ", or without quantization"),
-            (_fan_primitives, "meshes are triangle fans", "")):
-        if used(doc):
-            raise InputError(f"{path}: its {what}, which sculpt reads in .glb files only; export it as .glb{instead}")
+def _misread_gltf(doc: dict) -> bool:
+    """Whether a glTF document uses what trimesh misreads and :func:`_glb_prepared` rewrites."""
+    return bool(_instanced_nodes(doc) or _normalized_positions(doc) or _fan_primitives(doc)
+                or _skinned_nodes(doc))
+
+
+def _gltf_as_glb(doc: dict, resolver) -> bytes:
+    """A .gltf's JSON ``doc`` and its buffers (``data:`` URIs, or files its ``resolver`` reads:
+    beside it, or in its zip) packed into one GLB, so that :func:`_glb_prepared` can rewrite
+    it as it does a .glb. Raises ``FileNotFoundError`` naming a buffer file that is not there."""
+    import base64
+    import json
+
+    binary = bytearray()
+    starts = []
+    for buffer in doc.get("buffers", []):
+        uri = buffer.get("uri")
+        if uri is None:
+            body = b""
+        elif uri.startswith("data:") and "base64," in uri:
+            body = base64.b64decode(uri[uri.index("base64,") + 7:])
+        else:
+            try:
+                body = resolver[uri] if resolver is not None else None
+            except (KeyError, OSError, ValueError) as exc:
+                raise FileNotFoundError(uri) from exc
+            if body is None:
+                raise FileNotFoundError(uri)
+        binary.extend(b"\0" * (-len(binary) % 16))  # every view keeps its alignment
+        starts.append(len(binary))
+        binary.extend(body)
+    for view in doc.get("bufferViews", []):
+        view["byteOffset"] = int(view.get("byteOffset", 0)) + starts[view.get("buffer", 0)]
+        view["buffer"] = 0
+    doc["buffers"] = [{"byteLength": len(binary)}]
+    head = json.dumps(doc).encode("utf-8")
+    head += b" " * (-len(head) % 4)
+    binary.extend(b"\0" * (-len(binary) % 4))
+    body = len(head).to_bytes(4, "little") + b"JSON" + head + len(binary).to_bytes(4, "little") + b"BIN\0"
+    return b"glTF" + (2).to_bytes(4, "little") + (12 + len(body) + len(binary)).to_bytes(4, "little") \
+        + body + bytes(binary)
 
 
 def _fan_corners(doc: dict, binary: bytes, prim: dict) -> np.ndarray:
@@ -1069,10 +1100,15 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None,
     # used as trimesh misreads it (instances, quantized positions, fans, skins)?
     if _INSTANCING.encode() in head or b"normalized" in head or b'"mode"' in head or b'"skin"' in head:
         try:
+            if ext == ".gltf" and _misread_gltf(doc):  # its buffers packed with it, read as a .glb
+                try:
+                    data = _gltf_as_glb(doc, resolver)
+                except FileNotFoundError as exc:
+                    raise InputError(f"{path}: refers to {exc}, which is not beside it (copy the .gltf's "
+                                     "buffer files with it, or use the single-file .glb)") from exc
+                ext, head = ".glb", _gltf_json(".glb", data)
             if ext == ".glb":
                 data = _glb_prepared(path, data, head, doc, max_faces)
-            else:
-                _refuse_misread_gltf(path, doc)
         except (TypeError, AttributeError, KeyError, IndexError, ValueError):
             pass  # a document not laid out as glTF's: its reader below says what is wrong with it
     # sculpt reads geometry only: materials are skipped, so a textured model's images are never
