@@ -1295,6 +1295,61 @@ def test_a_skin_that_cannot_be_read_leaves_the_mesh_where_its_node_puts_it(tmp_p
     assert np.allclose(m.bounds / 1e5, [[0, 4.9, -0.1], [2.0, 5.1, 0.1]], atol=1e-5)
 
 
+def _morph_glb(mesh, mesh_weights, node_weights=None, sparse: bool = False) -> bytes:
+    """A GLB of ``mesh`` (metres) with one morph target moving its first 10 vertices +1 m in x
+    (stored sparse, as glTF-Transform writes targets, with ``sparse``), drawn at ``mesh_weights``
+    or the node's ``node_weights``. With ``sparse`` the positions are sparse too: their buffer
+    holds vertex 0 at the origin, and a sparse row puts it back where it belongs."""
+    v = mesh.vertices.astype("<f4")
+    f = mesh.faces.astype("<u4")
+    delta = np.zeros_like(v)
+    delta[:10, 0] = 1.0
+    rows = np.arange(10, dtype="<u2")
+    stored = v.copy()
+    if sparse:
+        stored[0] = 0.0
+    blobs = [f, stored, delta[:10] if sparse else delta, rows, v[:1], np.zeros(1, "<u2")]
+    views, binary = [], b""
+    for b in blobs:
+        views.append({"buffer": 0, "byteOffset": len(binary), "byteLength": b.nbytes})
+        binary += b.tobytes() + b"\0" * (-b.nbytes % 4)
+    position = {"bufferView": 1, "componentType": 5126, "type": "VEC3", "count": len(v),
+                "min": v.min(axis=0).tolist(), "max": v.max(axis=0).tolist()}
+    target = {"bufferView": 2, "componentType": 5126, "type": "VEC3", "count": len(v)}
+    if sparse:
+        position["sparse"] = {"count": 1, "indices": {"bufferView": 5, "componentType": 5123},
+                              "values": {"bufferView": 4}}
+        del target["bufferView"]
+        target["sparse"] = {"count": 10, "indices": {"bufferView": 3, "componentType": 5123},
+                            "values": {"bufferView": 2}}
+    node = {"mesh": 0, **({"weights": node_weights} if node_weights is not None else {})}
+    doc = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [node],
+           "meshes": [{"primitives": [{"attributes": {"POSITION": 1}, "indices": 0, "targets": [{"POSITION": 2}]}],
+                       "weights": mesh_weights}],
+           "accessors": [{"bufferView": 0, "componentType": 5125, "type": "SCALAR", "count": f.size},
+                         position, target],
+           "bufferViews": views, "buffers": [{"byteLength": len(binary)}]}
+    return _glb(doc, binary)
+
+
+def test_a_glb_s_morph_targets_and_sparse_positions_are_read_as_drawn(tmp_path, sphere):
+    """A mesh with morph targets is drawn at its weights (a Blender export's shape keys as set);
+    sparse accessors replace some rows of their data. trimesh ignored both: the shape came out
+    unmorphed, and a sparse target or position read as zeros or without its replacements."""
+    top = sphere.vertices[:10, 0].max() * 1000  # mm
+    for mesh_w, node_w, shift in (([0.5], None, 500.0), ([0.5], [0.0], 0.0), ([0.0], [1.0], 1000.0)):
+        read = []
+        for sparse in (False, True):
+            path = tmp_path / f"face_{sparse}.glb"
+            path.write_bytes(_morph_glb(sphere, mesh_w, node_w, sparse=sparse))
+            read.append(load_mesh(path).mesh)
+        plain, sparse = read
+        assert len(plain.vertices) == len(sphere.vertices), (mesh_w, node_w)
+        assert abs(plain.vertices[:, 0].max() - max(top + shift, 1000.0)) < 1e-3, (mesh_w, node_w)
+        assert abs(plain.volume - sphere.volume * 1e9) < 0.05 * sphere.volume * 1e9 + shift * 1e6, (mesh_w, node_w)
+        assert np.array_equal(sparse.vertices, plain.vertices) and np.array_equal(sparse.faces, plain.faces)
+
+
 @pytest.mark.parametrize("fields", [
     {"meshes": 5}, {"meshes": [{"primitives": 5}]}, {"meshes": [{"primitives": [{"mode": 6, "attributes": 5}]}]},
     {"meshes": [{"primitives": [{"mode": 6, "indices": 99}]}]}, {"accessors": 5, "meshes": [{"primitives": [

@@ -443,25 +443,43 @@ _GLTF_COMPONENTS = {5120: "<i1", 5121: "<u1", 5122: "<i2", 5123: "<u2", 5125: "<
 _GLTF_WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 
 
-def _glb_accessor(doc: dict, binary: bytes, index: int) -> np.ndarray:
-    """``(count, width) float64`` values of accessor ``index`` of a GLB whose JSON is ``doc``
-    and binary chunk ``binary`` (normalized integers mapped to [-1, 1] or [0, 1]). Raises
-    ``ValueError`` where the data is not in the binary chunk (another buffer, a sparse accessor)
-    or not where the accessor says."""
-    acc = doc["accessors"][index]
-    if "sparse" in acc or "bufferView" not in acc:
-        raise ValueError("a sparse or empty accessor")
-    view = doc["bufferViews"][acc["bufferView"]]
+def _view_values(doc: dict, binary: bytes, view: int, offset: int, dtype: np.dtype, width: int,
+                 count: int) -> np.ndarray:
+    """``(count, width)`` values of ``dtype`` from buffer view ``view`` of a GLB (JSON ``doc``,
+    binary chunk ``binary``), ``offset`` bytes in, at the view's stride."""
+    view = doc["bufferViews"][view]
     if view.get("buffer", 0) != 0 or "uri" in doc["buffers"][view.get("buffer", 0)]:
         raise ValueError("data outside the file's binary chunk")
+    stride = int(view.get("byteStride") or dtype.itemsize * width)
+    start = int(view.get("byteOffset", 0)) + int(offset)
+    if count < 0 or start < 0 or (count and start + stride * (count - 1) + dtype.itemsize * width > len(binary)):
+        raise ValueError("an accessor past the end of the binary chunk")
+    return np.ndarray((count, width), dtype=dtype, buffer=binary, offset=start,
+                      strides=(stride, dtype.itemsize)).astype(np.float64)
+
+
+def _glb_accessor(doc: dict, binary: bytes, index: int) -> np.ndarray:
+    """``(count, width) float64`` values of accessor ``index`` of a GLB whose JSON is ``doc``
+    and binary chunk ``binary`` (a sparse accessor's substitutions made; normalized integers
+    mapped to [-1, 1] or [0, 1]). Raises ``ValueError`` where the data is not in the binary
+    chunk (another buffer) or not where the accessor says."""
+    acc = doc["accessors"][index]
     dtype = np.dtype(_GLTF_COMPONENTS[acc["componentType"]])
     width, count = _GLTF_WIDTH[acc["type"]], int(acc["count"])
-    stride = int(view.get("byteStride") or dtype.itemsize * width)
-    start = int(view.get("byteOffset", 0)) + int(acc.get("byteOffset", 0))
-    if count < 0 or (count and start + stride * (count - 1) + dtype.itemsize * width > len(binary)):
-        raise ValueError("an accessor past the end of the binary chunk")
-    values = np.ndarray((count, width), dtype=dtype, buffer=binary, offset=start,
-                        strides=(stride, dtype.itemsize)).astype(np.float64)
+    if "bufferView" in acc:
+        values = _view_values(doc, binary, acc["bufferView"], acc.get("byteOffset", 0), dtype, width, count)
+    elif "sparse" in acc:
+        values = np.zeros((count, width))
+    else:
+        raise ValueError("an accessor with no data")
+    if "sparse" in acc:  # these rows replaced by those values
+        sparse = acc["sparse"]
+        n, ix, vs = int(sparse["count"]), sparse["indices"], sparse["values"]
+        rows = _view_values(doc, binary, ix["bufferView"], ix.get("byteOffset", 0),
+                            np.dtype(_GLTF_COMPONENTS[ix["componentType"]]), 1, n)[:, 0].astype(np.int64)
+        if n and (rows.min() < 0 or rows.max() >= count):
+            raise ValueError("a sparse accessor replaces a row it does not have")
+        values[rows] = _view_values(doc, binary, vs["bufferView"], vs.get("byteOffset", 0), dtype, width, n)
     if acc.get("normalized") and dtype.kind in "iu":
         top = float(np.iinfo(dtype).max)
         values = np.maximum(values / top, -1.0)
@@ -510,10 +528,12 @@ def _instanced_nodes(doc: dict) -> list[tuple[int, dict]]:
             if isinstance(n, dict) and "mesh" in n and _INSTANCING in (n.get("extensions") or {})]
 
 
-def _normalized_positions(doc: dict) -> list[int]:
-    """The accessors of a glTF document's vertex positions stored as normalized integers
-    (``KHR_mesh_quantization``), which trimesh reads as the raw integers: a position of
-    0.5 m stored as 16,384 of 32,767 came out 16,384 m."""
+def _misread_positions(doc: dict) -> list[int]:
+    """The accessors of a glTF document's vertex positions that trimesh misreads: stored as
+    normalized integers (``KHR_mesh_quantization``), which it reads as the raw integers (a
+    position of 0.5 m stored as 16,384 of 32,767 came out 16,384 m), or sparse (some rows
+    replaced by others, as glTF-Transform's ``sparse`` writes them), which it reads without
+    the replacements (or as zeros)."""
     found = set()
     accessors = doc.get("accessors", [])
     for mesh in doc.get("meshes", []):
@@ -521,7 +541,8 @@ def _normalized_positions(doc: dict) -> list[int]:
             index = (prim.get("attributes") or {}).get("POSITION") if isinstance(prim, dict) else None
             if isinstance(index, int) and 0 <= index < len(accessors):
                 acc = accessors[index]
-                if acc.get("normalized") and acc.get("componentType") != 5126 and "bufferView" in acc:
+                if (acc.get("normalized") and acc.get("componentType") != 5126 and "bufferView" in acc) \
+                        or "sparse" in acc:
                     found.add(index)
     return sorted(found)
 
@@ -674,6 +695,64 @@ def _reaches(nodes: list, roots: list, target: int) -> bool:
     return False
 
 
+def _morphed_nodes(doc: dict) -> list[tuple[dict, list[float]]]:
+    """``(node, weights)`` of the nodes of a glTF document drawing a mesh with morph targets at
+    weights not all zero (the node's own, else the mesh's defaults), which trimesh ignores."""
+    nodes, meshes = doc.get("nodes", []), doc.get("meshes", [])
+    if not isinstance(nodes, list) or not isinstance(meshes, list):
+        return []
+    found = []
+    for node in nodes:
+        mesh = meshes[node["mesh"]] if isinstance(node, dict) and isinstance(node.get("mesh"), int) \
+            and 0 <= node["mesh"] < len(meshes) and isinstance(meshes[node["mesh"]], dict) else None
+        weights = (node.get("weights") or mesh.get("weights")) if mesh is not None else None
+        if isinstance(weights, list) and any(isinstance(w, (int, float)) and w for w in weights) \
+                and any(isinstance(p, dict) and p.get("targets") for p in mesh.get("primitives", [])):
+            found.append((node, weights))
+    return found
+
+
+def _morphed(doc: dict, binary: bytes, prim: dict, weights: list) -> np.ndarray:
+    """``(V, 3) float32`` primitive ``prim``'s positions moved by its morph targets at
+    ``weights``: ``base + sum_i w_i target_i``."""
+    base = _glb_accessor(doc, binary, prim["attributes"]["POSITION"])
+    for w, target in zip(weights, prim.get("targets") or []):
+        if "POSITION" in target and float(w):
+            delta = _glb_accessor(doc, binary, target["POSITION"])
+            if delta.shape != base.shape:
+                raise ValueError("a morph target that does not match its vertices")
+            base = base + float(w) * delta
+    if not np.all(np.isfinite(base)):
+        raise ValueError("morphed positions that are not finite")
+    return base.astype("<f4")
+
+
+def _apply_morphs(doc: dict, binary: bytes, morphed: list[tuple[dict, list[float]]], add) -> bool:
+    """Point each of the ``morphed`` nodes of a GLB's JSON ``doc`` (binary chunk ``binary``) at
+    a copy of its mesh whose positions are the morphed ones, ``base + sum_i w_i target_i``, as a
+    viewer draws them; ``add((V, 3) float32)`` stores positions and returns their accessor.
+    Returns whether any node changed; a mesh whose targets cannot be read is left as it is."""
+    copies: dict = {}
+    for node, weights in morphed:
+        key = (node["mesh"], repr(weights))
+        if key not in copies:
+            mesh = doc["meshes"][node["mesh"]]
+            try:
+                with np.errstate(all="ignore"):  # overflowing weights end as not finite, below
+                    moved = [_morphed(doc, binary, prim, weights) for prim in mesh["primitives"]]
+            except (ValueError, KeyError, IndexError, TypeError):
+                copies[key] = None
+                continue
+            copy = {k: v for k, v in mesh.items() if k != "primitives"}
+            copy["primitives"] = [{**prim, "attributes": {**prim["attributes"], "POSITION": add(p)}}
+                                  for prim, p in zip(mesh["primitives"], moved)]
+            doc["meshes"].append(copy)
+            copies[key] = len(doc["meshes"]) - 1
+        if copies[key] is not None:
+            node["mesh"] = copies[key]
+    return any(v is not None for v in copies.values())
+
+
 def _glb_prepared(path: str, data: bytes, head: bytes, doc: dict, max_faces: int) -> bytes:
     """``data``, a GLB whose JSON chunk is ``head``, parsed as ``doc`` (changed in place),
     rewritten where trimesh would misread it, else ``data`` itself:
@@ -681,78 +760,86 @@ def _glb_prepared(path: str, data: bytes, head: bytes, doc: dict, max_faces: int
     - every node drawn by GPU instancing (:data:`_INSTANCING`) gets one child node per
       instance, each holding the node's mesh under the instance's matrix, and the extension
       is dropped;
-    - vertex positions stored as normalized integers (:func:`_normalized_positions`) are
-      appended to the binary chunk as floats, and their accessors pointed there;
+    - vertex positions stored as normalized integers or sparse (:func:`_misread_positions`)
+      are appended to the binary chunk as plain floats, and their accessors pointed there;
     - triangle fans (:func:`_fan_primitives`) get indices of the same triangles as a list,
       appended there too;
+    - a mesh drawn with morph targets at weights not all zero is drawn morphed
+      (:func:`_apply_morphs`);
     - a skinned mesh is posed as its skin poses it, at the root (:func:`_pose_skins`), where
       that is not where its node places it, as trimesh would.
 
     Raises ``InputError`` where the instances would hold more than ``max_faces`` triangles or
-    the data either needs cannot be read."""
+    the data the first three need cannot be read (morphs and skins that cannot be read are
+    left as trimesh reads them)."""
     import json
 
-    drawn, quantized, fans = _instanced_nodes(doc), _normalized_positions(doc), _fan_primitives(doc)
-    skinned = _skinned_nodes(doc)
-    if not drawn and not quantized and not fans and not skinned:
+    drawn, dense, fans = _instanced_nodes(doc), _misread_positions(doc), _fan_primitives(doc)
+    morphed, skinned = _morphed_nodes(doc), _skinned_nodes(doc)
+    if not drawn and not dense and not fans and not morphed and not skinned:
         return data
     rest = data[20 + len(head):]
     has_binary = len(rest) >= 8 and rest[4:8] == b"BIN\0"
-    binary = rest[8:8 + int.from_bytes(rest[:4], "little")] if has_binary else b""
+    binary = bytearray(rest[8:8 + int.from_bytes(rest[:4], "little")] if has_binary else b"")
     after = rest[8 + len(binary):] if has_binary else rest  # any chunks after the binary one
     try:
         _expand_instances(path, doc, binary, drawn, max_faces)
-        floats = [_glb_accessor(doc, binary, i).astype("<f4") for i in quantized]
+        floats = [_glb_accessor(doc, binary, i).astype("<f4") for i in dense]
         fan_corners = [_fan_corners(doc, binary, prim) for prim in fans]
     except (ValueError, KeyError, IndexError, TypeError) as exc:
-        what = "GPU-instanced meshes" if drawn else "quantized vertex positions" if quantized else "triangle fans"
+        what = "GPU-instanced meshes" if drawn else "vertex positions" if dense else "triangle fans"
         raise InputError(f"{path}: its {what} cannot be read ({exc}); re-export it without them") from exc
-    posed = _pose_skins(doc, binary, skinned) if skinned else []
-    if not drawn and not quantized and not fans and not posed:
+
+    def append(values: np.ndarray) -> int:
+        """A buffer view of ``values`` at the binary chunk's end, 4-byte aligned: its index."""
+        binary.extend(b"\0" * (-len(binary) % 4))
+        doc["bufferViews"].append({"buffer": 0, "byteOffset": len(binary), "byteLength": values.nbytes})
+        binary.extend(values.tobytes())
+        return len(doc["bufferViews"]) - 1
+
+    def add_positions(values: np.ndarray) -> int:
+        """A new accessor of ``(V, 3) float32`` positions ``values``: its index."""
+        doc["accessors"].append({"bufferView": append(values), "componentType": 5126, "type": "VEC3",
+                                 "count": len(values), **({"min": values.min(axis=0).tolist(),
+                                                           "max": values.max(axis=0).tolist()} if len(values) else {})})
+        return len(doc["accessors"]) - 1
+
+    for index, values in zip(dense, floats):
+        acc = doc["accessors"][index]
+        acc.update(bufferView=append(values), byteOffset=0, componentType=5126)
+        acc.pop("normalized", None)
+        acc.pop("sparse", None)
+        if len(values):
+            acc.update(min=values.min(axis=0).tolist(), max=values.max(axis=0).tolist())
+    for prim, corners in zip(fans, fan_corners):
+        doc["accessors"].append({"bufferView": append(corners), "componentType": 5125, "type": "SCALAR",
+                                 "count": int(corners.size)})
+        prim.update(indices=len(doc["accessors"]) - 1, mode=4)
+    changed = bool(drawn or dense or fans)
+    changed = (_apply_morphs(doc, binary, morphed, add_positions) if morphed else False) or changed
+    for prim, values in _pose_skins(doc, binary, skinned) if skinned else []:  # after the morphs
+        prim["attributes"]["POSITION"] = add_positions(values)
+        changed = True
+    if not changed:
         return data
-    if quantized or fans or posed:
-        binary = bytearray(binary)
-
-        def append(values: np.ndarray) -> int:
-            """A buffer view of ``values`` at the binary chunk's end, 4-byte aligned: its index."""
-            binary.extend(b"\0" * (-len(binary) % 4))
-            doc["bufferViews"].append({"buffer": 0, "byteOffset": len(binary), "byteLength": values.nbytes})
-            binary.extend(values.tobytes())
-            return len(doc["bufferViews"]) - 1
-
-        for index, values in zip(quantized, floats):
-            acc = doc["accessors"][index]
-            acc.update(bufferView=append(values), byteOffset=0, componentType=5126)
-            acc.pop("normalized", None)
-            if len(values):
-                acc.update(min=values.min(axis=0).tolist(), max=values.max(axis=0).tolist())
-        for prim, corners in zip(fans, fan_corners):
-            doc["accessors"].append({"bufferView": append(corners), "componentType": 5125, "type": "SCALAR",
-                                     "count": int(corners.size)})
-            prim.update(indices=len(doc["accessors"]) - 1, mode=4)
-        for prim, values in posed:
-            doc["accessors"].append({"bufferView": append(values), "componentType": 5126, "type": "VEC3",
-                                     "count": len(values), **({"min": values.min(axis=0).tolist(),
-                                                               "max": values.max(axis=0).tolist()} if len(values) else {})})
-            prim["attributes"]["POSITION"] = len(doc["accessors"]) - 1
-        binary = bytes(binary)
+    if len(binary) or has_binary:
         if not doc.get("buffers"):
             doc["buffers"] = [{}]
         doc["buffers"][0]["byteLength"] = len(binary)
     head = json.dumps(doc).encode("utf-8")
     head += b" " * (-len(head) % 4)
     body = len(head).to_bytes(4, "little") + b"JSON" + head
-    if has_binary or quantized or fans or posed:
-        binary += b"\0" * (-len(binary) % 4)
-        body += len(binary).to_bytes(4, "little") + b"BIN\0" + binary
+    if len(binary) or has_binary:
+        binary.extend(b"\0" * (-len(binary) % 4))
+        body += len(binary).to_bytes(4, "little") + b"BIN\0" + bytes(binary)
     body += after
     return b"glTF" + data[4:8] + (12 + len(body)).to_bytes(4, "little") + body
 
 
 def _misread_gltf(doc: dict) -> bool:
     """Whether a glTF document uses what trimesh misreads and :func:`_glb_prepared` rewrites."""
-    return bool(_instanced_nodes(doc) or _normalized_positions(doc) or _fan_primitives(doc)
-                or _skinned_nodes(doc))
+    return bool(_instanced_nodes(doc) or _misread_positions(doc) or _fan_primitives(doc)
+                or _morphed_nodes(doc) or _skinned_nodes(doc))
 
 
 def _gltf_as_glb(doc: dict, resolver) -> bytes:
@@ -1097,8 +1184,9 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None,
     cut = _cut_before_parsing(ext, data)
     if cut is not None:
         raise InputError(f"{path}: {cut}")
-    # used as trimesh misreads it (instances, quantized positions, fans, skins)?
-    if _INSTANCING.encode() in head or b"normalized" in head or b'"mode"' in head or b'"skin"' in head:
+    # used as trimesh misreads it (instances, quantized or sparse positions, fans, morphs, skins)?
+    if any(word in head for word in (_INSTANCING.encode(), b"normalized", b'"mode"', b'"skin"', b'"sparse"',
+                                     b'"targets"')):
         try:
             if ext == ".gltf" and _misread_gltf(doc):  # its buffers packed with it, read as a .glb
                 try:
