@@ -558,6 +558,26 @@ def test_thinnest_wall_on_shapes_with_known_thickness():
     assert thinnest_wall(ball.vertices, ball.faces) == pytest.approx(20.0, rel=0.01)
     open_cap = (ball.vertices, ball.faces[10:])
     assert thinnest_wall(*open_cap) is None  # not a solid: no wall to speak of
+    # a pin 0.3 mm across (a rod's far side looks back at its rays) is found as thin
+    pin = trimesh.creation.cylinder(radius=0.15, height=20, sections=48)
+    assert thinnest_wall(pin.vertices, pin.faces) == pytest.approx(0.3, rel=0.05)
+
+
+def test_a_pyramid_s_sharp_edges_are_not_thin_walls():
+    """Near a convex edge every inward ray is short (it leaves through the next face), though
+    nothing there is a wall: a 50 mm triangular pyramid read 0.34 mm, and `sculpt check` told
+    its maker most printers would leave it out. Its walls are now the distance through it."""
+    from sculpt_cli.pipeline.solidify import check_file, thinnest_wall
+
+    pyramid = trimesh.creation.cone(radius=25, height=50, sections=3)
+    wall = thinnest_wall(pyramid.vertices, pyramid.faces)
+    assert 5.0 < wall < 50.0
+    cone = trimesh.creation.cone(radius=25, height=50, sections=64)
+    assert 5.0 < thinnest_wall(cone.vertices, cone.faces) < 50.0
+    # a thin plate standing on that pyramid's base is still a thin wall
+    plate = trimesh.creation.box([40, 40, 0.2])
+    both = _cat(pyramid, trimesh.Trimesh(plate.vertices - [0, 0, 0.3], plate.faces, process=False))
+    assert thinnest_wall(both.vertices, both.faces) == pytest.approx(0.2, rel=0.05)
 
 
 def test_ray_distances_both_ways_see_walls_and_gaps_against_brute_force():

@@ -27,6 +27,14 @@ def thinnest_wall(vertices: np.ndarray, faces: np.ndarray, samples: int = 2048, 
     along the face normal and measure the distance to the next surface; return the 2nd
     percentile (the thinnest 2 % of the surface, not one stray sample).
 
+    A ray counts as crossing a wall where the face it meets looks back at it (within
+    :data:`WALL_FACING` of opposite: a slab's far side, a rod's, a thin fin's); one that leaves
+    through a face meeting its own at a blunter angle crossed the corner of a solid (near a
+    pyramid's edge every ray is short, though nothing there is a wall) and counts as thick.
+    A part with walls on under 2 % of its surface (a pyramid, a cone) reads the median
+    distance through it instead. (A 50 mm triangular pyramid read 0.34 mm, under the 0.4 mm
+    note, before walls were told from corners.)
+
     2,048 rays cast at once (:func:`~sculpt_cli.printable.solid.surface_ray_distances`) keep
     the estimate stable from seed to seed (with the 256 rays cast one by one before, frame 8
     of the README pair read 0.08-0.27 mm over five seeds).
@@ -37,9 +45,21 @@ def thinnest_wall(vertices: np.ndarray, faces: np.ndarray, samples: int = 2048, 
     m = manifold if manifold is not None else solid_of(vertices, faces)
     if m is None:
         return None
-    t = surface_ray_distances(vertices, faces, samples, seed)
-    t = t[np.isfinite(t)]
-    return float(np.percentile(t, 2)) if len(t) else None
+    t, cos = surface_ray_distances(vertices, faces, samples, seed, facing=True)
+    met = np.isfinite(t)
+    if not met.any():
+        return None
+    walls = np.sort(np.where(cos[met] <= -np.cos(np.radians(WALL_FACING)), t[met], np.inf))
+    at = 0.02 * (len(walls) - 1)  # the 2nd percentile, interpolated as np.percentile does
+    lo, hi = walls[int(np.floor(at))], walls[int(np.ceil(at))]
+    if not np.isfinite(hi):  # walls on under 2 % of the surface
+        return float(np.median(t[met]))
+    return float(lo + (hi - lo) * (at - np.floor(at)))
+
+
+#: Degrees from opposite within which the face an inward ray meets makes it a wall's far side
+#: (a fin tapering to 45 degrees or less is a wall; a 70.5-degree tetrahedron edge is not).
+WALL_FACING = 45.0
 
 
 def check_file(path: str | os.PathLike, *, max_faces: int | None = None) -> dict:

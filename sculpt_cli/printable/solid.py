@@ -578,11 +578,14 @@ def _decimate_checked(vertices, faces, target_faces: int, attempts: int, mend_up
 
 
 def surface_ray_distances(vertices: np.ndarray, faces: np.ndarray, samples: int = 2048, seed: int = 0,
-                          *, both_ways: bool = False) -> np.ndarray:
+                          *, both_ways: bool = False, facing: bool = False):
     """From area-uniform surface samples, the distance along each sample's face normal to the
     next surface: inward (against the normal: a wall's thickness), or with ``both_ways`` the
     nearer of inward and outward (a wall's thickness or a gap's width, whichever is less, and
-    orientation-free). ``(S,) float64``, ``inf`` where a ray meets nothing.
+    orientation-free). ``(S,) float64``, ``inf`` where a ray meets nothing. With ``facing``
+    (inward rays only), also ``(S,) float64``: the cosine between each sample's normal and that
+    of the face its ray meets (-1: a face looking straight back, the far side of a wall; 1
+    where the ray meets nothing).
 
     Rays are cast all at once (point-cloud-utils' Embree intersector): 2,048 take a few
     milliseconds.
@@ -607,5 +610,13 @@ def surface_ray_distances(vertices: np.ndarray, faces: np.ndarray, samples: int 
         np.ascontiguousarray(v - centre, dtype=np.float32), np.ascontiguousarray(f, dtype=np.int32),
         np.ascontiguousarray(origin, dtype=np.float32), np.ascontiguousarray(d, dtype=np.float32))
     t = np.asarray(t, dtype=np.float64).reshape(len(signs), -1) + eps
-    t[~(np.isfinite(t) & (np.asarray(hit).reshape(len(signs), -1) >= 0))] = np.inf
-    return t.min(axis=0)
+    hit = np.asarray(hit).reshape(len(signs), -1)
+    met = np.isfinite(t) & (hit >= 0)
+    t[~met] = np.inf
+    if not facing or both_ways:
+        return t.min(axis=0)
+    normals = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    cos = np.ones(len(n))
+    far = normals[hit[0][met[0]]]
+    cos[met[0]] = np.einsum("ij,ij->i", n[met[0]], far) / np.maximum(np.linalg.norm(far, axis=1), 1e-300)
+    return t[0], cos
