@@ -428,8 +428,10 @@ def test_check_of_a_folder_checks_its_mesh_files(tmp_path, sphere_obj):
     assert r.exit_code == 3 and "empty: no mesh files in this folder" in r.stderr
 
 
-def test_check_says_what_mends_a_mesh_that_would_not_print(tmp_path, sphere_obj):
+def test_check_says_what_mends_a_mesh_that_would_not_print(tmp_path, sphere):
     from .conftest import write_obj
+
+    sphere_obj = write_obj(tmp_path / "ball.obj", sphere.vertices * 20, sphere.faces)  # 40 mm across
 
     holed = write_obj(tmp_path / "holed.obj", [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]],
                       [[0, 2, 1], [0, 1, 3], [0, 3, 2]])
@@ -454,6 +456,22 @@ def test_check_keeps_a_tiny_part_s_size_and_says_it_is_probably_in_other_units(t
     r = runner.invoke(app, ["check", str(tiny)])
     header, row = r.stdout.strip().splitlines()
     assert "4e-05" in row.split("\t")[header.split("\t").index("bbox mm")]
+
+
+def test_check_asks_whether_a_part_two_millimetres_long_is_in_inches(tmp_path, sphere):
+    """CAD in imperial units writes a 2 inch part as 2: read as 2 mm, it is no part anyone
+    prints at that size. The note names the units that give a printable size, with the size."""
+    from .conftest import write_obj
+
+    inch = write_obj(tmp_path / "bracket.obj", sphere.vertices, sphere.faces)  # 2 across
+    report = json.loads(runner.invoke(app, ["check", str(inch), "--json"]).stdout)[0]
+    note = [n for n in report["notes"] if "longest side" in n]
+    assert len(note) == 1 and "inches (50.8 mm)" in note[0] and "centimetres (20 mm)" in note[0], report["notes"]
+    assert "metres (2e+03 mm)" not in note[0] and "--size" in note[0]
+    dragon = write_obj(tmp_path / "scan.obj", sphere.vertices * 0.1, sphere.faces)  # 0.2 across: metres
+    note = [n for n in json.loads(runner.invoke(app, ["check", str(dragon), "--json"]).stdout)[0]["notes"]
+            if "longest side" in n]
+    assert len(note) == 1 and "metres (200 mm)" in note[0] and "inches" not in note[0]
 
 
 def test_check_says_a_part_two_metres_long_is_probably_in_other_units(tmp_path, sphere):

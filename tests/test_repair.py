@@ -1228,7 +1228,7 @@ def test_a_relief_is_refused_not_rebuilt_as_a_perforated_skin(tmp_path):
     from sculpt_cli.errors import InputError
 
     src = tmp_path / "relief.stl"
-    _relief().export(src)
+    _relief().apply_scale(30.0).export(src)  # 60 mm across
     with pytest.raises(InputError, match="relief.stl: encloses no volume.*--min-wall"):
         repair_file(src, tmp_path / "out.stl")
     assert not (tmp_path / "out.stl").exists()
@@ -1243,14 +1243,14 @@ def test_a_relief_is_refused_not_rebuilt_as_a_perforated_skin(tmp_path):
 def test_check_says_a_curved_sheet_is_filled_by_repair_and_how_to_keep_it_a_shell(tmp_path):
     """A bowl with no thickness (60 % of a sphere) is an open sheet whose repair fills what it
     curves around; check says so, and that --min-wall keeps the sheet itself."""
-    sphere = trimesh.creation.icosphere(subdivisions=3)
-    bowl = trimesh.Trimesh(sphere.vertices, sphere.faces[sphere.triangles_center[:, 2] < 0.2])
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=20.0)
+    bowl = trimesh.Trimesh(sphere.vertices, sphere.faces[sphere.triangles_center[:, 2] < 4.0])
     bowl.remove_unreferenced_vertices()
     src = tmp_path / "bowl.stl"
     bowl.export(src)
     [note] = check_file(src)["notes"]
     assert "open sheet" in note and "fills what it curves around" in note and "--min-wall" in note
-    holed = trimesh.Trimesh(sphere.vertices, sphere.faces[sphere.triangles_center[:, 2] < 0.9])
+    holed = trimesh.Trimesh(sphere.vertices, sphere.faces[sphere.triangles_center[:, 2] < 18.0])
     holed.export(tmp_path / "holed.stl")  # a solid with a hole, not a sheet
     [note] = check_file(tmp_path / "holed.stl")["notes"]
     assert note.startswith("not a closed solid")

@@ -154,13 +154,23 @@ def _units_note(longest: float, declared: str | None) -> str:
         # model's millimetres into it unscaled make it a thousand times too large
         question = (f"read in {declared}, as the file declares: were its coordinates written in another unit"
                     + (" (millimetres, say)?" if large else "?"))
-    else:
-        question = f"is the file in {'micrometres' if large else 'metres'} or another unit?"
+    elif large:
+        question = "is the file in micrometres or another unit?"
+    else:  # the units a part this small would have been modelled in, at the size each gives
+        sizes = [f"{unit} ({longest * mm:.3g} mm)" for unit, mm in (("inches", 25.4), ("centimetres", 10.0),
+                                                                  ("metres", 1000.0))
+                 if PLAUSIBLE_PART_MM[0] <= longest * mm <= PLAUSIBLE_PART_MM[1]]
+        question = (f"is the file in {' or '.join(sizes)}?" if sizes else "is the file in another unit?")
     return f"{size}; {question} `sculpt repair --size MM` rescales it"
 
 
-#: A part whose longest side is under this many millimetres is most likely in other units.
-MIN_PLAUSIBLE_MM = 1.0
+#: A part whose longest side is under this many millimetres is most likely in other units:
+#: inches, where CAD in imperial units writes a 2 inch part as 2 (PrusaSlicer asks the same of
+#: an object under 3 mm), centimetres or metres.
+MIN_PLAUSIBLE_MM = 3.0
+
+#: The sizes, mm, a part read too small is offered in (the units that would make it so long).
+PLAUSIBLE_PART_MM = (10.0, 1000.0)
 
 #: A part whose longest side is over this many millimetres (2 m; the largest desktop printers
 #: build about 1 m) is most likely in other units too (micrometres, or a scan's raw units).
