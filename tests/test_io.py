@@ -207,6 +207,14 @@ def test_a_pipe_is_read_once(tmp_path, sphere):
     ("bracket.download", b"ISO-10303-21;\nHEADER;\n", "a STEP CAD model"),  # told by its bytes
     ("figure.blend", b"BLENDER-v300", "a Blender file"),
     ("part.gcode", b"G28\nG1 X10\n", "sliced G-code, .*use the STL or 3MF it was sliced from"),
+    ("ring.3dm", b"3D Geometry File Format       2", "a Rhino model, .*export it"),
+    ("scan.usdc", b"PXR-USDC\x00\x00", "a USD scene .*export it as GLB, OBJ or STL"),
+    ("scan.download", b"PXR-USDC\x00\x00", "a USD scene"),  # told by its bytes
+    ("figure.usda", b"#usda 1.0\n(\n)", "a USD scene, .*export it as GLB"),
+    ("vase.wrl", b"#VRML V2.0 utf8\nShape {}", "a VRML scene, .*export it as GLB"),
+    ("vase.x3d", b'<?xml version="1.0"?>\n<X3D></X3D>', "an X3D scene"),
+    ("head.ztl", b"\x00\x01ZBrush", "a 3D program's own file"),
+    ("bracket.amf", b'<?xml version="1.0"?>\n<amf unit="millimeter"></amf>', "an AMF file"),
 ])
 def test_files_makers_have_that_are_not_meshes_say_what_to_export(tmp_path, name, data, pattern):
     p = tmp_path / name
@@ -215,6 +223,14 @@ def test_files_makers_have_that_are_not_meshes_say_what_to_export(tmp_path, name
     _zip(tmp_path / "download.zip", {"README.txt": "x", f"files/{name}": data})  # such a download, zipped
     if Path(name).suffix != ".download":
         _expect(tmp_path / "download.zip", rf"download.zip \(files/{name}\): {pattern}")
+
+
+def test_a_usdz_scan_is_named_not_opened_as_a_download_archive(tmp_path):
+    """Apple's Object Capture and scanning apps write USDZ: a zip holding a USD scene. It was
+    opened as a download archive and refused as "holds no mesh file"; it is named, with what
+    to export instead."""
+    _zip(tmp_path / "scan.usdz", {"scan.usdc": b"PXR-USDC\x00\x00", "0/texture.png": b"\x89PNG"})
+    _expect(tmp_path / "scan.usdz", r"scan\.usdz: a USD scene \(Apple's AR and Object Capture format\), .* GLB")
 
 
 def test_too_many_faces(tmp_path, sphere_obj):

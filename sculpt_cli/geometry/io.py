@@ -1316,7 +1316,8 @@ def check_input_path(path: str | os.PathLike) -> Path:
         raise InputError(f"{path}: is a folder, not a mesh file")
     ext = path.suffix.lower()
     head, size = _head(path) if ext not in SUPPORTED_INPUT + ARCHIVES and _regular(path) else (None, None)
-    if head is not None and _content_format(head, size) is None:
+    # a USDZ or a Fusion archive is a zip too, but no download archive to look inside
+    if head is not None and _content_format(head, size) in (None, "a zip archive"):
         other = _other_kind(ext, head)
         if other:
             raise InputError(f"{path}: {other}")
@@ -1328,6 +1329,7 @@ def check_input_path(path: str | os.PathLike) -> Path:
 
 
 _EXPORT = "not a mesh sculpt reads; export it from the program that made it as STL, OBJ or 3MF"
+_EXPORT_SCENE = "not a mesh sculpt reads; export it as GLB, OBJ or STL (scanning apps and Blender do)"
 
 #: Files makers have that are not meshes sculpt reads, by extension or first bytes, and what to
 #: do instead: the refusal names them.
@@ -1340,6 +1342,14 @@ _OTHER_KINDS = (
     ((".blend",), b"BLENDER", f"a Blender file, {_EXPORT}"),
     ((".dae",), None, f"a COLLADA scene, {_EXPORT}"),
     ((".skp",), None, f"a SketchUp model, {_EXPORT}"),
+    ((".3dm",), b"3D Geometry File Format", f"a Rhino model, {_EXPORT}"),
+    ((".usdz", ".usd", ".usdc"), b"PXR-USDC", f"a USD scene (Apple's AR and Object Capture format), {_EXPORT_SCENE}"),
+    ((".usda",), b"#usda", f"a USD scene, {_EXPORT_SCENE}"),
+    ((".wrl", ".vrml"), b"#VRML", f"a VRML scene, {_EXPORT_SCENE}"),
+    ((".x3d", ".x3dv", ".x3db"), None, f"an X3D scene, {_EXPORT_SCENE}"),
+    ((".3ds", ".max", ".c4d", ".ma", ".mb", ".lwo", ".ztl", ".zpr"), None,
+     f"a 3D program's own file, {_EXPORT}"),
+    ((".amf",), None, f"an AMF file (the format 3MF replaced), {_EXPORT}"),
     ((".gcode", ".bgcode"), None, "sliced G-code, the printer's moves rather than the part's shape; "
                                   "use the STL or 3MF it was sliced from"),
 )
