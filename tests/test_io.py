@@ -214,7 +214,6 @@ def test_a_pipe_is_read_once(tmp_path, sphere):
     ("vase.wrl", b"#VRML V2.0 utf8\nShape {}", "a VRML scene, .*export it as GLB"),
     ("vase.x3d", b'<?xml version="1.0"?>\n<X3D></X3D>', "an X3D scene"),
     ("head.ztl", b"\x00\x01ZBrush", "a 3D program's own file"),
-    ("bracket.amf", b'<?xml version="1.0"?>\n<amf unit="millimeter"></amf>', "an AMF file"),
 ])
 def test_files_makers_have_that_are_not_meshes_say_what_to_export(tmp_path, name, data, pattern):
     p = tmp_path / name
@@ -223,6 +222,83 @@ def test_files_makers_have_that_are_not_meshes_say_what_to_export(tmp_path, name
     _zip(tmp_path / "download.zip", {"README.txt": "x", f"files/{name}": data})  # such a download, zipped
     if Path(name).suffix != ".download":
         _expect(tmp_path / "download.zip", rf"download.zip \(files/{name}\): {pattern}")
+
+
+def _amf(objects, unit: str | None = "inch", instances=()) -> bytes:
+    """An AMF document of ``objects`` (id -> trimesh), placed by ``instances`` ((objectid,
+    (dx, dy, dz), (rx, ry, rz) degrees), ...) in a constellation where given."""
+    out = ['<?xml version="1.0" encoding="UTF-8"?>', f'<amf{f" unit={chr(34)}{unit}{chr(34)}" if unit else ""}>',
+           "<!-- written by a test -->"]
+    for oid, m in objects.items():
+        out.append(f'<object id="{oid}"><mesh><vertices>')
+        out += [f"<vertex><coordinates><x>{x}</x><y>{y}</y><z>{z}</z></coordinates></vertex>" for x, y, z in m.vertices]
+        out.append("</vertices><volume>")
+        out += [f"<triangle><v1>{a}</v1><v2>{b}</v2><v3>{c}</v3></triangle>" for a, b, c in m.faces]
+        out.append("</volume></mesh></object>")
+    if instances:
+        out.append('<constellation id="9">')
+        for oid, (dx, dy, dz), (rx, ry, rz) in instances:
+            out.append(f'<instance objectid="{oid}"><deltax>{dx}</deltax><deltay>{dy}</deltay><deltaz>{dz}</deltaz>'
+                       f"<rx>{rx}</rx><ry>{ry}</ry><rz>{rz}</rz></instance>")
+        out.append("</constellation>")
+    out.append("</amf>")
+    return "\n".join(out).encode()
+
+
+def test_an_amf_file_is_read_in_its_unit_with_its_instances(tmp_path):
+    """AMF, the XML print format PrusaSlicer and Slic3r wrote before 3MF: objects of vertices
+    and triangles, a unit, and a constellation placing each object's instances."""
+    import trimesh
+
+    bar = trimesh.creation.box([2.0, 1.0, 1.0])  # inches
+    path = tmp_path / "bracket.amf"
+    path.write_bytes(_amf({"0": bar}))
+    m = load_mesh(path)
+    assert m.units == "inches" and abs(m.mesh.volume - 2.0 * 25.4 ** 3) < 1e-6 * 25.4 ** 3
+    assert np.allclose(m.mesh.extents, [50.8, 25.4, 25.4])
+    # two instances of the bar, the second turned a quarter about z and moved 10 in along x
+    path.write_bytes(_amf({"0": bar}, unit="millimeter", instances=[("0", (0, 0, 0), (0, 0, 0)),
+                                                                    ("0", (10, 0, 0), (0, 0, 90))]))
+    m = load_mesh(path)
+    assert m.units is None and m.report.bodies == 2
+    assert np.allclose(m.mesh.bounds, [[-1, -1, -0.5], [10.5, 1, 0.5]], atol=1e-9)
+    # zipped, as the AMF specification allows (the same file, compressed)
+    _zip(tmp_path / "zipped.amf", {"bracket.amf": _amf({"0": bar})})
+    assert np.allclose(load_mesh(tmp_path / "zipped.amf").mesh.extents, [50.8, 25.4, 25.4])
+    # a PrusaSlicer project's modifier volume (a region given other settings) is not the part
+    box = trimesh.creation.box([50.0, 50.0, 50.0])
+    doc = _amf({"0": bar}, unit="millimeter").decode()
+    extra = "".join(f"<vertex><coordinates><x>{x}</x><y>{y}</y><z>{z}</z></coordinates></vertex>" for x, y, z in box.vertices)
+    tris = "".join(f"<triangle><v1>{a + 8}</v1><v2>{b + 8}</v2><v3>{c + 8}</v3></triangle>" for a, b, c in box.faces)
+    doc = doc.replace("</vertices>", extra + "</vertices>").replace(
+        "</volume>", '</volume><volume><metadata type="slic3r.volume_type">ParameterModifier</metadata>' + tris + "</volume>")
+    path.write_bytes(doc.encode())
+    assert np.allclose(load_mesh(path).mesh.extents, [2, 1, 1])
+    # told by its bytes where its name does not say
+    (tmp_path / "bracket.download").write_bytes(_amf({"0": bar}))
+    assert abs(load_mesh(tmp_path / "bracket.download").mesh.volume - 2.0 * 25.4 ** 3) < 1e-3
+
+
+def test_a_broken_amf_gets_one_line(tmp_path):
+    import trimesh
+
+    bar = trimesh.creation.box([2.0, 1.0, 1.0])
+    data = _amf({"0": bar})
+    (tmp_path / "cut.amf").write_bytes(data[: len(data) // 2])
+    _expect(tmp_path / "cut.amf", r"ends inside its XML \(a truncated file\?\)")
+    (tmp_path / "bad.amf").write_bytes(data.replace(b"<v1>0</v1>", b"<v1>99</v1>", 1))
+    _expect(tmp_path / "bad.amf", r"a triangle of object 0 refers to vertex 99, but the object's vertices are 0\.\.7")
+    (tmp_path / "nan.amf").write_bytes(data.replace(b"<v1>0</v1>", b"<v1>zero</v1>", 1))
+    _expect(tmp_path / "nan.amf", r"not a readable AMF file")
+    (tmp_path / "empty.amf").write_bytes(b'<?xml version="1.0"?><amf unit="millimeter"></amf>')
+    _expect(tmp_path / "empty.amf", r"no faces")
+    (tmp_path / "many.amf").write_bytes(data)
+    _expect(tmp_path / "many.amf", r"over 10 faces, the limit", max_faces=10)
+    bomb = (b'<?xml version="1.0"?><!DOCTYPE amf [<!ENTITY a "aaaaaaaaaa"><!ENTITY b "&a;&a;&a;&a;&a;&a;">]>'
+            b"<amf><object id='0'><mesh><vertices><vertex><coordinates><x>&b;</x></coordinates></vertex>"
+            b"</vertices></mesh></object></amf>")
+    (tmp_path / "bomb.amf").write_bytes(bomb)  # entities are not expanded
+    _expect(tmp_path / "bomb.amf", r"bomb\.amf: ")
 
 
 def test_a_usdz_scan_is_named_not_opened_as_a_download_archive(tmp_path):

@@ -27,7 +27,7 @@ from ..errors import InputError, OutputError, UsageError
 from .clean import CleanReport, clean_mesh
 
 #: Extensions sculpt reads (geometry only; textures and materials are ignored).
-SUPPORTED_INPUT = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf", ".3mf")
+SUPPORTED_INPUT = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf", ".3mf", ".amf")
 
 #: Archives sculpt opens to read the one mesh inside: a ``.zip`` (how Thingiverse and
 #: Printables hand out a model's files) or a gzip-compressed mesh (``part.stl.gz``).
@@ -948,6 +948,8 @@ def _content_format(data: bytes, size: int | None = None) -> str | None:
         return "an ASCII STL file"
     head = data[:4096]
     if b"\0" not in head:
+        if re.match(rb"\s*(<\?xml[^>]*>\s*)?(<!--.*?-->\s*)*<amf\b", head, re.S):
+            return "an AMF file"
         if re.match(rb"\s*(#[^\n]*\n\s*)*[CN]?OFF(\b|(?=\d))", head):  # ModelNet writes "OFF216 183 0"
             return "an OFF file"
         if re.search(rb"^v[ \t]+[-+.\d]", head, re.M) and not re.search(rb"^(ply|solid)\b", head.lstrip()):
@@ -958,7 +960,8 @@ def _content_format(data: bytes, size: int | None = None) -> str | None:
 #: The extension each description of :func:`_content_format` belongs to.
 _EXTENSION_OF = {"a GLB (binary glTF) file": ".glb", "a PLY file": ".ply", "a 3MF file": ".3mf",
                  "a zip archive": ".zip", "a gzip-compressed file": ".gz", "a binary STL file": ".stl",
-                 "an ASCII STL file": ".stl", "an OBJ file": ".obj", "an OFF file": ".off"}
+                 "an ASCII STL file": ".stl", "an OBJ file": ".obj", "an OFF file": ".off",
+                 "an AMF file": ".amf"}
 
 
 def _fits(found: str, ext: str) -> bool:
@@ -986,6 +989,8 @@ def _input_format(path: Path, label: str, data: bytes) -> str:
     """The extension to read an input as: its name's, or, where its name has none sculpt
     reads, what its bytes are."""
     ext = path.suffix.lower()
+    if ext == ".amf" and data[:4] == b"PK\x03\x04":  # AMF allows its XML zipped
+        return ".zip"
     if not _is_stdin(path) and ext in SUPPORTED_INPUT + ARCHIVES:
         return ext
     found = _format_from_bytes(data)
@@ -1003,7 +1008,7 @@ def _refuse_other_format(path: str, ext: str, data: bytes) -> None:
         return
     new = Path(path).with_suffix(_EXTENSION_OF[found]).name if Path(path).suffix.lower() == ext else None
     hint = f"; rename it to {new}" if new else ""
-    article = "an" if ext in (".obj", ".stl", ".off") else "a"
+    article = "an" if ext in (".obj", ".stl", ".off", ".amf") else "a"
     raise InputError(f"{path}: is {found}, not {article} {ext[1:].upper()} as its name says{hint}")
 
 
@@ -1156,6 +1161,87 @@ def _stl_direct(data: bytes) -> trimesh.Trimesh | None:
     return trimesh.Trimesh(vertices=kwargs["vertices"], faces=kwargs["faces"], process=False, validate=False)
 
 
+#: AMF's length units, as trimesh names them.
+_AMF_UNITS = {"millimeter": "millimeters", "inch": "inches", "feet": "feet", "meter": "meters", "micron": "microns",
+              "micrometer": "microns", "centimeter": "centimeters"}
+
+
+def _amf_mesh(path: str, data: bytes, max_faces: int) -> trimesh.Trimesh:
+    """The triangles of an AMF file (XML: objects of vertices and volumes of triangles, placed
+    by the constellation's instances where it has them; an object no instance places is read
+    where it is), joined, ``units`` set from the file's ``unit``. A slicer's modifier, negative
+    and support volumes (PrusaSlicer's ``slic3r.volume_type``) are left out: they are settings,
+    not the part. Curved edges (``<edge>``) are read as straight. Raises ``InputError`` for XML that does not parse, a triangle naming
+    a vertex its object does not have, or more than ``max_faces`` triangles."""
+    from lxml import etree
+
+    objects: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    placed: list[tuple[str, np.ndarray]] = []
+    unit, vertices, triangles, volume, count = "millimeter", [], [], [], 0
+
+    def number(el, name: str, default: float = 0.0) -> float:
+        text = el.findtext(name)
+        return float(text) if text is not None and text.strip() else default
+
+    try:
+        for event, el in etree.iterparse(io.BytesIO(data), events=("start", "end"), resolve_entities=False,
+                                         no_network=True, huge_tree=True, remove_comments=True):
+            tag = el.tag.rsplit("}", 1)[-1].lower() if isinstance(el.tag, str) else ""
+            if event == "start":
+                if tag == "amf":
+                    unit = (el.get("unit") or "millimeter").strip().lower()
+                elif tag == "object":
+                    vertices, triangles = [], []
+                continue
+            if tag == "vertex":
+                c = el.find("coordinates")
+                vertices.append((number(c, "x"), number(c, "y"), number(c, "z")) if c is not None else (0.0,) * 3)
+            elif tag == "triangle":
+                volume.append((int(el.findtext("v1")), int(el.findtext("v2")), int(el.findtext("v3"))))
+                count += 1
+                if count > max_faces:
+                    raise InputError(f"{path}: over {max_faces:,} faces, the limit; simplify it first or raise "
+                                     "--max-faces")
+            elif tag == "volume":  # a slicer's modifier, negative or support volume is no part
+                kind = (el.findtext("metadata[@type='slic3r.volume_type']") or "ModelPart").strip()
+                if kind == "ModelPart" and (el.findtext("metadata[@type='slic3r.modifier']") or "0").strip() != "1":
+                    triangles.extend(volume)
+                volume = []
+            elif tag == "object":
+                v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+                f = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+                if len(f) and (f.min() < 0 or f.max() >= len(v)):
+                    bad = int(f.max() if f.max() >= len(v) else f.min())
+                    raise InputError(f"{path}: a triangle of object {el.get('id')} refers to vertex {bad}, but "
+                                     f"the object's vertices are 0..{len(v) - 1}")
+                objects[str(el.get("id"))] = (v, f)
+            elif tag == "instance":
+                r = [np.radians(number(el, k)) for k in ("rx", "ry", "rz")]
+                m = trimesh.transformations.euler_matrix(*r, axes="sxyz")  # x first, then y, then z
+                m[:3, 3] = [number(el, k) for k in ("deltax", "deltay", "deltaz")]
+                placed.append((str(el.get("objectid")), m))
+            if tag in ("vertex", "triangle", "volume", "object", "instance"):
+                el.clear()
+    except etree.XMLSyntaxError as exc:
+        cut = ("it ends inside its XML (a truncated file?)" if not data.rstrip().lower().endswith(b"</amf>")
+               else f"not a readable AMF file ({str(exc).splitlines()[0][:120]})")
+        raise InputError(f"{path}: {cut}") from exc
+    except (ValueError, TypeError) as exc:  # a coordinate or an index that is not a number
+        raise InputError(f"{path}: not a readable AMF file (a vertex or triangle that is not numbers: {exc})") from exc
+    used = {oid for oid, _ in placed}
+    parts = [(v, f) for oid, (v, f) in objects.items() if oid not in used]
+    for oid, m in placed:
+        if oid in objects:
+            v, f = objects[oid]
+            parts.append((v @ m[:3, :3].T + m[:3, 3], f))
+    offsets = np.cumsum([0] + [len(v) for v, _ in parts])
+    v = np.concatenate([v for v, _ in parts]) if parts else np.zeros((0, 3))
+    f = np.concatenate([f + o for (_, f), o in zip(parts, offsets)]) if parts else np.zeros((0, 3), np.int64)
+    mesh = trimesh.Trimesh(v, f, process=False)
+    mesh.units = _AMF_UNITS.get(unit, unit)
+    return mesh
+
+
 def _read_trimesh(path: str, ext: str, data: bytes, resolver=None,
                   max_faces: int = DEFAULT_MAX_FACES) -> trimesh.Trimesh:
     """Parse ``data``, a mesh file named ``path`` (for messages) of format ``ext``, into one
@@ -1184,6 +1270,8 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None,
     cut = _cut_before_parsing(ext, data)
     if cut is not None:
         raise InputError(f"{path}: {cut}")
+    if ext == ".amf":
+        return _amf_mesh(path, data, max_faces)
     # used as trimesh misreads it (instances, quantized or sparse positions, fans, morphs, skins)?
     if any(word in head for word in (_INSTANCING.encode(), b"normalized", b'"mode"', b'"skin"', b'"sparse"',
                                      b'"targets"')):
@@ -1349,7 +1437,6 @@ _OTHER_KINDS = (
     ((".x3d", ".x3dv", ".x3db"), None, f"an X3D scene, {_EXPORT_SCENE}"),
     ((".3ds", ".max", ".c4d", ".ma", ".mb", ".lwo", ".ztl", ".zpr"), None,
      f"a 3D program's own file, {_EXPORT}"),
-    ((".amf",), None, f"an AMF file (the format 3MF replaced), {_EXPORT}"),
     ((".gcode", ".bgcode"), None, "sliced G-code, the printer's moves rather than the part's shape; "
                                   "use the STL or 3MF it was sliced from"),
 )
@@ -1398,9 +1485,9 @@ def _declared_units(mesh: trimesh.Trimesh, ext: str) -> str | None:
     """The length unit a file declares, where its format has one: a 3MF's ``unit`` attribute
     (millimetres by default; inch, centimetre, metre, micron and foot too), a glTF's metres
     (its specification's unit). ``None`` when it is millimetres or the format has none."""
-    if ext not in (".3mf", ".glb", ".gltf"):
+    if ext not in (".3mf", ".amf", ".glb", ".gltf"):
         return None
-    units = str(getattr(mesh, "units", None) or ("meters" if ext != ".3mf" else "millimeters")).lower()
+    units = str(getattr(mesh, "units", None) or ("meters" if ext in (".glb", ".gltf") else "millimeters")).lower()
     try:
         return None if _mm_per(units) == 1.0 else units
     except (ValueError, KeyError):
@@ -1424,7 +1511,7 @@ def load_mesh(path: str | os.PathLike, *, max_faces: int | None = None) -> Loade
     """Read a mesh file, check it, and clean it into a usable triangle mesh.
 
     Args:
-        path: an OBJ, STL, PLY, OFF, GLB/glTF or 3MF file, a gzip-compressed one
+        path: an OBJ, STL, PLY, OFF, GLB/glTF, 3MF or AMF file, a gzip-compressed one
             (``part.stl.gz``), or a zip archive holding exactly one of them.
         max_faces: refuse files with more triangles than this (default 2,000,000).
 
