@@ -208,9 +208,6 @@ def test_a_pipe_is_read_once(tmp_path, sphere):
     ("figure.blend", b"BLENDER-v300", "a Blender file"),
     ("part.gcode", b"G28\nG1 X10\n", "sliced G-code, .*use the STL or 3MF it was sliced from"),
     ("ring.3dm", b"3D Geometry File Format       2", "a Rhino model, .*export it"),
-    ("scan.usdc", b"PXR-USDC\x00\x00", "a USD scene .*export it as GLB, OBJ or STL"),
-    ("scan.download", b"PXR-USDC\x00\x00", "a USD scene"),  # told by its bytes
-    ("figure.usda", b"#usda 1.0\n(\n)", "a USD scene, .*export it as GLB"),
     ("vase.wrl", b"#VRML V2.0 utf8\nShape {}", "a VRML scene, .*export it as GLB"),
     ("vase.x3d", b'<?xml version="1.0"?>\n<X3D></X3D>', "an X3D scene"),
     ("head.ztl", b"\x00\x01ZBrush", "a 3D program's own file"),
@@ -301,12 +298,68 @@ def test_a_broken_amf_gets_one_line(tmp_path):
     _expect(tmp_path / "bomb.amf", r"bomb\.amf: ")
 
 
-def test_a_usdz_scan_is_named_not_opened_as_a_download_archive(tmp_path):
-    """Apple's Object Capture and scanning apps write USDZ: a zip holding a USD scene. It was
-    opened as a download archive and refused as "holds no mesh file"; it is named, with what
-    to export instead."""
+def _usd_cube(folder, name: str = "scan") -> Path:
+    """A USD text scene of a 2-unit cube of quads, centimetres per unit (USD's default unit),
+    moved 10 units along x by its parent, beside an invisible 50-unit box and a guide box
+    (neither is part of what a viewer shows); packed into ``name.usdz`` as a scanner writes it."""
+    import trimesh
+    from pxr import Gf, Usd, UsdGeom, UsdUtils, Vt
+
+    stage = Usd.Stage.CreateNew(str(folder / f"{name}.usda"))
+    UsdGeom.SetStageMetersPerUnit(stage, 0.01)
+    UsdGeom.Xform.Define(stage, "/root").AddTranslateOp().Set(Gf.Vec3d(10, 0, 0))
+    quads = np.array([[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]])
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype="f4")
+    for path, scale, hidden, guide in (("/root/cube", 1, False, False), ("/root/hidden", 25, True, False),
+                                       ("/root/guide", 25, False, True)):
+        mesh = UsdGeom.Mesh.Define(stage, path)
+        mesh.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy(corners * scale))
+        mesh.GetFaceVertexCountsAttr().Set([4] * 6)
+        mesh.GetFaceVertexIndicesAttr().Set(quads.ravel().tolist())
+        if hidden:
+            mesh.MakeInvisible()
+        if guide:
+            mesh.GetPurposeAttr().Set(UsdGeom.Tokens.guide)
+    stage.GetRootLayer().Save()
+    assert trimesh.Trimesh(corners, np.vstack([quads[:, :3], quads[:, [0, 2, 3]]])).is_winding_consistent
+    UsdUtils.CreateNewUsdzPackage(str(folder / f"{name}.usda"), str(folder / f"{name}.usdz"))
+    return folder / f"{name}.usdz"
+
+
+def test_a_usdz_scan_is_read_in_its_units(tmp_path):
+    """Apple's Object Capture and scanning apps write USDZ (a zip holding a USD scene). Its
+    visible meshes are read, placed by their transforms, polygons cut into triangles, in the
+    stage's unit (centimetres here: 2 units = 20 mm)."""
+    pytest.importorskip("pxr")
+    usdz = _usd_cube(tmp_path)
+    for path in (usdz, tmp_path / "scan.usda"):
+        m = load_mesh(path)
+        assert m.units == "centimeters" and len(m.mesh.faces) == 12, path
+        assert np.allclose(m.mesh.bounds, [[90, -10, -10], [110, 10, 10]]) and abs(m.mesh.volume - 8000) < 1e-6
+    (tmp_path / "scan.download").write_bytes(usdz.read_bytes())  # told by its bytes
+    assert len(load_mesh(tmp_path / "scan.download").mesh.faces) == 12
+    (tmp_path / "cut.usdz").write_bytes(usdz.read_bytes()[:300])
+    _expect(tmp_path / "cut.usdz", r"USDZ \(a zip archive\) without the directory that ends it")
+    (tmp_path / "bad.usdc").write_bytes(b"PXR-USDC garbage")
+    _expect(tmp_path / "bad.usdc", r"not a readable USD scene \(File too small")
+
+
+def test_a_zip_download_under_another_name_is_still_read_as_one(tmp_path, sphere):
+    """A browser saves a zip as ``part.zip.download`` or ``part (1)``: read as what its bytes are,
+    a download archive, like any zip (a zip is refused by name only where its extension says
+    what it is: a Fusion archive, a USDZ without usd-core)."""
+    buf = io.BytesIO()
+    sphere.export(buf, file_type="stl")
+    _zip(tmp_path / "part.zip.download", {"part.stl": buf.getvalue()})
+    assert len(load_mesh(tmp_path / "part.zip.download").mesh.faces) == len(sphere.faces)
+    _zip(tmp_path / "bracket.f3z", {"bracket.f3d": b"fusion"})
+    _expect(tmp_path / "bracket.f3z", r"a CAD file, .*export it")
+
+
+def test_a_usd_scene_without_usd_core_names_the_package(tmp_path, monkeypatch):
     _zip(tmp_path / "scan.usdz", {"scan.usdc": b"PXR-USDC\x00\x00", "0/texture.png": b"\x89PNG"})
-    _expect(tmp_path / "scan.usdz", r"scan\.usdz: a USD scene \(Apple's AR and Object Capture format\), .* GLB")
+    monkeypatch.setitem(sys.modules, "pxr", None)  # as if usd-core were not installed
+    _expect(tmp_path / "scan.usdz", r"scan\.usdz: a USD scene .* needs the usd-core package \(pip install usd-core\)")
 
 
 def test_too_many_faces(tmp_path, sphere_obj):

@@ -10,6 +10,7 @@ import gzip
 import hashlib
 import io
 import os
+import math
 import re
 import sys
 import tempfile
@@ -27,7 +28,11 @@ from ..errors import InputError, OutputError, UsageError
 from .clean import CleanReport, clean_mesh
 
 #: Extensions sculpt reads (geometry only; textures and materials are ignored).
-SUPPORTED_INPUT = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf", ".3mf", ".amf")
+SUPPORTED_INPUT = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf", ".3mf", ".amf", ".usdz", ".usd", ".usda", ".usdc")
+
+#: Universal Scene Description: Apple's AR and Object Capture scans (USDZ, a zip of a scene),
+#: read with Pixar's usd-core package where it is installed (``pip install usd-core``).
+_USD = (".usdz", ".usd", ".usda", ".usdc")
 
 #: Archives sculpt opens to read the one mesh inside: a ``.zip`` (how Thingiverse and
 #: Printables hand out a model's files) or a gzip-compressed mesh (``part.stl.gz``).
@@ -403,8 +408,8 @@ def _cut_before_parsing(ext: str, data: bytes) -> str | None:
         return _glb_cut(data)
     if ext == ".obj":
         return _obj_cut(data)
-    if ext == ".3mf" and _zip_cut(data):
-        return "3MF (a zip archive) without the directory that ends it (a truncated file?)"
+    if ext in (".3mf", ".usdz") and _zip_cut(data):
+        return f"{ext[1:].upper()} (a zip archive) without the directory that ends it (a truncated file?)"
     return None
 
 
@@ -940,6 +945,10 @@ def _content_format(data: bytes, size: int | None = None) -> str | None:
         return "a PLY file"
     if data[:4] == b"PK\x03\x04":
         return "a 3MF file" if b"3D/3dmodel.model" in data else "a zip archive"
+    if data[:8] == b"PXR-USDC":
+        return "a USD scene"
+    if data.lstrip()[:5] == b"#usda":
+        return "a USD text scene"
     if data[:2] == b"\x1f\x8b":
         return "a gzip-compressed file"
     if _stl_is_binary(data, size):
@@ -961,13 +970,14 @@ def _content_format(data: bytes, size: int | None = None) -> str | None:
 _EXTENSION_OF = {"a GLB (binary glTF) file": ".glb", "a PLY file": ".ply", "a 3MF file": ".3mf",
                  "a zip archive": ".zip", "a gzip-compressed file": ".gz", "a binary STL file": ".stl",
                  "an ASCII STL file": ".stl", "an OBJ file": ".obj", "an OFF file": ".off",
-                 "an AMF file": ".amf"}
+                 "an AMF file": ".amf", "a USD scene": ".usdc", "a USD text scene": ".usda"}
 
 
 def _fits(found: str, ext: str) -> bool:
     """Whether bytes described as ``found`` may carry the extension ``ext`` (a 3MF is a zip
     whose model part need not be named as :func:`_content_format` looks for)."""
-    return _EXTENSION_OF[found] == ext or (ext == ".3mf" and found == "a zip archive")
+    return _EXTENSION_OF[found] == ext or (ext in (".3mf", ".usdz") and found == "a zip archive") \
+        or (ext in _USD and found in ("a USD scene", "a USD text scene"))
 
 
 def _format_from_bytes(data: bytes) -> str | None:
@@ -981,6 +991,8 @@ def _format_from_bytes(data: bytes) -> str | None:
             names = zipfile.ZipFile(io.BytesIO(data)).namelist()
         except (zipfile.BadZipFile, OSError, ValueError):
             return ".zip"  # reported as an unreadable archive by the unpacking
+        if names and names[0].lower().endswith((".usdc", ".usda")):  # a USDZ: its scene comes first
+            return ".usdz"
         return ".3mf" if any(n.lower() == "3d/3dmodel.model" for n in names) else ".zip"
     return _EXTENSION_OF[found]
 
@@ -1242,6 +1254,87 @@ def _amf_mesh(path: str, data: bytes, max_faces: int) -> trimesh.Trimesh:
     return mesh
 
 
+#: USD's metres per unit that trimesh has a name for (a stage that declares none is in
+#: centimetres, USD's default).
+_USD_UNITS = {1.0: "meters", 0.01: "centimeters", 0.001: "millimeters", 0.0254: "inches", 0.3048: "feet"}
+
+
+def _usd_mesh(path: str, ext: str, data: bytes, max_faces: int) -> trimesh.Trimesh:
+    """The visible meshes of a USD scene (USDZ, binary or text), each placed by its transforms,
+    its polygons cut into triangle fans, joined; ``units`` from the stage's metres per unit.
+    Guide geometry and invisible prims are left out. Raises ``InputError`` where usd-core is
+    not installed, the scene does not open, or it holds over ``max_faces`` triangles."""
+    try:
+        from pxr import Usd, UsdGeom
+    except ImportError as exc:
+        raise InputError(f"{path}: a USD scene (Apple's AR and Object Capture format); reading it needs the "
+                         "usd-core package (pip install usd-core), or export it as GLB, OBJ or STL") from exc
+    parts, total = [], 0
+    with tempfile.TemporaryDirectory() as tmp:
+        scene = Path(tmp) / f"scene{ext}"
+        scene.write_bytes(data)
+        try:
+            stage = Usd.Stage.Open(str(scene))
+        except Exception as exc:  # pxr.Tf.ErrorException: "Error in 'Func' at line N in file F : 'what'" lines
+            said = [e.split(" : '", 1)[1].strip().rstrip("'").strip() for e in re.split(r"\s*Error in ", str(exc))
+                    if " : '" in e]
+            detail = (said[0] if said else type(exc).__name__).replace(f"{scene}:", "at ").replace(str(scene), "it")
+            detail = " ".join(detail.split())
+            stage, detail = None, re.sub(r"pxrInternal_\w+?::", "", detail)[:120]
+        else:
+            detail = "no stage"
+        if stage is None:
+            raise InputError(f"{path}: not a readable USD scene ({detail})")
+        when = Usd.TimeCode.EarliestTime()
+        cache = UsdGeom.XformCache(when)
+        for prim in Usd.PrimRange(stage.GetPseudoRoot(), Usd.TraverseInstanceProxies()):
+            if not prim.IsA(UsdGeom.Mesh):
+                continue
+            seen = UsdGeom.Imageable(prim)
+            if seen.ComputeVisibility(when) == UsdGeom.Tokens.invisible or \
+                    seen.ComputePurpose() == UsdGeom.Tokens.guide:
+                continue
+            mesh = UsdGeom.Mesh(prim)
+            points, counts, corners = (mesh.GetPointsAttr().Get(when), mesh.GetFaceVertexCountsAttr().Get(when),
+                                       mesh.GetFaceVertexIndicesAttr().Get(when))
+            if points is None or counts is None or corners is None:
+                continue
+            v = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+            counts, corners = np.asarray(counts, dtype=np.int64), np.asarray(corners, dtype=np.int64)
+            f = _fan_triangles(counts, corners)
+            if f is None or (len(f) and (f.min() < 0 or f.max() >= len(v))):
+                raise InputError(f"{path}: its mesh {prim.GetPath()} has faces that name points it does not have")
+            if mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded:
+                f = f[:, ::-1]
+            total += len(f)
+            if total > max_faces:
+                raise InputError(f"{path}: over {max_faces:,} faces, the limit; simplify it first or raise --max-faces")
+            world = np.asarray(cache.GetLocalToWorldTransform(prim), dtype=np.float64)  # row vectors
+            parts.append((v @ world[:3, :3] + world[3, :3], f))
+        metres = float(UsdGeom.GetStageMetersPerUnit(stage))
+    offsets = np.cumsum([0] + [len(v) for v, _ in parts])
+    v = np.concatenate([v for v, _ in parts]) if parts else np.zeros((0, 3))
+    f = np.concatenate([f + o for (_, f), o in zip(parts, offsets)]) if parts else np.zeros((0, 3), np.int64)
+    named = next((name for m, name in _USD_UNITS.items() if math.isclose(m, metres, rel_tol=1e-6)), None)
+    out = trimesh.Trimesh(v if named else v * metres, f, process=False)
+    out.units = named or "meters"
+    return out
+
+
+def _fan_triangles(counts: np.ndarray, corners: np.ndarray) -> np.ndarray | None:
+    """``(F, 3) int64`` the triangles of polygons with ``counts (P,)`` corners each, listed in
+    ``corners``: ``(c0, c1, c2), (c0, c2, c3), ...`` a polygon (faces under 3 corners dropped);
+    ``None`` where the counts do not add up to the corners."""
+    if counts.min(initial=3) < 0 or counts.sum() != len(corners):
+        return None
+    starts = np.cumsum(counts) - counts
+    keep = counts >= 3
+    n = counts[keep] - 2
+    first = np.repeat(starts[keep], n)
+    k = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n) + 1
+    return np.stack([corners[first], corners[first + k], corners[first + k + 1]], axis=1)
+
+
 def _read_trimesh(path: str, ext: str, data: bytes, resolver=None,
                   max_faces: int = DEFAULT_MAX_FACES) -> trimesh.Trimesh:
     """Parse ``data``, a mesh file named ``path`` (for messages) of format ``ext``, into one
@@ -1272,6 +1365,8 @@ def _read_trimesh(path: str, ext: str, data: bytes, resolver=None,
         raise InputError(f"{path}: {cut}")
     if ext == ".amf":
         return _amf_mesh(path, data, max_faces)
+    if ext in _USD:
+        return _usd_mesh(path, ext, data, max_faces)
     # used as trimesh misreads it (instances, quantized or sparse positions, fans, morphs, skins)?
     if any(word in head for word in (_INSTANCING.encode(), b"normalized", b'"mode"', b'"skin"', b'"sparse"',
                                      b'"targets"')):
@@ -1404,11 +1499,12 @@ def check_input_path(path: str | os.PathLike) -> Path:
         raise InputError(f"{path}: is a folder, not a mesh file")
     ext = path.suffix.lower()
     head, size = _head(path) if ext not in SUPPORTED_INPUT + ARCHIVES and _regular(path) else (None, None)
-    # a USDZ or a Fusion archive is a zip too, but no download archive to look inside
-    if head is not None and _content_format(head, size) in (None, "a zip archive"):
+    found = _content_format(head, size) if head is not None else ""
+    if found is None or found == "a zip archive":  # a Fusion archive is a zip too, but no download
         other = _other_kind(ext, head)
         if other:
             raise InputError(f"{path}: {other}")
+    if found is None:
         raise InputError(
             f"{path}: unknown mesh extension {ext or '(none)'!r}, and its bytes are no mesh format sculpt "
             f"knows; expected one of {', '.join(SUPPORTED_INPUT)} (or a .zip, or one of them gzip-compressed)"
@@ -1431,8 +1527,6 @@ _OTHER_KINDS = (
     ((".dae",), None, f"a COLLADA scene, {_EXPORT}"),
     ((".skp",), None, f"a SketchUp model, {_EXPORT}"),
     ((".3dm",), b"3D Geometry File Format", f"a Rhino model, {_EXPORT}"),
-    ((".usdz", ".usd", ".usdc"), b"PXR-USDC", f"a USD scene (Apple's AR and Object Capture format), {_EXPORT_SCENE}"),
-    ((".usda",), b"#usda", f"a USD scene, {_EXPORT_SCENE}"),
     ((".wrl", ".vrml"), b"#VRML", f"a VRML scene, {_EXPORT_SCENE}"),
     ((".x3d", ".x3dv", ".x3db"), None, f"an X3D scene, {_EXPORT_SCENE}"),
     ((".3ds", ".max", ".c4d", ".ma", ".mb", ".lwo", ".ztl", ".zpr"), None,
@@ -1485,7 +1579,7 @@ def _declared_units(mesh: trimesh.Trimesh, ext: str) -> str | None:
     """The length unit a file declares, where its format has one: a 3MF's ``unit`` attribute
     (millimetres by default; inch, centimetre, metre, micron and foot too), a glTF's metres
     (its specification's unit). ``None`` when it is millimetres or the format has none."""
-    if ext not in (".3mf", ".amf", ".glb", ".gltf"):
+    if ext not in (".3mf", ".amf", ".glb", ".gltf") + _USD:
         return None
     units = str(getattr(mesh, "units", None) or ("meters" if ext in (".glb", ".gltf") else "millimeters")).lower()
     try:
