@@ -209,17 +209,7 @@ def _ply_polygons(ply) -> trimesh.Trimesh | None:
     if len(sizes) and sizes.min() < 3:
         return None
     flat = np.concatenate([np.asarray(p, dtype=np.int64) for p in polygons]) if len(sizes) else sizes
-    starts = np.cumsum(sizes) - sizes
-    owner, triangles = [np.zeros(0, np.int64)], [np.zeros((0, 3), np.int64)]
-    for n in np.unique(sizes):  # fan every n-gon from its first corner: n - 2 triangles each
-        which = np.flatnonzero(sizes == n)
-        corners = flat[starts[which][:, None] + np.arange(n)]
-        fan = np.stack([np.repeat(corners[:, :1], n - 2, axis=1), corners[:, 1:-1], corners[:, 2:]], axis=2)
-        owner.append(np.repeat(which, n - 2))
-        triangles.append(fan.reshape(-1, 3))
-    order = np.argsort(np.concatenate(owner), kind="stable")  # the file's face order
-    faces = np.concatenate(triangles)[order]
-    return trimesh.Trimesh(vertices=xyz, faces=faces, process=False, validate=False)
+    return trimesh.Trimesh(vertices=xyz, faces=_fan_triangles(sizes, flat), process=False, validate=False)
 
 
 #: The UTF-8 byte-order mark some Windows tools write at the start of text files.
@@ -600,12 +590,12 @@ def _node_worlds(doc: dict) -> np.ndarray:
 
 
 def _skin_positions(doc: dict, binary: bytes, node: dict, prim: dict, world: np.ndarray,
-                    own: np.ndarray) -> np.ndarray | None:
+                    own: np.ndarray) -> tuple[np.ndarray, bool]:
     """``(V, 3) float32`` the vertex positions of a skinned node's primitive ``prim`` as the file
     poses them: each vertex moved by its joints' world matrices times their inverse bind matrices,
     blended by its weights (linear blend skinning at the nodes' own transforms, as a glTF viewer
-    shows the model), or ``None`` where that is where trimesh puts them anyway: under ``own``,
-    the node's world matrix (``world`` is every node's). A vertex with no weight keeps ``own``."""
+    shows the model); and whether that is elsewhere than trimesh puts them: under ``own``, the
+    node's world matrix (``world`` is every node's). A vertex with no weight keeps ``own``."""
     skin = doc["skins"][node["skin"]]
     joints = [int(j) for j in skin["joints"]]
     attributes = prim["attributes"]
@@ -640,9 +630,8 @@ def _skin_positions(doc: dict, binary: bytes, node: dict, prim: dict, world: np.
     if not np.all(np.isfinite(posed)):
         raise ValueError("the skinned positions are not finite")
     extent = float(np.ptp(rigid, axis=0).max(initial=0.0)) if len(rigid) else 0.0
-    if len(posed) == 0 or np.abs(posed - rigid).max() <= 1e-6 * max(extent, 1e-12):
-        return None
-    return posed.astype("<f4")
+    moved = len(posed) > 0 and np.abs(posed - rigid).max() > 1e-6 * max(extent, 1e-12)
+    return posed.astype("<f4"), bool(moved)
 
 
 def _pose_skins(doc: dict, binary: bytes, skinned: list[tuple[int, dict]]) -> list[tuple[dict, np.ndarray]]:
@@ -666,18 +655,11 @@ def _pose_skins(doc: dict, binary: bytes, skinned: list[tuple[int, dict]]) -> li
                          for prim in mesh["primitives"]]
         except (ValueError, KeyError, IndexError, TypeError):
             continue
-        if all(p is None for p in posed):
+        if not any(moved for _, moved in posed):
             continue
-        own = world[index]
         copy = {k: v for k, v in mesh.items() if k != "primitives"}
-        copy["primitives"] = []
-        for prim, p in zip(mesh["primitives"], posed):
-            prim = {**prim, "attributes": dict(prim["attributes"])}
-            if p is None:  # posed where its node is: stored so, placed at the root
-                p = (_glb_accessor(doc, binary, prim["attributes"]["POSITION"]) @ own[:3, :3].T
-                     + own[:3, 3]).astype("<f4")
-            copy["primitives"].append(prim)
-            posed_all.append((prim, p))
+        copy["primitives"] = [{**prim, "attributes": dict(prim["attributes"])} for prim in mesh["primitives"]]
+        posed_all += [(prim, p) for prim, (p, _) in zip(copy["primitives"], posed)]
         doc["meshes"].append(copy)
         doc["nodes"].append({"mesh": len(doc["meshes"]) - 1, "name": f"{node.get('name', index)} (posed)"})
         for scene in doc.get("scenes", []):
@@ -1246,12 +1228,17 @@ def _amf_mesh(path: str, data: bytes, max_faces: int) -> trimesh.Trimesh:
         if oid in objects:
             v, f = objects[oid]
             parts.append((v @ m[:3, :3].T + m[:3, 3], f))
+    mesh = trimesh.Trimesh(*_joined(parts), process=False)
+    mesh.units = _AMF_UNITS.get(unit, unit)
+    return mesh
+
+
+def _joined(parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """``(V, 3)`` vertices and ``(F, 3) int64`` faces of ``parts`` (vertices, faces) side by side."""
     offsets = np.cumsum([0] + [len(v) for v, _ in parts])
     v = np.concatenate([v for v, _ in parts]) if parts else np.zeros((0, 3))
     f = np.concatenate([f + o for (_, f), o in zip(parts, offsets)]) if parts else np.zeros((0, 3), np.int64)
-    mesh = trimesh.Trimesh(v, f, process=False)
-    mesh.units = _AMF_UNITS.get(unit, unit)
-    return mesh
+    return v, f
 
 
 #: USD's metres per unit that trimesh has a name for (a stage that declares none is in
@@ -1312,9 +1299,7 @@ def _usd_mesh(path: str, ext: str, data: bytes, max_faces: int) -> trimesh.Trime
             world = np.asarray(cache.GetLocalToWorldTransform(prim), dtype=np.float64)  # row vectors
             parts.append((v @ world[:3, :3] + world[3, :3], f))
         metres = float(UsdGeom.GetStageMetersPerUnit(stage))
-    offsets = np.cumsum([0] + [len(v) for v, _ in parts])
-    v = np.concatenate([v for v, _ in parts]) if parts else np.zeros((0, 3))
-    f = np.concatenate([f + o for (_, f), o in zip(parts, offsets)]) if parts else np.zeros((0, 3), np.int64)
+    v, f = _joined(parts)
     named = next((name for m, name in _USD_UNITS.items() if math.isclose(m, metres, rel_tol=1e-6)), None)
     out = trimesh.Trimesh(v if named else v * metres, f, process=False)
     out.units = named or "meters"
@@ -1323,8 +1308,9 @@ def _usd_mesh(path: str, ext: str, data: bytes, max_faces: int) -> trimesh.Trime
 
 def _fan_triangles(counts: np.ndarray, corners: np.ndarray) -> np.ndarray | None:
     """``(F, 3) int64`` the triangles of polygons with ``counts (P,)`` corners each, listed in
-    ``corners``: ``(c0, c1, c2), (c0, c2, c3), ...`` a polygon (faces under 3 corners dropped);
-    ``None`` where the counts do not add up to the corners."""
+    ``corners``: each polygon fanned from its first corner, ``(c0, c1, c2), (c0, c2, c3), ...``,
+    in the polygons' order (faces under 3 corners dropped); ``None`` where the counts do not
+    add up to the corners."""
     if counts.min(initial=3) < 0 or counts.sum() != len(corners):
         return None
     starts = np.cumsum(counts) - counts
