@@ -356,6 +356,44 @@ def test_a_zip_download_under_another_name_is_still_read_as_one(tmp_path, sphere
     _expect(tmp_path / "bracket.f3z", r"a CAD file, .*export it")
 
 
+def test_a_skinned_usd_mesh_is_read_in_the_pose_its_skeleton_gives_it(tmp_path):
+    """An animated USDZ (Apple's AR gallery, a rigged character) stores its meshes in their bind
+    pose and poses them with a skeleton (UsdSkel). The same arm as the glTF test: two bars bound
+    straight, the skeleton's rest pose bending the elbow a quarter turn about z."""
+    pytest.importorskip("pxr")
+    import trimesh
+    from pxr import Gf, Usd, UsdGeom, UsdSkel, Vt
+
+    stage = Usd.Stage.CreateNew(str(tmp_path / "arm.usda"))
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    root = UsdSkel.Root.Define(stage, "/arm")
+    skel = UsdSkel.Skeleton.Define(stage, "/arm/skel")
+    skel.GetJointsAttr().Set(["shoulder", "shoulder/elbow"])
+    elbow = Gf.Matrix4d().SetTranslate(Gf.Vec3d(1, 0, 0))
+    skel.GetBindTransformsAttr().Set(Vt.Matrix4dArray([Gf.Matrix4d(1), elbow]))
+    bent = Gf.Matrix4d().SetRotate(Gf.Rotation(Gf.Vec3d(0, 0, 1), 90)) * elbow  # row vectors: turn, then move
+    skel.GetRestTransformsAttr().Set(Vt.Matrix4dArray([Gf.Matrix4d(1), bent]))
+    bars = [trimesh.creation.box([1.0, 0.2, 0.2], trimesh.transformations.translation_matrix([x, 0, 0]))
+            for x in (0.5, 1.5)]
+    v, f = np.vstack([b.vertices for b in bars]), np.vstack([bars[0].faces, bars[1].faces + 8])
+    mesh = UsdGeom.Mesh.Define(stage, "/arm/mesh")
+    mesh.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy(v.astype("f4")))
+    mesh.GetFaceVertexCountsAttr().Set([3] * len(f))
+    mesh.GetFaceVertexIndicesAttr().Set(f.ravel().tolist())
+    binding = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
+    binding.CreateSkeletonRel().SetTargets([skel.GetPath()])
+    binding.CreateJointIndicesPrimvar(False, 1).Set([0] * 8 + [1] * 8)
+    binding.CreateJointWeightsPrimvar(False, 1).Set([1.0] * 16)
+    binding.CreateGeomBindTransformAttr().Set(Gf.Matrix4d(1))
+    UsdSkel.BindingAPI.Apply(root.GetPrim()).CreateSkeletonRel().SetTargets([skel.GetPath()])
+    stage.GetRootLayer().Save()
+    stored = (tmp_path / "arm.usda").read_bytes()
+    m = load_mesh(tmp_path / "arm.usda").mesh  # metres: 1 unit = 1000 mm
+    assert np.allclose(m.bounds / 1e3, [[0, -0.1, -0.1], [1.1, 1.0, 0.1]], atol=1e-5)
+    assert abs(m.volume / 1e9 - 2 * 0.04) < 1e-4  # both bars, nothing stretched
+    assert (tmp_path / "arm.usda").read_bytes() == stored  # posed in memory, the file untouched
+
+
 def test_a_usd_scene_without_usd_core_names_the_package(tmp_path, monkeypatch):
     _zip(tmp_path / "scan.usdz", {"scan.usdc": b"PXR-USDC\x00\x00", "0/texture.png": b"\x89PNG"})
     monkeypatch.setitem(sys.modules, "pxr", None)  # as if usd-core were not installed

@@ -1247,8 +1247,9 @@ _USD_UNITS = {1.0: "meters", 0.01: "centimeters", 0.001: "millimeters", 0.0254: 
 
 
 def _usd_mesh(path: str, ext: str, data: bytes, max_faces: int) -> trimesh.Trimesh:
-    """The visible meshes of a USD scene (USDZ, binary or text), each placed by its transforms,
-    its polygons cut into triangle fans, joined; ``units`` from the stage's metres per unit.
+    """The visible meshes of a USD scene (USDZ, binary or text), each placed by its transforms
+    and posed by its skeleton (:func:`_bake_skins`), its polygons cut into triangle fans,
+    joined; ``units`` from the stage's metres per unit.
     Guide geometry and invisible prims are left out. Raises ``InputError`` where usd-core is
     not installed, the scene does not open, or it holds over ``max_faces`` triangles."""
     try:
@@ -1272,6 +1273,7 @@ def _usd_mesh(path: str, ext: str, data: bytes, max_faces: int) -> trimesh.Trime
             detail = "no stage"
         if stage is None:
             raise InputError(f"{path}: not a readable USD scene ({detail})")
+        _bake_skins(stage)
         when = Usd.TimeCode.EarliestTime()
         cache = UsdGeom.XformCache(when)
         for prim in Usd.PrimRange(stage.GetPseudoRoot(), Usd.TraverseInstanceProxies()):
@@ -1304,6 +1306,20 @@ def _usd_mesh(path: str, ext: str, data: bytes, max_faces: int) -> trimesh.Trime
     out = trimesh.Trimesh(v if named else v * metres, f, process=False)
     out.units = named or "meters"
     return out
+
+
+def _bake_skins(stage) -> None:
+    """Pose a USD stage's skinned meshes (UsdSkel) as its skeletons pose them, in memory:
+    their points then hold the posed positions (at the first frame of an animation; without
+    one, at the skeleton's rest pose), not the bind pose they are stored in, as a viewer shows
+    the model. A skeleton that cannot be baked leaves its meshes as stored."""
+    from pxr import UsdSkel
+
+    try:
+        if any(prim.IsA(UsdSkel.Root) for prim in stage.Traverse()):
+            UsdSkel.BakeSkinning(stage.Traverse())
+    except Exception:  # pxr.Tf.ErrorException from a malformed skeleton: the bind pose is read
+        pass
 
 
 def _fan_triangles(counts: np.ndarray, corners: np.ndarray) -> np.ndarray | None:
