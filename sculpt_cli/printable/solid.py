@@ -615,8 +615,8 @@ def surface_ray_distances(vertices: np.ndarray, faces: np.ndarray, samples: int 
     t[~met] = np.inf
     if not facing or both_ways:
         return t.min(axis=0)
-    normals = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    met_faces = f[hit[0][met[0]]]  # the normals of the faces met only (2,048, not every face)
+    far = np.cross(v[met_faces[:, 1]] - v[met_faces[:, 0]], v[met_faces[:, 2]] - v[met_faces[:, 0]])
     cos = np.ones(len(n))
-    far = normals[hit[0][met[0]]]
     cos[met[0]] = np.einsum("ij,ij->i", n[met[0]], far) / np.maximum(np.linalg.norm(far, axis=1), 1e-300)
     return t[0], cos
