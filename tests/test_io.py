@@ -1471,6 +1471,50 @@ def test_a_skinned_gltf_in_a_zip_is_posed_as_a_glb_is(tmp_path):
     assert np.allclose(got.bounds / 1e5, [[0, -0.1, -0.1], [1.1, 1.0, 0.1]], atol=1e-5)
 
 
+def _draco_arm_glb() -> bytes:
+    """The arm of :func:`_skinned_arm_glb` (forearm fully on the bent elbow) with its mesh
+    Draco-compressed (positions, joints and weights in the extension's buffer view), as
+    glTF-Transform and gltf-pipeline write web characters."""
+    import json
+
+    import DracoPy
+
+    plain = _skinned_arm_glb([[1, 0], [0, 1]])
+    size = int.from_bytes(plain[12:16], "little")
+    doc, binary = json.loads(plain[20:20 + size]), bytearray(plain[28 + size:])
+    v = np.frombuffer(bytes(binary), "<f4", 48, doc["bufferViews"][1]["byteOffset"]).reshape(16, 3)
+    f = np.frombuffer(bytes(binary), "<u4", 36 * 2, 0).reshape(-1, 3)
+    joints = np.zeros((16, 4), "u1")
+    joints[8:, 0] = 1
+    weights = np.zeros((16, 4), "f4")
+    weights[:, 0] = 1
+    blob = DracoPy.encode(v, f, generic_attributes={0: joints, 1: weights}, preserve_order=True)
+    decoded = DracoPy.decode(blob)
+    position = next(a["unique_id"] for a in decoded.attributes if a["attribute_type"] == 0)
+    generic = [a["unique_id"] for a in decoded.attributes if a["attribute_type"] == 4]  # in the order given
+    count = len(decoded.points)
+    doc["bufferViews"].append({"buffer": 0, "byteOffset": len(binary), "byteLength": len(blob)})
+    binary += blob + b"\0" * (-len(blob) % 4)
+    for i in (0, 1, 2, 3):
+        doc["accessors"][i].pop("bufferView")
+    for i in (1, 2, 3):
+        doc["accessors"][i]["count"] = count
+    doc["accessors"][0]["count"] = f.size
+    doc["meshes"][0]["primitives"][0]["extensions"] = {"KHR_draco_mesh_compression": {
+        "bufferView": len(doc["bufferViews"]) - 1,
+        "attributes": {"POSITION": position, "JOINTS_0": generic[0], "WEIGHTS_0": generic[1]}}}
+    doc["extensionsUsed"] = doc["extensionsRequired"] = ["KHR_draco_mesh_compression"]
+    doc["buffers"][0]["byteLength"] = len(binary)
+    return _glb(doc, bytes(binary))
+
+
+def test_a_draco_compressed_skinned_glb_is_posed_too(tmp_path):
+    path = tmp_path / "arm.glb"
+    path.write_bytes(_draco_arm_glb())
+    m = load_mesh(path).mesh
+    assert np.allclose(m.bounds / 1e5, [[0, -0.1, -0.1], [1.1, 1.0, 0.1]], atol=1e-3)  # Draco's 14-bit grid
+
+
 def test_a_skin_that_cannot_be_read_leaves_the_mesh_where_its_node_puts_it(tmp_path):
     path = tmp_path / "arm.glb"
     path.write_bytes(_skinned_arm_glb([[1, 0], [0, 1]], bad_joint=True))

@@ -714,6 +714,46 @@ def _morphed(doc: dict, binary: bytes, prim: dict, weights: list) -> np.ndarray:
     return base.astype("<f4")
 
 
+def _undraco_skinned(doc: dict, binary: bytearray, skinned: list[tuple[int, dict]], add) -> None:
+    """Decode the Draco-compressed primitives (:data:`_DRACO`) of the ``skinned`` nodes' meshes
+    with DracoPy and store their positions, joints, weights and triangles as plain accessors
+    (``add(values)``: a buffer view of them, its index), dropping the extension there, so that
+    the skin can pose them (trimesh decodes the rest itself). A primitive that cannot be
+    decoded is left compressed: its mesh is then read in its bind pose."""
+    name = _DRACO.decode()
+    for _, node in skinned:
+        for prim in doc["meshes"][node["mesh"]].get("primitives", []):
+            ext = (prim.get("extensions") or {}).get(name) if isinstance(prim, dict) else None
+            if not isinstance(ext, dict):
+                continue
+            try:
+                import DracoPy
+
+                view = doc["bufferViews"][ext["bufferView"]]
+                start = int(view.get("byteOffset", 0))
+                decoded = DracoPy.decode(bytes(binary[start:start + int(view["byteLength"])]))
+                columns = {}
+                for key, uid in ext["attributes"].items():
+                    if key == "POSITION" or key.startswith(("JOINTS_", "WEIGHTS_")):
+                        data = np.asarray(decoded.get_attribute_by_unique_id(uid)["data"])
+                        acc = doc["accessors"][prim["attributes"][key]]
+                        if key.startswith("WEIGHTS_") and acc.get("normalized") and data.dtype.kind in "iu":
+                            data = data / float(np.iinfo(data.dtype).max)
+                        columns[key] = data.astype("<u2" if key.startswith("JOINTS_") else "<f4")
+                faces = np.asarray(decoded.faces, dtype="<u4").reshape(-1)
+            except Exception:  # DracoPy missing, or data it cannot decode: left to trimesh
+                continue
+            for key, data in columns.items():
+                kind = {"POSITION": (5126, "VEC3"), "JOINTS": (5123, "VEC4"), "WEIGHTS": (5126, "VEC4")}[key.split("_")[0]]
+                doc["accessors"].append({"bufferView": add(data), "componentType": kind[0], "type": kind[1],
+                                         "count": len(data)})
+                prim["attributes"][key] = len(doc["accessors"]) - 1
+            doc["accessors"].append({"bufferView": add(faces), "componentType": 5125, "type": "SCALAR",
+                                     "count": int(faces.size)})
+            prim["indices"] = len(doc["accessors"]) - 1
+            del prim["extensions"][name]
+
+
 def _apply_morphs(doc: dict, binary: bytes, morphed: list[tuple[dict, list[float]]], add) -> bool:
     """Point each of the ``morphed`` nodes of a GLB's JSON ``doc`` (binary chunk ``binary``) at
     a copy of its mesh whose positions are the morphed ones, ``base + sum_i w_i target_i``, as a
@@ -754,7 +794,8 @@ def _glb_prepared(path: str, data: bytes, head: bytes, doc: dict, max_faces: int
     - a mesh drawn with morph targets at weights not all zero is drawn morphed
       (:func:`_apply_morphs`);
     - a skinned mesh is posed as its skin poses it, at the root (:func:`_pose_skins`), where
-      that is not where its node places it, as trimesh would.
+      that is not where its node places it, as trimesh would (its Draco-compressed primitives
+      decoded first, :func:`_undraco_skinned`).
 
     Raises ``InputError`` where the instances would hold more than ``max_faces`` triangles or
     the data the first three need cannot be read (morphs and skins that cannot be read are
@@ -803,6 +844,10 @@ def _glb_prepared(path: str, data: bytes, head: bytes, doc: dict, max_faces: int
                                  "count": int(corners.size)})
         prim.update(indices=len(doc["accessors"]) - 1, mode=4)
     changed = bool(drawn or dense or fans)
+    if skinned and _DRACO.decode() in json.dumps(doc.get("extensionsUsed", [])):
+        views = len(doc["bufferViews"])
+        _undraco_skinned(doc, binary, skinned, append)
+        changed = changed or len(doc["bufferViews"]) > views
     changed = (_apply_morphs(doc, binary, morphed, add_positions) if morphed else False) or changed
     for prim, values in _pose_skins(doc, binary, skinned) if skinned else []:  # after the morphs
         prim["attributes"]["POSITION"] = add_positions(values)
