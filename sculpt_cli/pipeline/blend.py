@@ -179,14 +179,16 @@ class _Relay:
 
 
 def learned_frames(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_faces: np.ndarray,
-                   config: BlendConfig, progress=None):
+                   config: BlendConfig, progress=None, report_reference=None):
     """The frames of a per-pair fit (or of a trained model): ``(frames (T, V, 3), fit, stretch (3,))``.
 
     :func:`_learned` fits (the best of ``config.tries``, a far fit fitted again longer); where
     a middle frame then folds (:func:`folded_share` at least :data:`FOLDED_BOUND`), up to
     ``config.fold_retries`` more seeds are fitted the same way and the least folded of them
-    kept (see :func:`_fold_retry`)."""
-    frames, fit, stretch, shown = _learned(sv, faces, tv, target_faces, config, progress)
+    kept (see :func:`_fold_retry`). ``report_reference``: a function returning the report's
+    :class:`SurfaceReference` of the target (``seed=config.fit.seed + 1``) where the caller
+    builds it anyway, so that a far fit's second look at it is not built again."""
+    frames, fit, stretch, shown = _learned(sv, faces, tv, target_faces, config, progress, report_reference)
     return _fold_retry(sv, faces, tv, target_faces, config, frames, fit, stretch, progress, shown)
 
 
@@ -234,7 +236,7 @@ def _fold_retry(sv, faces, tv, target_faces, config: BlendConfig, frames, fit: F
 
 
 def _learned(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_faces: np.ndarray,
-             config: BlendConfig, progress=None):
+             config: BlendConfig, progress=None, report_reference=None):
     """:func:`fitted_frames`, or with ``config.tries`` above 1 the best of that many fits
     (seeds ``config.fit.seed`` onwards): the one whose last frame is closest to the target.
     ``fit.tries`` then lists every try's seed and Chamfer distance; the returned ``fit`` is the
@@ -248,7 +250,8 @@ def _learned(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_faces: np
         bar = _Relay(progress)  # a fallback or a volume refit reports more than --iterations
         frames, fit, stretch = fitted_frames(sv, faces, tv, target_faces, config, bar.fn)
         fit.seed = config.fit.seed
-        return _far_refit(sv, faces, tv, target_faces, config, frames, fit, stretch, progress, bar.end)
+        return _far_refit(sv, faces, tv, target_faces, config, frames, fit, stretch, progress, bar.end,
+                          report_reference=report_reference)
     reference = _quick_reference(tv, target_faces, config.fit.seed)
     best, tries, seconds = None, [], 0.0
     done = 0  # iterations the tries before this one reported
@@ -267,11 +270,11 @@ def _learned(sv: np.ndarray, faces: np.ndarray, tv: np.ndarray, target_faces: np
     chamfer, frames, fit, stretch = best
     fit.tries, fit.seconds = tries, seconds
     return _far_refit(sv, faces, tv, target_faces, config, frames, fit, stretch, progress, done,
-                      reference=reference, chamfer=chamfer)
+                      reference=reference, chamfer=chamfer, report_reference=report_reference)
 
 
 def _far_refit(sv, faces, tv, target_faces, config: BlendConfig, frames, fit: FitResult, stretch, progress,
-               done: int, reference=None, chamfer: float | None = None):
+               done: int, reference=None, chamfer: float | None = None, report_reference=None):
     """Where the chosen fit's last frame ends over :data:`CLOSE_ENOUGH` from the target, fit
     once more from scratch with the same seed and terms for ``config.far_refit`` times the
     iterations, and keep whichever ends closer (a refit that would newly cover the target
@@ -281,8 +284,8 @@ def _far_refit(sv, faces, tv, target_faces, config: BlendConfig, frames, fit: Fi
     a fit the report would show within it is not fitted again. ``done``: iterations the
     progress bar has shown; the refit's run on from there. ``fit.far_refit`` records both
     distances (the report's measure; the quick one of the first as ``chamfer_quick``);
-    ``fit.seconds`` both fits. Returns ``(frames, fit, stretch, iterations reported to
-    progress in all)``."""
+    ``fit.seconds`` both fits; ``report_reference``: as for :func:`learned_frames`. Returns
+    ``(frames, fit, stretch, iterations reported to progress in all)``."""
     if config.far_refit < 2 or config.model:
         return frames, fit, stretch, done
     if reference is None:
@@ -291,7 +294,8 @@ def _far_refit(sv, faces, tv, target_faces, config: BlendConfig, frames, fit: Fi
         chamfer = _quick_chamfer(frames[-1], faces, tv, target_faces, reference, config.fit.seed)
     if chamfer <= CLOSE_ENOUGH:
         return frames, fit, stretch, done
-    target = SurfaceReference(tv, target_faces, seed=config.fit.seed + 1)  # the report's
+    target = report_reference() if report_reference is not None else \
+        SurfaceReference(tv, target_faces, seed=config.fit.seed + 1)  # the report's
     measured = _report_chamfer(frames[-1], faces, tv, target_faces, config.fit.seed, target)
     if measured <= CLOSE_ENOUGH:
         return frames, fit, stretch, done
@@ -799,7 +803,8 @@ def _blend(source, target, out_dir: Path, config: BlendConfig, progress, staging
         t1 = time.perf_counter()
         frames, fit, stretch = learned_frames(
             sv, faces, tv, tgt.mesh.faces, config,
-            progress=lambda i, n, loss: notify("fit", i, n, {"loss": loss}))
+            progress=lambda i, n, loss: notify("fit", i, n, {"loss": loss}),
+            report_reference=target_job.result if early else None)
         timings["fit"] = time.perf_counter() - t1 - fit.apply_seconds
     except BaseException:
         pool.shutdown(wait=True, cancel_futures=True)
